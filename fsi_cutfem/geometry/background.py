@@ -1,0 +1,100 @@
+"""The fixed background (Eulerian) fluid mesh: an affine triangulated rectangle.
+
+Facets on the box sides carry tags ``LEFT``, ``RIGHT``, ``BOTTOM``, ``TOP``. An optional
+grading concentrates cells around given coordinates (e.g. where a cilium moves) while the
+mesh stays a conforming affine triangulation with the same topology as the uniform one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from mpi4py import MPI
+
+import dolfinx.mesh
+
+__all__ = ["LEFT", "RIGHT", "BOTTOM", "TOP", "box_mesh", "graded_map"]
+
+LEFT, RIGHT, BOTTOM, TOP = 1, 2, 3, 4
+
+
+def graded_map(a: float, b: float, focus: float, ratio: float) -> Callable[[np.ndarray], np.ndarray]:
+    """Monotone map of [a, b] onto itself whose cell size near ``focus`` is ``1/ratio`` of the rest.
+
+    Built from a piecewise-smooth density 1 + (ratio - 1) exp(-((s - focus)/w)^2) with w = (b-a)/8,
+    integrated numerically; ``ratio = 1`` is the identity.
+    """
+    if ratio < 1:
+        raise ValueError(f"grading ratio must be >= 1, got {ratio}")
+    if not a <= focus <= b:
+        raise ValueError(f"grading focus {focus} must lie in [{a}, {b}]")
+    s = np.linspace(a, b, 4001)
+    w = (b - a) / 8
+    dens = 1.0 + (ratio - 1.0) * np.exp(-(((s - focus) / w) ** 2))
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (dens[1:] + dens[:-1]) * np.diff(s))])
+    cum = a + (b - a) * cum / cum[-1]  # uniform parameter -> cumulative density
+
+    def f(t: np.ndarray) -> np.ndarray:
+        return np.interp(t, cum, s)
+
+    return f
+
+
+def box_mesh(
+    p0: tuple[float, float],
+    p1: tuple[float, float],
+    n: tuple[int, int],
+    comm: MPI.Comm = MPI.COMM_WORLD,
+    grading: dict | None = None,
+    diagonal: str = "right",
+) -> tuple[dolfinx.mesh.Mesh, dolfinx.mesh.MeshTags]:
+    """Triangulated rectangle [p0, p1] with n = (nx, ny) squares split into two triangles.
+
+    Args:
+        p0: lower-left corner.
+        p1: upper-right corner.
+        n: number of squares in x and y.
+        comm: communicator.
+        grading: optional ``{"x": (focus, ratio), "y": (focus, ratio)}`` (see :func:`graded_map`).
+        diagonal: ``"right"``, ``"left"``, ``"crossed"``... as in dolfinx.
+
+    Returns:
+        The mesh and its boundary facet tags.
+    """
+    nx, ny = (int(v) for v in n)
+    if nx < 1 or ny < 1:
+        raise ValueError(f"n must be two positive integers, got {n}")
+    (x0, y0), (x1, y1) = p0, p1
+    if not (x1 > x0 and y1 > y0):
+        raise ValueError(f"box corners must satisfy p1 > p0 componentwise, got {p0}, {p1}")
+    diag = getattr(dolfinx.mesh.DiagonalType, diagonal)
+    msh = dolfinx.mesh.create_rectangle(comm, [np.array(p0, float), np.array(p1, float)], [nx, ny],
+                                        dolfinx.mesh.CellType.triangle, diagonal=diag)
+    if grading:
+        unknown = set(grading) - {"x", "y"}
+        if unknown:
+            raise ValueError(f"grading keys must be 'x' and/or 'y', got {sorted(unknown)}")
+        x = msh.geometry.x
+        for ax, (lo, hi) in ((0, (x0, x1)), (1, (y0, y1))):
+            key = "xy"[ax]
+            if key in grading:
+                focus, ratio = grading[key]
+                x[:, ax] = graded_map(lo, hi, focus, ratio)(x[:, ax])
+    tdim = msh.topology.dim
+    fdim = tdim - 1
+    msh.topology.create_connectivity(fdim, tdim)
+    tol = 1e-10 * max(x1 - x0, y1 - y0)
+    marks = []
+    for tag, f in ((LEFT, lambda x: np.isclose(x[0], x0, atol=tol)),
+                   (RIGHT, lambda x: np.isclose(x[0], x1, atol=tol)),
+                   (BOTTOM, lambda x: np.isclose(x[1], y0, atol=tol)),
+                   (TOP, lambda x: np.isclose(x[1], y1, atol=tol))):
+        facets = dolfinx.mesh.locate_entities_boundary(msh, fdim, f)
+        marks.append((facets, np.full(facets.size, tag, np.int32)))
+    facets = np.concatenate([m[0] for m in marks])
+    values = np.concatenate([m[1] for m in marks])
+    # corner facets belong to exactly one side: keep the first tag seen
+    facets, first = np.unique(facets, return_index=True)
+    ft = dolfinx.mesh.meshtags(msh, fdim, facets.astype(np.int32), values[first])
+    return msh, ft
