@@ -1,0 +1,543 @@
+"""Cut a fixed triangular fluid mesh by a solid boundary; build runtime quadrature rules.
+
+Thesis section 4.1.1 (figure 4.3) splits each cut fluid element by a Delaunay triangulation of
+its nodes and the intersection points and then curves the sub-triangles along the P2 solid
+boundary. We build equivalent curved sub-triangles differently, without a triangulation:
+
+1. *Clip.* Every solid boundary segment is split at its crossings with the three edges of each
+   nearby cell; the sub-intervals inside the cell are the cell's *curve pieces* (exact: they are
+   pieces of the P2 curve, or of the exact circle).
+2. *Close.* The pieces form chains that enter and leave the cell through its boundary. Walking
+   the cell boundary counter-clockwise from each chain entry to the next exit gives the fluid
+   parts of the cell edges (*edge pieces*); the reversed curve pieces plus the edge pieces are
+   the positively oriented boundary of the fluid part K_f.
+3. *Cone.* With a point O in the cell, K_f is the signed sum of the "curved sub-triangles"
+   (O, piece): for a curve piece gamma(t) the map x(s, t) = O + s (gamma(t) - O) has Jacobian
+   s det(gamma - O, gamma'); for a straight piece it is an ordinary triangle. A tensor
+   Gauss rule (Gauss-Legendre in t, in s with the weight s) integrates polynomials of degree p
+   on a P2 piece exactly with (p + 2) x ceil((p + 2) / 2) points; straight pieces use basix's
+   degree-p triangle rule. Signed weights make the sum exact for any polynomial integrand
+   even when K_f is not star-shaped from O (O is the mean of the piece end points).
+
+Interface rules are Gauss-Legendre rules on the wet curve pieces with ds weights and unit
+normals pointing out of the fluid (into the solid). A piece lying on a cell edge (a solid
+facet aligned with the mesh) belongs to the cell on its fluid side only.
+
+All work is vectorised over (cell, segment) pairs; the only Python loops run over a fixed
+handful of edges/roots. Each rank cuts its own local cells (owned and ghost); rules are
+returned for owned cut cells. The boundary is replicated and the arithmetic per cell is the
+same on every rank, so the rules do not depend on the partition.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import basix
+import numpy as np
+import scipy.sparse
+import scipy.sparse.csgraph
+
+import dolfinx.mesh
+from fsi_cutfem.cut.boundary import SolidBoundary
+
+__all__ = ["FLUID", "CUT", "SOLID", "CellRule", "InterfaceRule", "CutMesh", "DegenerateCutError",
+           "cut_mesh"]
+
+FLUID, CUT, SOLID = 0, 1, 2
+
+#: relative tolerances (cell size units): a point within TOL_ON of an edge is on it
+TOL_ON = 1e-11
+#: a cell whose fluid part is below this fraction of |K| is solid (slivers of 1e-12 stay cut)
+TOL_EMPTY = 1e-14
+
+
+class DegenerateCutError(RuntimeError):
+    """The solid boundary meets a cell in a configuration the cutter cannot resolve."""
+
+
+@dataclass
+class CellRule:
+    """Runtime quadrature rule on a set of cells, padded to N points per cell.
+
+    Attributes:
+        cells: int32[nc] local cell indices (owned cells).
+        points: float[nc, N, 2] reference coordinates in the parent cell.
+        weights: float[nc, N] reference-measure weights (physical weight / |det J|); zero
+            for padding points.
+    """
+
+    cells: np.ndarray
+    points: np.ndarray
+    weights: np.ndarray
+
+    @property
+    def num_points(self) -> int:
+        return int(self.points.shape[1])
+
+
+@dataclass
+class InterfaceRule(CellRule):
+    """Interface rule: a :class:`CellRule` whose weights integrate over Gamma_fs ∩ K (ds).
+
+    Extra per-point data (padding points have zero weight and zero data):
+        x: float[nc, N, 2] physical coordinates.
+        normal: float[nc, N, 2] unit normal pointing out of the fluid (into the solid).
+        segment: int32[nc, N] boundary segment of each point (-1 for padding).
+        t: float[nc, N] segment parameter of each point.
+    """
+
+    x: np.ndarray = None
+    normal: np.ndarray = None
+    segment: np.ndarray = None
+    t: np.ndarray = None
+
+
+@dataclass
+class CutMesh:
+    """Result of cutting: cell classes and rules.
+
+    Attributes:
+        cell_class: int8[num local cells incl. ghosts], FLUID / CUT / SOLID.
+        volume: rule for the fluid part of owned cut cells.
+        interface: rule on the wet interface pieces of owned cut cells.
+        fluid_fraction: float[nc] |K_f| / |K| for the cells of ``volume``.
+        timings: seconds spent in the phases (``pairs``, ``clip``, ``close``, ``rules``,
+            ``classify``).
+    """
+
+    cell_class: np.ndarray
+    volume: CellRule
+    interface: InterfaceRule
+    fluid_fraction: np.ndarray
+    timings: dict = field(default_factory=dict)
+
+    def cells_of(self, cls: int, owned_only: bool = True, num_owned: int | None = None):
+        """Local indices of cells of class ``cls`` (FLUID, CUT or SOLID)."""
+        idx = np.flatnonzero(self.cell_class == cls).astype(np.int32)
+        if owned_only and num_owned is not None:
+            idx = idx[idx < num_owned]
+        return idx
+
+
+# --------------------------------------------------------------------------------------------
+def _cell_vertices(msh: dolfinx.mesh.Mesh) -> np.ndarray:
+    if msh.topology.cell_type != dolfinx.mesh.CellType.triangle:
+        raise NotImplementedError("cutting is implemented for triangle meshes")
+    if msh.geometry.cmaps[0].degree != 1:
+        raise ValueError("the background fluid mesh must have affine (P1) geometry")
+    return msh.geometry.x[msh.geometry.dofmaps[0]][:, :, :2]
+
+
+def _candidate_pairs(V: np.ndarray, lo_s: np.ndarray, hi_s: np.ndarray, margin: np.ndarray):
+    """(cell, segment) pairs whose bounding boxes overlap, via a uniform bin grid."""
+    lo_c = V.min(axis=1) - margin[:, None]
+    hi_c = V.max(axis=1) + margin[:, None]
+    size = np.median(hi_c - lo_c, axis=0).max()
+    origin = lo_c.min(axis=0)
+
+    def ranges(lo, hi):
+        i0 = np.floor((lo - origin) / size).astype(np.int64)
+        i1 = np.floor((hi - origin) / size).astype(np.int64)
+        return i0, i1
+
+    def expand(i0, i1):
+        nx = i1[:, 0] - i0[:, 0] + 1
+        ny = i1[:, 1] - i0[:, 1] + 1
+        cnt = nx * ny
+        owner = np.repeat(np.arange(i0.shape[0]), cnt)
+        k = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        bx = i0[owner, 0] + k % nx[owner]
+        by = i0[owner, 1] + k // nx[owner]
+        return owner, bx * 1_000_003 + by
+
+    ci0, ci1 = ranges(lo_c, hi_c)
+    si0, si1 = ranges(lo_s, hi_s)
+    # segments entirely outside the mesh's bins need no work
+    keep = np.all(si1 >= ci0.min(axis=0), axis=1) & np.all(si0 <= ci1.max(axis=0), axis=1)
+    si0 = np.maximum(si0, ci0.min(axis=0))
+    si1 = np.minimum(si1, ci1.max(axis=0))
+    segs = np.flatnonzero(keep)
+    c_owner, c_bin = expand(ci0, ci1)
+    s_owner, s_bin = expand(si0[segs], si1[segs])
+    s_owner = segs[s_owner]
+    order = np.argsort(c_bin, kind="stable")
+    c_bin, c_owner = c_bin[order], c_owner[order]
+    left = np.searchsorted(c_bin, s_bin, "left")
+    right = np.searchsorted(c_bin, s_bin, "right")
+    cnt = right - left
+    seg_rep = np.repeat(s_owner, cnt)
+    k = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    cell_rep = c_owner[np.repeat(left, cnt) + k]
+    ns = lo_s.shape[0]
+    key = np.unique(cell_rep.astype(np.int64) * ns + seg_rep)
+    cells, segs = key // ns, key % ns
+    ok = np.all(hi_s[segs] >= lo_c[cells], axis=1) & np.all(lo_s[segs] <= hi_c[cells], axis=1)
+    return cells[ok].astype(np.int64), segs[ok].astype(np.int64)
+
+
+def _barycentric(W: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Barycentric coordinates of points x[m, 2] in ccw triangles W[m, 3, 2]."""
+    a, b, c = W[:, 0], W[:, 1], W[:, 2]
+    det = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+    l1 = ((x[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (x[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])) / det
+    l2 = ((b[:, 0] - a[:, 0]) * (x[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (x[:, 0] - a[:, 0])) / det
+    return np.stack([1 - l1 - l2, l1, l2], axis=1)
+
+
+def _perimeter_coord(lam: np.ndarray) -> np.ndarray:
+    """Position s in [0, 3) along the ccw boundary (edge e: vertex e -> e+1) from barycentrics."""
+    e = np.argmin(np.stack([lam[:, 2], lam[:, 0], lam[:, 1]], axis=1), axis=1)  # edge e: lam_{e+2}=0
+    idx = np.arange(lam.shape[0])
+    la, lb = lam[idx, e], lam[idx, (e + 1) % 3]
+    s = e + np.clip(lb / np.maximum(la + lb, 1e-300), 0.0, 1.0)
+    return np.mod(s, 3.0)
+
+
+def _point_at(W: np.ndarray, s: np.ndarray) -> np.ndarray:
+    e = np.floor(s).astype(np.int64) % 3
+    lam = s - np.floor(s)
+    idx = np.arange(s.size)
+    return W[idx, e] + lam[:, None] * (W[idx, (e + 1) % 3] - W[idx, e])
+
+
+def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
+    x, w = np.polynomial.legendre.leggauss(n)
+    return 0.5 * (x + 1.0), 0.5 * w
+
+
+def _group_pad(cell_of_pt: np.ndarray, arrays: list[np.ndarray], cells_all: np.ndarray,
+               npad: int | None):
+    """Group per-point arrays by cell (cells_all order) and zero-pad to N points per cell."""
+    pos = np.searchsorted(cells_all, cell_of_pt)
+    order = np.argsort(pos, kind="stable")
+    pos = pos[order]
+    cnt = np.bincount(pos, minlength=cells_all.size)
+    N = int(cnt.max()) if cnt.size else 0
+    N = max(N, npad or 0)
+    slot = np.arange(pos.size) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    out = []
+    for a in arrays:
+        a = a[order]
+        buf = np.zeros((cells_all.size, N) + a.shape[1:], dtype=a.dtype)
+        buf[pos, slot] = a
+        out.append(buf)
+    return out, N
+
+
+def cut_mesh(msh: dolfinx.mesh.Mesh, boundary: SolidBoundary, degree: int = 4,
+             interface_degree: int | None = None, comm_max_points: bool = True) -> CutMesh:
+    """Classify the cells of ``msh`` and build volume and interface rules on cut cells.
+
+    Args:
+        msh: background fluid mesh (affine triangles).
+        boundary: the solid boundary curves (solid on their left).
+        degree: polynomial degree (in x) integrated exactly on each curved sub-triangle.
+        interface_degree: degree integrated exactly along a P2 interface piece in its
+            parameter (default ``2 * degree + 2``, which covers the P2 curve's metric).
+        comm_max_points: pad rules to the maximum point count over all ranks (needed for
+            assembly with one compiled kernel).
+
+    Returns:
+        The :class:`CutMesh`.
+
+    Raises:
+        DegenerateCutError: when chains of curve pieces cannot be closed in a cell (the
+            message names the cell and its coordinates).
+    """
+    if degree < 0 or int(degree) != degree:
+        raise ValueError(f"degree must be a non-negative integer, got {degree}")
+    qdeg = 2 * degree + 2 if interface_degree is None else int(interface_degree)
+    timings = {}
+    t0 = time.perf_counter()
+    V = _cell_vertices(msh)
+    ncell = V.shape[0]
+    nowned = msh.topology.index_map(2).size_local
+    det0 = ((V[:, 1, 0] - V[:, 0, 0]) * (V[:, 2, 1] - V[:, 0, 1])
+            - (V[:, 1, 1] - V[:, 0, 1]) * (V[:, 2, 0] - V[:, 0, 0]))
+    W = np.where((det0 < 0)[:, None, None], V[:, [0, 2, 1]], V)  # ccw copy
+    area = 0.5 * np.abs(det0)
+    hK = np.max(np.linalg.norm(W - np.roll(W, 1, axis=1), axis=2), axis=1)
+    ns = boundary.num_segments
+    lo_s, hi_s = boundary.bbox()
+    cells, segs = _candidate_pairs(V, lo_s, hi_s, 1e-9 * hK)
+    m = cells.size
+    timings["pairs"] = time.perf_counter() - t0
+
+    # ---- 1. clip every candidate segment to its cell ----------------------------------------
+    t0 = time.perf_counter()
+    Wc = W[cells]
+    h = hK[cells]
+    roots = [np.zeros((m, 1)), np.ones((m, 1))]
+    for e in range(3):
+        a, b = Wc[:, e], Wc[:, (e + 1) % 3]
+        ev = b - a
+        nrm = np.stack([-ev[:, 1], ev[:, 0]], axis=1)
+        r = boundary.line_roots(segs, a, nrm)
+        # a segment lying on the edge's line: split it where the edge ends instead
+        fvals = np.stack([np.einsum("ij,ij->i", boundary.nodes[segs, k] - a, nrm) for k in range(3)], 1)
+        on_line = np.all(np.abs(fvals) <= TOL_ON * h[:, None] * np.linalg.norm(nrm, axis=1)[:, None], 1)
+        if on_line.any():
+            r2 = np.concatenate([boundary.line_roots(segs, a, ev), boundary.line_roots(segs, b, ev)], 1)
+            r = np.where(on_line[:, None], np.nan, r)
+            roots.append(np.where(on_line[:, None], r2, np.nan))
+        # keep roots whose point lies on the edge segment
+        for k in range(r.shape[1]):
+            ok = np.isfinite(r[:, k])
+            if ok.any():
+                x = boundary.eval(segs[ok], r[ok, k])
+                lam = np.einsum("ij,ij->i", x - a[ok], ev[ok]) / np.einsum("ij,ij->i", ev[ok], ev[ok])
+                bad = (lam < -TOL_ON) | (lam > 1 + TOL_ON)
+                rk = r[:, k]
+                rk[np.flatnonzero(ok)[bad]] = np.nan
+        roots.append(r)
+    ts = np.sort(np.concatenate(roots, axis=1), axis=1)  # NaN last
+    # de-duplicate (a crossing at a cell vertex is found on two edges)
+    d = np.diff(ts, axis=1)
+    dup = np.concatenate([np.zeros((m, 1), bool), ~(d > 1e-13)], axis=1) & np.isfinite(ts)
+    dup[:, 0] = False
+    ts[dup] = np.nan
+    ts = np.sort(ts, axis=1)
+    ta, tb = ts[:, :-1], ts[:, 1:]
+    valid = np.isfinite(ta) & np.isfinite(tb)
+    # inside test at interval midpoints
+    pi, pk = np.nonzero(valid)
+    tm = 0.5 * (ta[pi, pk] + tb[pi, pk])
+    lam = _barycentric(Wc[pi], boundary.eval(segs[pi], tm))
+    inside = np.zeros_like(valid)
+    inside[pi, pk] = lam.min(axis=1) >= -TOL_ON
+    # intervals are contiguous and cover [0, 1]: index of the last valid one per pair
+    nvalid = valid.sum(axis=1)
+    last = nvalid - 1
+    ar = np.arange(m)
+    first_in = inside[:, 0]
+    last_in = inside[ar, last]
+    timings["clip"] = time.perf_counter() - t0
+
+    # ---- 2. chain entries / exits -----------------------------------------------------------
+    t0 = time.perf_counter()
+    key = cells * ns + segs  # sorted (np.unique in _candidate_pairs)
+    nxt = np.empty(ns, np.int64)
+    nxt[boundary.prev] = np.arange(ns)
+
+    def lookup(c, s):
+        k = c * ns + s
+        pos = np.clip(np.searchsorted(key, k), 0, m - 1)
+        return np.where(key[pos] == k, pos, -1)
+
+    pp = lookup(cells, boundary.prev[segs].astype(np.int64))
+    pn = lookup(cells, nxt[segs])
+    pred_last_in = np.where(pp >= 0, last_in[np.maximum(pp, 0)], False)
+    succ_first_in = np.where(pn >= 0, first_in[np.maximum(pn, 0)], False)
+    prev_in = np.concatenate([pred_last_in[:, None], inside[:, :-1]], axis=1)
+    next_in = np.concatenate([inside[:, 1:], np.zeros((m, 1), bool)], axis=1)
+    next_in[ar, last] = succ_first_in
+    entry = inside & ~prev_in
+    exit_ = inside & ~next_in
+    ei, ek = np.nonzero(entry)
+    xi, xk = np.nonzero(exit_)
+    pe = boundary.eval(segs[ei], ta[ei, ek])
+    px = boundary.eval(segs[xi], tb[xi, xk])
+    lam_e = _barycentric(Wc[ei], pe)
+    lam_x = _barycentric(Wc[xi], px)
+    for lam_, idx in ((lam_e, ei), (lam_x, xi)):
+        if lam_.size and (lam_.min(axis=1) > 1e-8).any():
+            j = idx[np.argmax(lam_.min(axis=1) > 1e-8)]
+            raise DegenerateCutError(
+                f"a boundary chain ends inside fluid cell {cells[j]} (vertices {W[cells[j]].tolist()}); "
+                "the solid boundary is not closed there")
+    end_cell = np.concatenate([cells[ei], cells[xi]])
+    end_s = np.concatenate([_perimeter_coord(lam_e), _perimeter_coord(lam_x)])
+    end_type = np.concatenate([np.ones(ei.size, np.int8), np.zeros(xi.size, np.int8)])  # 1 entry
+    order = np.lexsort((end_s, end_cell))
+    end_cell, end_s, end_type = end_cell[order], end_s[order], end_type[order]
+    npts = end_cell.size
+    if npts:
+        start_of = np.searchsorted(end_cell, end_cell, "left")
+        stop_of = np.searchsorted(end_cell, end_cell, "right")
+        nxt_i = np.where(np.arange(npts) + 1 < stop_of, np.arange(npts) + 1, start_of)
+        bad = (end_type == 1) & (end_type[nxt_i] != 0) | (end_type == 0) & (end_type[nxt_i] != 1)
+        if bad.any():
+            c = end_cell[np.argmax(bad)]
+            raise DegenerateCutError(
+                f"chain entries and exits do not alternate along the boundary of cell {c} "
+                f"(vertices {W[c].tolist()}): the solid boundary touches the cell in a way the "
+                "cutter cannot resolve (self-intersecting or overlapping solids?)")
+        ent = np.flatnonzero(end_type == 1)
+        sa = end_s[ent]
+        sb = end_s[nxt_i[ent]]
+        sb = np.where(sb < sa, sb + 3.0, sb)
+        arc_cell = end_cell[ent]
+    else:
+        sa = sb = np.zeros(0)
+        arc_cell = np.zeros(0, np.int64)
+    # cells with curve pieces but no chain ends: closed loops inside the cell
+    piece_cells = np.unique(cells[np.any(inside, axis=1)])
+    loop_cells = np.setdiff1d(piece_cells, end_cell)
+    sa = np.concatenate([sa, np.zeros(loop_cells.size)])
+    sb = np.concatenate([sb, np.full(loop_cells.size, 3.0)])
+    arc_cell = np.concatenate([arc_cell, loop_cells])
+    # straight edge pieces: split arcs at the cell's vertices
+    P_list, Q_list, C_list = [], [], []
+    base = np.floor(sa)
+    for j in range(4):
+        lo = np.maximum(sa, base + j)
+        hi = np.minimum(sb, base + j + 1)
+        ok = hi > lo
+        if ok.any():
+            Wj = W[arc_cell[ok]]
+            P_list.append(_point_at(Wj, lo[ok]))
+            # the end of a piece ending at a vertex is that vertex (s = k exactly)
+            Q_list.append(_point_at(Wj, np.where(hi[ok] == base[ok] + j + 1,
+                                                 np.mod(hi[ok], 3.0), hi[ok])))
+            C_list.append(arc_cell[ok])
+    Ps = np.concatenate(P_list) if P_list else np.zeros((0, 2))
+    Qs = np.concatenate(Q_list) if Q_list else np.zeros((0, 2))
+    Cs = np.concatenate(C_list) if C_list else np.zeros(0, np.int64)
+    # curve pieces (fluid orientation is the reverse of the stored one)
+    ci, ck = np.nonzero(inside)
+    cp_cell, cp_seg, cp_t0, cp_t1 = cells[ci], segs[ci], ta[ci, ck], tb[ci, ck]
+    timings["close"] = time.perf_counter() - t0
+
+    # ---- 3. cone point O per cell and quadrature ---------------------------------------------
+    t0 = time.perf_counter()
+    cut_cells = np.unique(np.concatenate([Cs, cp_cell]))
+    pos_c = lambda c: np.searchsorted(cut_cells, c)  # noqa: E731
+    g0 = boundary.eval(cp_seg, cp_t0)
+    g1 = boundary.eval(cp_seg, cp_t1)
+    allc = np.concatenate([Cs, Cs, cp_cell, cp_cell])
+    allp = np.concatenate([Ps, Qs, g0, g1])
+    cnt = np.bincount(pos_c(allc), minlength=cut_cells.size)
+    O = np.stack([np.bincount(pos_c(allc), allp[:, k], cut_cells.size) for k in range(2)], 1)
+    O /= np.maximum(cnt, 1)[:, None]
+    # straight pieces: basix triangle rule of the degree
+    qp, qw = basix.make_quadrature(basix.CellType.triangle, max(degree, 1))
+    Oi = O[pos_c(Cs)]
+    e1, e2 = Ps - Oi, Qs - Oi
+    dets = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    xs = Oi[:, None] + qp[None, :, 0:1] * e1[:, None] + qp[None, :, 1:2] * e2[:, None]
+    ws = qw[None, :] * dets[:, None]
+    # curve pieces: tensor rule, Gauss-Legendre in t and in s with weight s
+    nt = degree + 2
+    nsq = (degree + 3) // 2
+    gt, gwt = _gauss_legendre(nt)
+    gs, gws = _gauss_legendre(nsq)
+    Oc = O[pos_c(cp_cell)]
+    dt = (cp_t1 - cp_t0)
+    tau = cp_t0[:, None] + dt[:, None] * gt[None, :]  # (np, nt)
+    segrep = np.repeat(cp_seg[:, None], nt, axis=1)
+    gam = boundary.eval(segrep, tau)  # (np, nt, 2)
+    dgam = boundary.deriv(segrep, tau)
+    rel = gam - Oc[:, None]
+    jac = rel[..., 0] * dgam[..., 1] - rel[..., 1] * dgam[..., 0]  # det(gamma - O, gamma')
+    # fluid orientation reverses the curve: weight sign -1
+    xc = Oc[:, None, None] + gs[None, None, :, None] * rel[:, :, None, :]  # (np, nt, nsq, 2)
+    wc = -(gwt[None, :, None] * dt[:, None, None] * jac[:, :, None]) * (gws * gs)[None, None, :]
+    vol_x = np.concatenate([xs.reshape(-1, 2), xc.reshape(-1, 2)])
+    vol_w = np.concatenate([ws.ravel(), wc.ravel()])
+    vol_c = np.concatenate([np.repeat(Cs, qw.size), np.repeat(cp_cell, nt * nsq)])
+    fluid_area = np.bincount(pos_c(vol_c), vol_w, cut_cells.size)
+    frac = fluid_area / area[cut_cells]
+
+    # interface pieces: wet, and not lying on an edge with the fluid outside the cell
+    gm = boundary.eval(cp_seg, 0.5 * (cp_t0 + cp_t1))
+    lam3 = np.stack([_barycentric(W[cp_cell], p) for p in (g0, gm, g1)], axis=1)  # (np, 3, 3)
+    on_edge = np.any(np.all(np.abs(lam3) <= TOL_ON, axis=1), axis=1)
+    if on_edge.any():
+        # edge with all three lam_k ~ 0 is opposite vertex k; ccw edge direction of it
+        kk = np.argmax(np.all(np.abs(lam3) <= TOL_ON, axis=1), axis=1)
+        Wp = W[cp_cell]
+        idx = np.arange(cp_cell.size)
+        edir = Wp[idx, (kk + 2) % 3] - Wp[idx, (kk + 1) % 3]
+        tang = boundary.deriv(cp_seg, 0.5 * (cp_t0 + cp_t1))
+        solid_inside = np.einsum("ij,ij->i", tang, edir) > 0  # solid on the cell's side
+        drop = on_edge & solid_inside
+    else:
+        drop = np.zeros(cp_cell.size, bool)
+    iface = boundary.wet[cp_seg] & ~drop
+    gq, gwq = _gauss_legendre(max(1, (qdeg + 2) // 2))
+    ip = np.flatnonzero(iface)
+    tau_i = cp_t0[ip, None] + (cp_t1 - cp_t0)[ip, None] * gq[None, :]
+    seg_i = np.repeat(cp_seg[ip, None], gq.size, axis=1)
+    xi_ = boundary.eval(seg_i, tau_i)
+    dgi = boundary.deriv(seg_i, tau_i)
+    speed = np.linalg.norm(dgi, axis=-1)
+    wi = gwq[None, :] * (cp_t1 - cp_t0)[ip, None] * speed
+    ni = np.stack([-dgi[..., 1], dgi[..., 0]], axis=-1) / np.maximum(speed, 1e-300)[..., None]
+    ic = np.repeat(cp_cell[ip], gq.size)
+    timings["rules"] = time.perf_counter() - t0
+
+    # ---- 4. classification ------------------------------------------------------------------
+    t0 = time.perf_counter()
+    cell_class = np.full(ncell, -1, np.int8)
+    has_iface = np.zeros(cut_cells.size, bool)
+    has_iface[pos_c(ic)] = True
+    cls_cut = np.where(frac <= TOL_EMPTY, SOLID,
+                       np.where((frac >= 1 - TOL_EMPTY) & ~has_iface, FLUID, CUT))
+    cell_class[cut_cells] = cls_cut
+    # remaining cells: connected components of the non-cut cells share one status
+    rest = cell_class < 0
+    rest[cut_cells] = False
+    msh.topology.create_connectivity(2, 1)
+    msh.topology.create_connectivity(1, 2)
+    c2f = msh.topology.connectivity(2, 1).array.reshape(ncell, 3)
+    nf = msh.topology.index_map(1).size_local + msh.topology.index_map(1).num_ghosts
+    rows = np.repeat(np.arange(ncell), 3)
+    inc = scipy.sparse.csr_matrix((np.ones(rows.size), (rows, c2f.ravel())), shape=(ncell, nf))
+    adj = (inc @ inc.T).tocoo()
+    keep = rest[adj.row] & rest[adj.col]
+    g = scipy.sparse.csr_matrix((np.ones(keep.sum()), (adj.row[keep], adj.col[keep])),
+                                shape=(ncell, ncell))
+    ncomp, label = scipy.sparse.csgraph.connected_components(g, directed=False)
+    rest_idx = np.flatnonzero(rest)
+    if rest_idx.size:
+        labs, first = np.unique(label[rest_idx], return_index=True)
+        rep = rest_idx[first]
+        inside_rep = boundary.contains(W[rep].mean(axis=1))
+        status = np.full(ncomp, FLUID, np.int8)
+        status[labs] = np.where(inside_rep, SOLID, FLUID)
+        cell_class[rest_idx] = status[label[rest_idx]]
+    timings["classify"] = time.perf_counter() - t0
+
+    # ---- 5. rules on owned cut cells -----------------------------------------------------------
+    t0 = time.perf_counter()
+    rc = cut_cells[(cls_cut == CUT) & (cut_cells < nowned)]
+    frac_rc = frac[np.searchsorted(cut_cells, rc)]
+
+    def to_ref(c, x):
+        v0 = V[c, 0]
+        J = np.stack([V[c, 1] - v0, V[c, 2] - v0], axis=-1)  # columns
+        return np.einsum("nij,nj->ni", np.linalg.inv(J), x - v0)
+
+    sel = np.isin(vol_c, rc)
+    vc, vx, vw = vol_c[sel], vol_x[sel], vol_w[sel]
+    vref = to_ref(vc, vx)
+    vw_ref = vw / (2.0 * area[vc])  # |det J| = 2 |K|
+    sel_i = np.isin(ic, rc)
+    icc = ic[sel_i]
+    xi_f, ni_f, wi_f = xi_.reshape(-1, 2)[sel_i], ni.reshape(-1, 2)[sel_i], wi.ravel()[sel_i]
+    seg_f, tau_f = seg_i.ravel()[sel_i], tau_i.ravel()[sel_i]
+    iref = to_ref(icc, xi_f)
+    iw_ref = wi_f / (2.0 * area[icc])
+    Nv = Ni = None
+    if comm_max_points:
+        comm = msh.comm
+        cv = np.bincount(np.searchsorted(rc, vc), minlength=rc.size)
+        ci_ = np.bincount(np.searchsorted(rc, icc), minlength=rc.size)
+        Nv = comm.allreduce(int(cv.max()) if cv.size else 0, op=_max())
+        Ni = comm.allreduce(int(ci_.max()) if ci_.size else 0, op=_max())
+    (pv, wv), _ = _group_pad(vc, [vref, vw_ref], rc, Nv)
+    (pi_, wi_, xg, ng, sg, tg), _ = _group_pad(
+        icc, [iref, iw_ref, xi_f, ni_f, seg_f.astype(np.int32), tau_f], rc, Ni)
+    sg[wi_ == 0] = -1
+    volume = CellRule(rc.astype(np.int32), pv, wv)
+    interface = InterfaceRule(rc.astype(np.int32), pi_, wi_, x=xg, normal=ng, segment=sg, t=tg)
+    timings["pad"] = time.perf_counter() - t0
+    return CutMesh(cell_class, volume, interface, frac_rc, timings)
+
+
+def _max():
+    from mpi4py import MPI
+
+    return MPI.MAX
