@@ -1,8 +1,8 @@
 """Geometry cutting: solid boundary curves, cell classification, runtime quadrature rules."""
 
 from fsi_cutfem.cut.boundary import ARC, P2, SolidBoundary
-from fsi_cutfem.cut.cutter import (CUT, FLUID, SOLID, CellRule, CutMesh, DegenerateCutError,
+from fsi_cutfem.cut.cutter import (CUT, FLUID, SOLID, CellRule, Cutter, CutMesh, DegenerateCutError,
                                    InterfaceRule, cut_mesh)
 
-__all__ = ["ARC", "P2", "SolidBoundary", "CUT", "FLUID", "SOLID", "CellRule", "CutMesh",
+__all__ = ["ARC", "P2", "SolidBoundary", "CUT", "FLUID", "SOLID", "CellRule", "Cutter", "CutMesh",
            "DegenerateCutError", "InterfaceRule", "cut_mesh"]

@@ -43,7 +43,7 @@ import dolfinx.mesh
 from fsi_cutfem.cut.boundary import SolidBoundary
 
 __all__ = ["FLUID", "CUT", "SOLID", "CellRule", "InterfaceRule", "CutMesh", "DegenerateCutError",
-           "cut_mesh"]
+           "Cutter", "cut_mesh"]
 
 FLUID, CUT, SOLID = 0, 1, 2
 
@@ -130,18 +130,26 @@ def _cell_vertices(msh: dolfinx.mesh.Mesh) -> np.ndarray:
     return msh.geometry.x[msh.geometry.dofmaps[0]][:, :, :2]
 
 
-def _candidate_pairs(V: np.ndarray, lo_s: np.ndarray, hi_s: np.ndarray, margin: np.ndarray):
-    """(cell, segment) pairs whose bounding boxes overlap, via a uniform bin grid."""
-    lo_c = V.min(axis=1) - margin[:, None]
-    hi_c = V.max(axis=1) + margin[:, None]
-    size = np.median(hi_c - lo_c, axis=0).max()
-    origin = lo_c.min(axis=0)
+class _CellBins:
+    """Static bin structure of the background cells (computed once per mesh)."""
 
-    def ranges(lo, hi):
-        i0 = np.floor((lo - origin) / size).astype(np.int64)
-        i1 = np.floor((hi - origin) / size).astype(np.int64)
+    def __init__(self, V: np.ndarray, margin: np.ndarray):
+        lo_c = np.minimum(np.minimum(V[:, 0], V[:, 1]), V[:, 2]) - margin[:, None]
+        hi_c = np.maximum(np.maximum(V[:, 0], V[:, 1]), V[:, 2]) + margin[:, None]
+        sample = slice(None, None, max(1, V.shape[0] // 4096))
+        self.size = float(np.median(hi_c[sample] - lo_c[sample], axis=0).max())
+        self.origin = lo_c.min(axis=0)
+        self.lo_c, self.hi_c = lo_c, hi_c
+        ci0, ci1 = self.ranges(lo_c, hi_c)
+        self.gmin, self.gmax = ci0.min(axis=0), ci1.max(axis=0)
+        self.a0, self.a1 = ci0 - self.gmin, ci1 - self.gmin + 1
+
+    def ranges(self, lo, hi):
+        i0 = np.floor((lo - self.origin) / self.size).astype(np.int64)
+        i1 = np.floor((hi - self.origin) / self.size).astype(np.int64)
         return i0, i1
 
+    @staticmethod
     def expand(i0, i1):
         nx = i1[:, 0] - i0[:, 0] + 1
         ny = i1[:, 1] - i0[:, 1] + 1
@@ -152,29 +160,42 @@ def _candidate_pairs(V: np.ndarray, lo_s: np.ndarray, hi_s: np.ndarray, margin: 
         by = i0[owner, 1] + k // nx[owner]
         return owner, bx * 1_000_003 + by
 
-    ci0, ci1 = ranges(lo_c, hi_c)
-    si0, si1 = ranges(lo_s, hi_s)
-    # segments entirely outside the mesh's bins need no work
-    keep = np.all(si1 >= ci0.min(axis=0), axis=1) & np.all(si0 <= ci1.max(axis=0), axis=1)
-    si0 = np.maximum(si0, ci0.min(axis=0))
-    si1 = np.minimum(si1, ci1.max(axis=0))
-    segs = np.flatnonzero(keep)
-    c_owner, c_bin = expand(ci0, ci1)
-    s_owner, s_bin = expand(si0[segs], si1[segs])
-    s_owner = segs[s_owner]
-    order = np.argsort(c_bin, kind="stable")
-    c_bin, c_owner = c_bin[order], c_owner[order]
-    left = np.searchsorted(c_bin, s_bin, "left")
-    right = np.searchsorted(c_bin, s_bin, "right")
-    cnt = right - left
-    seg_rep = np.repeat(s_owner, cnt)
-    k = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-    cell_rep = c_owner[np.repeat(left, cnt) + k]
-    ns = lo_s.shape[0]
-    key = np.unique(cell_rep.astype(np.int64) * ns + seg_rep)
-    cells, segs = key // ns, key % ns
-    ok = np.all(hi_s[segs] >= lo_c[cells], axis=1) & np.all(lo_s[segs] <= hi_c[cells], axis=1)
-    return cells[ok].astype(np.int64), segs[ok].astype(np.int64)
+    def pairs(self, lo_s: np.ndarray, hi_s: np.ndarray):
+        """(cell, segment) pairs whose bounding boxes overlap (sorted by cell * ns + seg)."""
+        si0, si1 = self.ranges(lo_s, hi_s)
+        gmin, gmax = self.gmin, self.gmax
+        keep = np.all(si1 >= gmin, axis=1) & np.all(si0 <= gmax, axis=1)
+        si0 = np.maximum(si0, gmin) - gmin
+        si1 = np.minimum(si1, gmax) - gmin
+        segs = np.flatnonzero(keep)
+        # occupancy grid of the bins touched by segments, with a summed-area table, so only
+        # the cells whose bin range meets an occupied bin enter the sort-based join
+        shape = tuple(gmax - gmin + 1)
+        occ = np.zeros((shape[0] + 1, shape[1] + 1), np.int64)
+        s_owner, s_bin = self.expand(si0[segs], si1[segs])
+        occ[s_bin // 1_000_003 + 1, s_bin % 1_000_003 + 1] = 1
+        sat = occ.cumsum(0).cumsum(1)
+        a0, a1 = self.a0, self.a1
+        hits = sat[a1[:, 0], a1[:, 1]] - sat[a0[:, 0], a1[:, 1]] - sat[a1[:, 0], a0[:, 1]] + \
+            sat[a0[:, 0], a0[:, 1]]
+        cand = np.flatnonzero(hits > 0)
+        s_owner = segs[s_owner]
+        c_owner, c_bin = self.expand(a0[cand], a1[cand] - 1)
+        c_owner = cand[c_owner]
+        order = np.argsort(c_bin, kind="stable")
+        c_bin, c_owner = c_bin[order], c_owner[order]
+        left = np.searchsorted(c_bin, s_bin, "left")
+        right = np.searchsorted(c_bin, s_bin, "right")
+        cnt = right - left
+        seg_rep = np.repeat(s_owner, cnt)
+        k = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        cell_rep = c_owner[np.repeat(left, cnt) + k]
+        ns = lo_s.shape[0]
+        key = np.unique(cell_rep.astype(np.int64) * ns + seg_rep)
+        cells, segs = key // ns, key % ns
+        ok = np.all(hi_s[segs] >= self.lo_c[cells], axis=1) & \
+            np.all(lo_s[segs] <= self.hi_c[cells], axis=1)
+        return cells[ok].astype(np.int64), segs[ok].astype(np.int64)
 
 
 def _barycentric(W: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -226,316 +247,334 @@ def _group_pad(cell_of_pt: np.ndarray, arrays: list[np.ndarray], cells_all: np.n
     return out, N
 
 
-def cut_mesh(msh: dolfinx.mesh.Mesh, boundary: SolidBoundary, degree: int = 4,
-             interface_degree: int | None = None, comm_max_points: bool = True) -> CutMesh:
-    """Classify the cells of ``msh`` and build volume and interface rules on cut cells.
+class Cutter:
+    """Cuts one fixed background mesh by moving solid boundaries.
+
+    The mesh-dependent data (cell vertices, sizes, bins, facet adjacency) are computed once;
+    :meth:`cut` is called for every new solid position (each Newton iteration).
 
     Args:
         msh: background fluid mesh (affine triangles).
-        boundary: the solid boundary curves (solid on their left).
-        degree: polynomial degree (in x) integrated exactly on each curved sub-triangle.
-        interface_degree: degree integrated exactly along a P2 interface piece in its
-            parameter (default ``2 * degree + 2``, which covers the P2 curve's metric).
-        comm_max_points: pad rules to the maximum point count over all ranks (needed for
-            assembly with one compiled kernel).
-
-    Returns:
-        The :class:`CutMesh`.
-
-    Raises:
-        DegenerateCutError: when chains of curve pieces cannot be closed in a cell (the
-            message names the cell and its coordinates).
     """
-    if degree < 0 or int(degree) != degree:
-        raise ValueError(f"degree must be a non-negative integer, got {degree}")
-    qdeg = 2 * degree + 2 if interface_degree is None else int(interface_degree)
-    timings = {}
-    t0 = time.perf_counter()
-    V = _cell_vertices(msh)
-    ncell = V.shape[0]
-    nowned = msh.topology.index_map(2).size_local
-    det0 = ((V[:, 1, 0] - V[:, 0, 0]) * (V[:, 2, 1] - V[:, 0, 1])
-            - (V[:, 1, 1] - V[:, 0, 1]) * (V[:, 2, 0] - V[:, 0, 0]))
-    W = np.where((det0 < 0)[:, None, None], V[:, [0, 2, 1]], V)  # ccw copy
-    area = 0.5 * np.abs(det0)
-    hK = np.max(np.linalg.norm(W - np.roll(W, 1, axis=1), axis=2), axis=1)
-    ns = boundary.num_segments
-    lo_s, hi_s = boundary.bbox()
-    cells, segs = _candidate_pairs(V, lo_s, hi_s, 1e-9 * hK)
-    m = cells.size
-    timings["pairs"] = time.perf_counter() - t0
 
-    # ---- 1. clip every candidate segment to its cell ----------------------------------------
-    t0 = time.perf_counter()
-    Wc = W[cells]
-    h = hK[cells]
-    roots = [np.zeros((m, 1)), np.ones((m, 1))]
-    for e in range(3):
-        a, b = Wc[:, e], Wc[:, (e + 1) % 3]
-        ev = b - a
-        nrm = np.stack([-ev[:, 1], ev[:, 0]], axis=1)
-        r = boundary.line_roots(segs, a, nrm)
-        # a segment lying on the edge's line: split it where the edge ends instead
-        fvals = np.stack([np.einsum("ij,ij->i", boundary.nodes[segs, k] - a, nrm) for k in range(3)], 1)
-        on_line = np.all(np.abs(fvals) <= TOL_ON * h[:, None] * np.linalg.norm(nrm, axis=1)[:, None], 1)
-        if on_line.any():
-            r2 = np.concatenate([boundary.line_roots(segs, a, ev), boundary.line_roots(segs, b, ev)], 1)
-            r = np.where(on_line[:, None], np.nan, r)
-            roots.append(np.where(on_line[:, None], r2, np.nan))
-        # keep roots whose point lies on the edge segment
-        for k in range(r.shape[1]):
-            ok = np.isfinite(r[:, k])
+    def __init__(self, msh: dolfinx.mesh.Mesh):
+        self.msh = msh
+        V = _cell_vertices(msh)
+        self.V = V
+        self.ncell = V.shape[0]
+        self.nowned = msh.topology.index_map(2).size_local
+        det0 = ((V[:, 1, 0] - V[:, 0, 0]) * (V[:, 2, 1] - V[:, 0, 1])
+                - (V[:, 1, 1] - V[:, 0, 1]) * (V[:, 2, 0] - V[:, 0, 0]))
+        self.W = np.where((det0 < 0)[:, None, None], V[:, [0, 2, 1]], V)  # ccw copy
+        self.area = 0.5 * np.abs(det0)
+        e = self.W - np.roll(self.W, 1, axis=1)
+        self.hK = np.sqrt((e * e).sum(axis=2).max(axis=1))
+        self.bins = _CellBins(V, 1e-9 * self.hK)
+        msh.topology.create_connectivity(1, 2)
+        f2c = msh.topology.connectivity(1, 2)
+        off = f2c.offsets
+        interior = np.flatnonzero(np.diff(off) == 2)
+        self.adj = (f2c.array[off[interior]], f2c.array[off[interior] + 1])
+        self.comm = msh.comm
+
+    def cut(self, boundary: SolidBoundary, degree: int = 4, interface_degree: int | None = None,
+            comm_max_points: bool = True) -> CutMesh:
+        """Classify the cells and build volume and interface rules on the cut cells.
+
+        Args:
+            boundary: the solid boundary curves (solid on their left).
+            degree: polynomial degree (in x) integrated exactly on each curved sub-triangle.
+            interface_degree: degree integrated exactly along a P2 interface piece in its
+                parameter (default ``2 * degree + 2``, which covers the P2 curve's metric).
+            comm_max_points: pad rules to the maximum point count over all ranks (needed for
+                assembly with one compiled kernel).
+
+        Raises:
+            DegenerateCutError: when chains of curve pieces cannot be closed in a cell (the
+                message names the cell and its coordinates).
+        """
+        if degree < 0 or int(degree) != degree:
+            raise ValueError(f"degree must be a non-negative integer, got {degree}")
+        qdeg = 2 * degree + 2 if interface_degree is None else int(interface_degree)
+        timings = {}
+        t0 = time.perf_counter()
+        V, W, area, hK = self.V, self.W, self.area, self.hK
+        ncell, nowned, msh = self.ncell, self.nowned, self.msh
+        lo_s, hi_s = boundary.bbox()
+        cells, segs = self.bins.pairs(lo_s, hi_s)
+        ns = boundary.num_segments
+        m = cells.size
+        timings["pairs"] = time.perf_counter() - t0
+
+        # ---- 1. clip every candidate segment to its cell ----------------------------------------
+        t0 = time.perf_counter()
+        Wc = W[cells]
+        h = hK[cells]
+        roots = [np.zeros((m, 1)), np.ones((m, 1))]
+        for e in range(3):
+            a, b = Wc[:, e], Wc[:, (e + 1) % 3]
+            ev = b - a
+            nrm = np.stack([-ev[:, 1], ev[:, 0]], axis=1)
+            r = boundary.line_roots(segs, a, nrm)
+            # a segment lying on the edge's line: split it where the edge ends instead
+            fvals = np.stack([np.einsum("ij,ij->i", boundary.nodes[segs, k] - a, nrm) for k in range(3)], 1)
+            on_line = np.all(np.abs(fvals) <= TOL_ON * h[:, None] * np.linalg.norm(nrm, axis=1)[:, None], 1)
+            if on_line.any():
+                r2 = np.concatenate([boundary.line_roots(segs, a, ev), boundary.line_roots(segs, b, ev)], 1)
+                r = np.where(on_line[:, None], np.nan, r)
+                roots.append(np.where(on_line[:, None], r2, np.nan))
+            # keep roots whose point lies on the edge segment
+            for k in range(r.shape[1]):
+                ok = np.isfinite(r[:, k])
+                if ok.any():
+                    x = boundary.eval(segs[ok], r[ok, k])
+                    lam = np.einsum("ij,ij->i", x - a[ok], ev[ok]) / np.einsum("ij,ij->i", ev[ok], ev[ok])
+                    bad = (lam < -TOL_ON) | (lam > 1 + TOL_ON)
+                    rk = r[:, k]
+                    rk[np.flatnonzero(ok)[bad]] = np.nan
+            roots.append(r)
+        ts = np.sort(np.concatenate(roots, axis=1), axis=1)  # NaN last
+        # de-duplicate (a crossing at a cell vertex is found on two edges)
+        d = np.diff(ts, axis=1)
+        dup = np.concatenate([np.zeros((m, 1), bool), ~(d > 1e-13)], axis=1) & np.isfinite(ts)
+        dup[:, 0] = False
+        ts[dup] = np.nan
+        ts = np.sort(ts, axis=1)
+        ta, tb = ts[:, :-1], ts[:, 1:]
+        valid = np.isfinite(ta) & np.isfinite(tb)
+        # inside test at interval midpoints
+        pi, pk = np.nonzero(valid)
+        tm = 0.5 * (ta[pi, pk] + tb[pi, pk])
+        lam = _barycentric(Wc[pi], boundary.eval(segs[pi], tm))
+        inside = np.zeros_like(valid)
+        inside[pi, pk] = lam.min(axis=1) >= -TOL_ON
+        # intervals are contiguous and cover [0, 1]: index of the last valid one per pair
+        nvalid = valid.sum(axis=1)
+        last = nvalid - 1
+        ar = np.arange(m)
+        first_in = inside[:, 0]
+        last_in = inside[ar, last]
+        timings["clip"] = time.perf_counter() - t0
+
+        # ---- 2. chain entries / exits -----------------------------------------------------------
+        t0 = time.perf_counter()
+        key = cells * ns + segs  # sorted (np.unique in _candidate_pairs)
+        nxt = np.empty(ns, np.int64)
+        nxt[boundary.prev] = np.arange(ns)
+
+        def lookup(c, s):
+            k = c * ns + s
+            pos = np.clip(np.searchsorted(key, k), 0, m - 1)
+            return np.where(key[pos] == k, pos, -1)
+
+        pp = lookup(cells, boundary.prev[segs].astype(np.int64))
+        pn = lookup(cells, nxt[segs])
+        pred_last_in = np.where(pp >= 0, last_in[np.maximum(pp, 0)], False)
+        succ_first_in = np.where(pn >= 0, first_in[np.maximum(pn, 0)], False)
+        prev_in = np.concatenate([pred_last_in[:, None], inside[:, :-1]], axis=1)
+        next_in = np.concatenate([inside[:, 1:], np.zeros((m, 1), bool)], axis=1)
+        next_in[ar, last] = succ_first_in
+        entry = inside & ~prev_in
+        exit_ = inside & ~next_in
+        ei, ek = np.nonzero(entry)
+        xi, xk = np.nonzero(exit_)
+        pe = boundary.eval(segs[ei], ta[ei, ek])
+        px = boundary.eval(segs[xi], tb[xi, xk])
+        lam_e = _barycentric(Wc[ei], pe)
+        lam_x = _barycentric(Wc[xi], px)
+        for lam_, idx in ((lam_e, ei), (lam_x, xi)):
+            if lam_.size and (lam_.min(axis=1) > 1e-8).any():
+                j = idx[np.argmax(lam_.min(axis=1) > 1e-8)]
+                raise DegenerateCutError(
+                    f"a boundary chain ends inside fluid cell {cells[j]} (vertices {W[cells[j]].tolist()}); "
+                    "the solid boundary is not closed there")
+        end_cell = np.concatenate([cells[ei], cells[xi]])
+        end_s = np.concatenate([_perimeter_coord(lam_e), _perimeter_coord(lam_x)])
+        end_type = np.concatenate([np.ones(ei.size, np.int8), np.zeros(xi.size, np.int8)])  # 1 entry
+        order = np.lexsort((end_s, end_cell))
+        end_cell, end_s, end_type = end_cell[order], end_s[order], end_type[order]
+        npts = end_cell.size
+        if npts:
+            start_of = np.searchsorted(end_cell, end_cell, "left")
+            stop_of = np.searchsorted(end_cell, end_cell, "right")
+            nxt_i = np.where(np.arange(npts) + 1 < stop_of, np.arange(npts) + 1, start_of)
+            bad = (end_type == 1) & (end_type[nxt_i] != 0) | (end_type == 0) & (end_type[nxt_i] != 1)
+            if bad.any():
+                c = end_cell[np.argmax(bad)]
+                raise DegenerateCutError(
+                    f"chain entries and exits do not alternate along the boundary of cell {c} "
+                    f"(vertices {W[c].tolist()}): the solid boundary touches the cell in a way the "
+                    "cutter cannot resolve (self-intersecting or overlapping solids?)")
+            ent = np.flatnonzero(end_type == 1)
+            sa = end_s[ent]
+            sb = end_s[nxt_i[ent]]
+            sb = np.where(sb < sa, sb + 3.0, sb)
+            arc_cell = end_cell[ent]
+        else:
+            sa = sb = np.zeros(0)
+            arc_cell = np.zeros(0, np.int64)
+        # cells with curve pieces but no chain ends: closed loops inside the cell
+        piece_cells = np.unique(cells[np.any(inside, axis=1)])
+        loop_cells = np.setdiff1d(piece_cells, end_cell)
+        sa = np.concatenate([sa, np.zeros(loop_cells.size)])
+        sb = np.concatenate([sb, np.full(loop_cells.size, 3.0)])
+        arc_cell = np.concatenate([arc_cell, loop_cells])
+        # straight edge pieces: split arcs at the cell's vertices
+        P_list, Q_list, C_list = [], [], []
+        base = np.floor(sa)
+        for j in range(4):
+            lo = np.maximum(sa, base + j)
+            hi = np.minimum(sb, base + j + 1)
+            ok = hi > lo
             if ok.any():
-                x = boundary.eval(segs[ok], r[ok, k])
-                lam = np.einsum("ij,ij->i", x - a[ok], ev[ok]) / np.einsum("ij,ij->i", ev[ok], ev[ok])
-                bad = (lam < -TOL_ON) | (lam > 1 + TOL_ON)
-                rk = r[:, k]
-                rk[np.flatnonzero(ok)[bad]] = np.nan
-        roots.append(r)
-    ts = np.sort(np.concatenate(roots, axis=1), axis=1)  # NaN last
-    # de-duplicate (a crossing at a cell vertex is found on two edges)
-    d = np.diff(ts, axis=1)
-    dup = np.concatenate([np.zeros((m, 1), bool), ~(d > 1e-13)], axis=1) & np.isfinite(ts)
-    dup[:, 0] = False
-    ts[dup] = np.nan
-    ts = np.sort(ts, axis=1)
-    ta, tb = ts[:, :-1], ts[:, 1:]
-    valid = np.isfinite(ta) & np.isfinite(tb)
-    # inside test at interval midpoints
-    pi, pk = np.nonzero(valid)
-    tm = 0.5 * (ta[pi, pk] + tb[pi, pk])
-    lam = _barycentric(Wc[pi], boundary.eval(segs[pi], tm))
-    inside = np.zeros_like(valid)
-    inside[pi, pk] = lam.min(axis=1) >= -TOL_ON
-    # intervals are contiguous and cover [0, 1]: index of the last valid one per pair
-    nvalid = valid.sum(axis=1)
-    last = nvalid - 1
-    ar = np.arange(m)
-    first_in = inside[:, 0]
-    last_in = inside[ar, last]
-    timings["clip"] = time.perf_counter() - t0
+                Wj = W[arc_cell[ok]]
+                P_list.append(_point_at(Wj, lo[ok]))
+                # the end of a piece ending at a vertex is that vertex (s = k exactly)
+                Q_list.append(_point_at(Wj, np.where(hi[ok] == base[ok] + j + 1,
+                                                     np.mod(hi[ok], 3.0), hi[ok])))
+                C_list.append(arc_cell[ok])
+        Ps = np.concatenate(P_list) if P_list else np.zeros((0, 2))
+        Qs = np.concatenate(Q_list) if Q_list else np.zeros((0, 2))
+        Cs = np.concatenate(C_list) if C_list else np.zeros(0, np.int64)
+        # curve pieces (fluid orientation is the reverse of the stored one)
+        ci, ck = np.nonzero(inside)
+        cp_cell, cp_seg, cp_t0, cp_t1 = cells[ci], segs[ci], ta[ci, ck], tb[ci, ck]
+        timings["close"] = time.perf_counter() - t0
 
-    # ---- 2. chain entries / exits -----------------------------------------------------------
-    t0 = time.perf_counter()
-    key = cells * ns + segs  # sorted (np.unique in _candidate_pairs)
-    nxt = np.empty(ns, np.int64)
-    nxt[boundary.prev] = np.arange(ns)
+        # ---- 3. cone point O per cell and quadrature ---------------------------------------------
+        t0 = time.perf_counter()
+        cut_cells = np.unique(np.concatenate([Cs, cp_cell]))
+        pos_c = lambda c: np.searchsorted(cut_cells, c)  # noqa: E731
+        g0 = boundary.eval(cp_seg, cp_t0)
+        g1 = boundary.eval(cp_seg, cp_t1)
+        allc = np.concatenate([Cs, Cs, cp_cell, cp_cell])
+        allp = np.concatenate([Ps, Qs, g0, g1])
+        cnt = np.bincount(pos_c(allc), minlength=cut_cells.size)
+        O = np.stack([np.bincount(pos_c(allc), allp[:, k], cut_cells.size) for k in range(2)], 1)
+        O /= np.maximum(cnt, 1)[:, None]
+        # straight pieces: basix triangle rule of the degree
+        qp, qw = basix.make_quadrature(basix.CellType.triangle, max(degree, 1))
+        Oi = O[pos_c(Cs)]
+        e1, e2 = Ps - Oi, Qs - Oi
+        dets = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+        xs = Oi[:, None] + qp[None, :, 0:1] * e1[:, None] + qp[None, :, 1:2] * e2[:, None]
+        ws = qw[None, :] * dets[:, None]
+        # curve pieces: tensor rule, Gauss-Legendre in t and in s with weight s
+        nt = degree + 2
+        nsq = (degree + 3) // 2
+        gt, gwt = _gauss_legendre(nt)
+        gs, gws = _gauss_legendre(nsq)
+        Oc = O[pos_c(cp_cell)]
+        dt = (cp_t1 - cp_t0)
+        tau = cp_t0[:, None] + dt[:, None] * gt[None, :]  # (np, nt)
+        segrep = np.repeat(cp_seg[:, None], nt, axis=1)
+        gam = boundary.eval(segrep, tau)  # (np, nt, 2)
+        dgam = boundary.deriv(segrep, tau)
+        rel = gam - Oc[:, None]
+        jac = rel[..., 0] * dgam[..., 1] - rel[..., 1] * dgam[..., 0]  # det(gamma - O, gamma')
+        # fluid orientation reverses the curve: weight sign -1
+        xc = Oc[:, None, None] + gs[None, None, :, None] * rel[:, :, None, :]  # (np, nt, nsq, 2)
+        wc = -(gwt[None, :, None] * dt[:, None, None] * jac[:, :, None]) * (gws * gs)[None, None, :]
+        vol_x = np.concatenate([xs.reshape(-1, 2), xc.reshape(-1, 2)])
+        vol_w = np.concatenate([ws.ravel(), wc.ravel()])
+        vol_c = np.concatenate([np.repeat(Cs, qw.size), np.repeat(cp_cell, nt * nsq)])
+        fluid_area = np.bincount(pos_c(vol_c), vol_w, cut_cells.size)
+        frac = fluid_area / area[cut_cells]
 
-    def lookup(c, s):
-        k = c * ns + s
-        pos = np.clip(np.searchsorted(key, k), 0, m - 1)
-        return np.where(key[pos] == k, pos, -1)
+        # interface pieces: wet, and not lying on an edge with the fluid outside the cell
+        gm = boundary.eval(cp_seg, 0.5 * (cp_t0 + cp_t1))
+        lam3 = np.stack([_barycentric(W[cp_cell], p) for p in (g0, gm, g1)], axis=1)  # (np, 3, 3)
+        on_edge = np.any(np.all(np.abs(lam3) <= TOL_ON, axis=1), axis=1)
+        if on_edge.any():
+            # edge with all three lam_k ~ 0 is opposite vertex k; ccw edge direction of it
+            kk = np.argmax(np.all(np.abs(lam3) <= TOL_ON, axis=1), axis=1)
+            Wp = W[cp_cell]
+            idx = np.arange(cp_cell.size)
+            edir = Wp[idx, (kk + 2) % 3] - Wp[idx, (kk + 1) % 3]
+            tang = boundary.deriv(cp_seg, 0.5 * (cp_t0 + cp_t1))
+            solid_inside = np.einsum("ij,ij->i", tang, edir) > 0  # solid on the cell's side
+            drop = on_edge & solid_inside
+        else:
+            drop = np.zeros(cp_cell.size, bool)
+        iface = boundary.wet[cp_seg] & ~drop
+        gq, gwq = _gauss_legendre(max(1, (qdeg + 2) // 2))
+        ip = np.flatnonzero(iface)
+        tau_i = cp_t0[ip, None] + (cp_t1 - cp_t0)[ip, None] * gq[None, :]
+        seg_i = np.repeat(cp_seg[ip, None], gq.size, axis=1)
+        xi_ = boundary.eval(seg_i, tau_i)
+        dgi = boundary.deriv(seg_i, tau_i)
+        speed = np.linalg.norm(dgi, axis=-1)
+        wi = gwq[None, :] * (cp_t1 - cp_t0)[ip, None] * speed
+        ni = np.stack([-dgi[..., 1], dgi[..., 0]], axis=-1) / np.maximum(speed, 1e-300)[..., None]
+        ic = np.repeat(cp_cell[ip], gq.size)
+        timings["rules"] = time.perf_counter() - t0
 
-    pp = lookup(cells, boundary.prev[segs].astype(np.int64))
-    pn = lookup(cells, nxt[segs])
-    pred_last_in = np.where(pp >= 0, last_in[np.maximum(pp, 0)], False)
-    succ_first_in = np.where(pn >= 0, first_in[np.maximum(pn, 0)], False)
-    prev_in = np.concatenate([pred_last_in[:, None], inside[:, :-1]], axis=1)
-    next_in = np.concatenate([inside[:, 1:], np.zeros((m, 1), bool)], axis=1)
-    next_in[ar, last] = succ_first_in
-    entry = inside & ~prev_in
-    exit_ = inside & ~next_in
-    ei, ek = np.nonzero(entry)
-    xi, xk = np.nonzero(exit_)
-    pe = boundary.eval(segs[ei], ta[ei, ek])
-    px = boundary.eval(segs[xi], tb[xi, xk])
-    lam_e = _barycentric(Wc[ei], pe)
-    lam_x = _barycentric(Wc[xi], px)
-    for lam_, idx in ((lam_e, ei), (lam_x, xi)):
-        if lam_.size and (lam_.min(axis=1) > 1e-8).any():
-            j = idx[np.argmax(lam_.min(axis=1) > 1e-8)]
-            raise DegenerateCutError(
-                f"a boundary chain ends inside fluid cell {cells[j]} (vertices {W[cells[j]].tolist()}); "
-                "the solid boundary is not closed there")
-    end_cell = np.concatenate([cells[ei], cells[xi]])
-    end_s = np.concatenate([_perimeter_coord(lam_e), _perimeter_coord(lam_x)])
-    end_type = np.concatenate([np.ones(ei.size, np.int8), np.zeros(xi.size, np.int8)])  # 1 entry
-    order = np.lexsort((end_s, end_cell))
-    end_cell, end_s, end_type = end_cell[order], end_s[order], end_type[order]
-    npts = end_cell.size
-    if npts:
-        start_of = np.searchsorted(end_cell, end_cell, "left")
-        stop_of = np.searchsorted(end_cell, end_cell, "right")
-        nxt_i = np.where(np.arange(npts) + 1 < stop_of, np.arange(npts) + 1, start_of)
-        bad = (end_type == 1) & (end_type[nxt_i] != 0) | (end_type == 0) & (end_type[nxt_i] != 1)
-        if bad.any():
-            c = end_cell[np.argmax(bad)]
-            raise DegenerateCutError(
-                f"chain entries and exits do not alternate along the boundary of cell {c} "
-                f"(vertices {W[c].tolist()}): the solid boundary touches the cell in a way the "
-                "cutter cannot resolve (self-intersecting or overlapping solids?)")
-        ent = np.flatnonzero(end_type == 1)
-        sa = end_s[ent]
-        sb = end_s[nxt_i[ent]]
-        sb = np.where(sb < sa, sb + 3.0, sb)
-        arc_cell = end_cell[ent]
-    else:
-        sa = sb = np.zeros(0)
-        arc_cell = np.zeros(0, np.int64)
-    # cells with curve pieces but no chain ends: closed loops inside the cell
-    piece_cells = np.unique(cells[np.any(inside, axis=1)])
-    loop_cells = np.setdiff1d(piece_cells, end_cell)
-    sa = np.concatenate([sa, np.zeros(loop_cells.size)])
-    sb = np.concatenate([sb, np.full(loop_cells.size, 3.0)])
-    arc_cell = np.concatenate([arc_cell, loop_cells])
-    # straight edge pieces: split arcs at the cell's vertices
-    P_list, Q_list, C_list = [], [], []
-    base = np.floor(sa)
-    for j in range(4):
-        lo = np.maximum(sa, base + j)
-        hi = np.minimum(sb, base + j + 1)
-        ok = hi > lo
-        if ok.any():
-            Wj = W[arc_cell[ok]]
-            P_list.append(_point_at(Wj, lo[ok]))
-            # the end of a piece ending at a vertex is that vertex (s = k exactly)
-            Q_list.append(_point_at(Wj, np.where(hi[ok] == base[ok] + j + 1,
-                                                 np.mod(hi[ok], 3.0), hi[ok])))
-            C_list.append(arc_cell[ok])
-    Ps = np.concatenate(P_list) if P_list else np.zeros((0, 2))
-    Qs = np.concatenate(Q_list) if Q_list else np.zeros((0, 2))
-    Cs = np.concatenate(C_list) if C_list else np.zeros(0, np.int64)
-    # curve pieces (fluid orientation is the reverse of the stored one)
-    ci, ck = np.nonzero(inside)
-    cp_cell, cp_seg, cp_t0, cp_t1 = cells[ci], segs[ci], ta[ci, ck], tb[ci, ck]
-    timings["close"] = time.perf_counter() - t0
+        # ---- 4. classification ------------------------------------------------------------------
+        t0 = time.perf_counter()
+        cell_class = np.full(ncell, -1, np.int8)
+        has_iface = np.zeros(cut_cells.size, bool)
+        has_iface[pos_c(ic)] = True
+        cls_cut = np.where(frac <= TOL_EMPTY, SOLID,
+                           np.where((frac >= 1 - TOL_EMPTY) & ~has_iface, FLUID, CUT))
+        cell_class[cut_cells] = cls_cut
+        # remaining cells: connected components of the non-cut cells share one status
+        rest = cell_class < 0
+        rest[cut_cells] = False
+        c0, c1 = self.adj
+        keep = rest[c0] & rest[c1]
+        g = scipy.sparse.csr_matrix((np.ones(keep.sum()), (c0[keep], c1[keep])), shape=(ncell, ncell))
+        ncomp, label = scipy.sparse.csgraph.connected_components(g, directed=False)
+        rest_idx = np.flatnonzero(rest)
+        if rest_idx.size:
+            labs, first = np.unique(label[rest_idx], return_index=True)
+            rep = rest_idx[first]
+            inside_rep = boundary.contains(W[rep].mean(axis=1))
+            status = np.full(ncomp, FLUID, np.int8)
+            status[labs] = np.where(inside_rep, SOLID, FLUID)
+            cell_class[rest_idx] = status[label[rest_idx]]
+        timings["classify"] = time.perf_counter() - t0
 
-    # ---- 3. cone point O per cell and quadrature ---------------------------------------------
-    t0 = time.perf_counter()
-    cut_cells = np.unique(np.concatenate([Cs, cp_cell]))
-    pos_c = lambda c: np.searchsorted(cut_cells, c)  # noqa: E731
-    g0 = boundary.eval(cp_seg, cp_t0)
-    g1 = boundary.eval(cp_seg, cp_t1)
-    allc = np.concatenate([Cs, Cs, cp_cell, cp_cell])
-    allp = np.concatenate([Ps, Qs, g0, g1])
-    cnt = np.bincount(pos_c(allc), minlength=cut_cells.size)
-    O = np.stack([np.bincount(pos_c(allc), allp[:, k], cut_cells.size) for k in range(2)], 1)
-    O /= np.maximum(cnt, 1)[:, None]
-    # straight pieces: basix triangle rule of the degree
-    qp, qw = basix.make_quadrature(basix.CellType.triangle, max(degree, 1))
-    Oi = O[pos_c(Cs)]
-    e1, e2 = Ps - Oi, Qs - Oi
-    dets = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-    xs = Oi[:, None] + qp[None, :, 0:1] * e1[:, None] + qp[None, :, 1:2] * e2[:, None]
-    ws = qw[None, :] * dets[:, None]
-    # curve pieces: tensor rule, Gauss-Legendre in t and in s with weight s
-    nt = degree + 2
-    nsq = (degree + 3) // 2
-    gt, gwt = _gauss_legendre(nt)
-    gs, gws = _gauss_legendre(nsq)
-    Oc = O[pos_c(cp_cell)]
-    dt = (cp_t1 - cp_t0)
-    tau = cp_t0[:, None] + dt[:, None] * gt[None, :]  # (np, nt)
-    segrep = np.repeat(cp_seg[:, None], nt, axis=1)
-    gam = boundary.eval(segrep, tau)  # (np, nt, 2)
-    dgam = boundary.deriv(segrep, tau)
-    rel = gam - Oc[:, None]
-    jac = rel[..., 0] * dgam[..., 1] - rel[..., 1] * dgam[..., 0]  # det(gamma - O, gamma')
-    # fluid orientation reverses the curve: weight sign -1
-    xc = Oc[:, None, None] + gs[None, None, :, None] * rel[:, :, None, :]  # (np, nt, nsq, 2)
-    wc = -(gwt[None, :, None] * dt[:, None, None] * jac[:, :, None]) * (gws * gs)[None, None, :]
-    vol_x = np.concatenate([xs.reshape(-1, 2), xc.reshape(-1, 2)])
-    vol_w = np.concatenate([ws.ravel(), wc.ravel()])
-    vol_c = np.concatenate([np.repeat(Cs, qw.size), np.repeat(cp_cell, nt * nsq)])
-    fluid_area = np.bincount(pos_c(vol_c), vol_w, cut_cells.size)
-    frac = fluid_area / area[cut_cells]
+        # ---- 5. rules on owned cut cells -----------------------------------------------------------
+        t0 = time.perf_counter()
+        rc = cut_cells[(cls_cut == CUT) & (cut_cells < nowned)]
+        frac_rc = frac[np.searchsorted(cut_cells, rc)]
 
-    # interface pieces: wet, and not lying on an edge with the fluid outside the cell
-    gm = boundary.eval(cp_seg, 0.5 * (cp_t0 + cp_t1))
-    lam3 = np.stack([_barycentric(W[cp_cell], p) for p in (g0, gm, g1)], axis=1)  # (np, 3, 3)
-    on_edge = np.any(np.all(np.abs(lam3) <= TOL_ON, axis=1), axis=1)
-    if on_edge.any():
-        # edge with all three lam_k ~ 0 is opposite vertex k; ccw edge direction of it
-        kk = np.argmax(np.all(np.abs(lam3) <= TOL_ON, axis=1), axis=1)
-        Wp = W[cp_cell]
-        idx = np.arange(cp_cell.size)
-        edir = Wp[idx, (kk + 2) % 3] - Wp[idx, (kk + 1) % 3]
-        tang = boundary.deriv(cp_seg, 0.5 * (cp_t0 + cp_t1))
-        solid_inside = np.einsum("ij,ij->i", tang, edir) > 0  # solid on the cell's side
-        drop = on_edge & solid_inside
-    else:
-        drop = np.zeros(cp_cell.size, bool)
-    iface = boundary.wet[cp_seg] & ~drop
-    gq, gwq = _gauss_legendre(max(1, (qdeg + 2) // 2))
-    ip = np.flatnonzero(iface)
-    tau_i = cp_t0[ip, None] + (cp_t1 - cp_t0)[ip, None] * gq[None, :]
-    seg_i = np.repeat(cp_seg[ip, None], gq.size, axis=1)
-    xi_ = boundary.eval(seg_i, tau_i)
-    dgi = boundary.deriv(seg_i, tau_i)
-    speed = np.linalg.norm(dgi, axis=-1)
-    wi = gwq[None, :] * (cp_t1 - cp_t0)[ip, None] * speed
-    ni = np.stack([-dgi[..., 1], dgi[..., 0]], axis=-1) / np.maximum(speed, 1e-300)[..., None]
-    ic = np.repeat(cp_cell[ip], gq.size)
-    timings["rules"] = time.perf_counter() - t0
+        def to_ref(c, x):
+            v0 = V[c, 0]
+            J = np.stack([V[c, 1] - v0, V[c, 2] - v0], axis=-1)  # columns
+            return np.einsum("nij,nj->ni", np.linalg.inv(J), x - v0)
 
-    # ---- 4. classification ------------------------------------------------------------------
-    t0 = time.perf_counter()
-    cell_class = np.full(ncell, -1, np.int8)
-    has_iface = np.zeros(cut_cells.size, bool)
-    has_iface[pos_c(ic)] = True
-    cls_cut = np.where(frac <= TOL_EMPTY, SOLID,
-                       np.where((frac >= 1 - TOL_EMPTY) & ~has_iface, FLUID, CUT))
-    cell_class[cut_cells] = cls_cut
-    # remaining cells: connected components of the non-cut cells share one status
-    rest = cell_class < 0
-    rest[cut_cells] = False
-    msh.topology.create_connectivity(2, 1)
-    msh.topology.create_connectivity(1, 2)
-    c2f = msh.topology.connectivity(2, 1).array.reshape(ncell, 3)
-    nf = msh.topology.index_map(1).size_local + msh.topology.index_map(1).num_ghosts
-    rows = np.repeat(np.arange(ncell), 3)
-    inc = scipy.sparse.csr_matrix((np.ones(rows.size), (rows, c2f.ravel())), shape=(ncell, nf))
-    adj = (inc @ inc.T).tocoo()
-    keep = rest[adj.row] & rest[adj.col]
-    g = scipy.sparse.csr_matrix((np.ones(keep.sum()), (adj.row[keep], adj.col[keep])),
-                                shape=(ncell, ncell))
-    ncomp, label = scipy.sparse.csgraph.connected_components(g, directed=False)
-    rest_idx = np.flatnonzero(rest)
-    if rest_idx.size:
-        labs, first = np.unique(label[rest_idx], return_index=True)
-        rep = rest_idx[first]
-        inside_rep = boundary.contains(W[rep].mean(axis=1))
-        status = np.full(ncomp, FLUID, np.int8)
-        status[labs] = np.where(inside_rep, SOLID, FLUID)
-        cell_class[rest_idx] = status[label[rest_idx]]
-    timings["classify"] = time.perf_counter() - t0
+        sel = np.isin(vol_c, rc)
+        vc, vx, vw = vol_c[sel], vol_x[sel], vol_w[sel]
+        vref = to_ref(vc, vx)
+        vw_ref = vw / (2.0 * area[vc])  # |det J| = 2 |K|
+        sel_i = np.isin(ic, rc)
+        icc = ic[sel_i]
+        xi_f, ni_f, wi_f = xi_.reshape(-1, 2)[sel_i], ni.reshape(-1, 2)[sel_i], wi.ravel()[sel_i]
+        seg_f, tau_f = seg_i.ravel()[sel_i], tau_i.ravel()[sel_i]
+        iref = to_ref(icc, xi_f)
+        iw_ref = wi_f / (2.0 * area[icc])
+        Nv = Ni = None
+        if comm_max_points:
+            comm = self.comm
+            cv = np.bincount(np.searchsorted(rc, vc), minlength=rc.size)
+            ci_ = np.bincount(np.searchsorted(rc, icc), minlength=rc.size)
+            Nv = comm.allreduce(int(cv.max()) if cv.size else 0, op=_max())
+            Ni = comm.allreduce(int(ci_.max()) if ci_.size else 0, op=_max())
+        (pv, wv), _ = _group_pad(vc, [vref, vw_ref], rc, Nv)
+        (pi_, wi_, xg, ng, sg, tg), _ = _group_pad(
+            icc, [iref, iw_ref, xi_f, ni_f, seg_f.astype(np.int32), tau_f], rc, Ni)
+        sg[wi_ == 0] = -1
+        volume = CellRule(rc.astype(np.int32), pv, wv)
+        interface = InterfaceRule(rc.astype(np.int32), pi_, wi_, x=xg, normal=ng, segment=sg, t=tg)
+        timings["pad"] = time.perf_counter() - t0
+        return CutMesh(cell_class, volume, interface, frac_rc, timings)
 
-    # ---- 5. rules on owned cut cells -----------------------------------------------------------
-    t0 = time.perf_counter()
-    rc = cut_cells[(cls_cut == CUT) & (cut_cells < nowned)]
-    frac_rc = frac[np.searchsorted(cut_cells, rc)]
 
-    def to_ref(c, x):
-        v0 = V[c, 0]
-        J = np.stack([V[c, 1] - v0, V[c, 2] - v0], axis=-1)  # columns
-        return np.einsum("nij,nj->ni", np.linalg.inv(J), x - v0)
-
-    sel = np.isin(vol_c, rc)
-    vc, vx, vw = vol_c[sel], vol_x[sel], vol_w[sel]
-    vref = to_ref(vc, vx)
-    vw_ref = vw / (2.0 * area[vc])  # |det J| = 2 |K|
-    sel_i = np.isin(ic, rc)
-    icc = ic[sel_i]
-    xi_f, ni_f, wi_f = xi_.reshape(-1, 2)[sel_i], ni.reshape(-1, 2)[sel_i], wi.ravel()[sel_i]
-    seg_f, tau_f = seg_i.ravel()[sel_i], tau_i.ravel()[sel_i]
-    iref = to_ref(icc, xi_f)
-    iw_ref = wi_f / (2.0 * area[icc])
-    Nv = Ni = None
-    if comm_max_points:
-        comm = msh.comm
-        cv = np.bincount(np.searchsorted(rc, vc), minlength=rc.size)
-        ci_ = np.bincount(np.searchsorted(rc, icc), minlength=rc.size)
-        Nv = comm.allreduce(int(cv.max()) if cv.size else 0, op=_max())
-        Ni = comm.allreduce(int(ci_.max()) if ci_.size else 0, op=_max())
-    (pv, wv), _ = _group_pad(vc, [vref, vw_ref], rc, Nv)
-    (pi_, wi_, xg, ng, sg, tg), _ = _group_pad(
-        icc, [iref, iw_ref, xi_f, ni_f, seg_f.astype(np.int32), tau_f], rc, Ni)
-    sg[wi_ == 0] = -1
-    volume = CellRule(rc.astype(np.int32), pv, wv)
-    interface = InterfaceRule(rc.astype(np.int32), pi_, wi_, x=xg, normal=ng, segment=sg, t=tg)
-    timings["pad"] = time.perf_counter() - t0
-    return CutMesh(cell_class, volume, interface, frac_rc, timings)
-
+def cut_mesh(msh: dolfinx.mesh.Mesh, boundary: SolidBoundary, degree: int = 4,
+             interface_degree: int | None = None, comm_max_points: bool = True) -> CutMesh:
+    """One-off cut (builds a :class:`Cutter`; reuse a Cutter when the solid moves)."""
+    return Cutter(msh).cut(boundary, degree, interface_degree, comm_max_points)
 
 def _max():
     from mpi4py import MPI
