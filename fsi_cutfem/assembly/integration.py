@@ -1,0 +1,158 @@
+"""Integration over the cut fluid domain and the interface: measures, rules, compiled forms.
+
+:class:`CutIntegration` ties a :class:`~fsi_cutfem.cut.Cutter` (geometry) to
+:class:`~fsi_cutfem.quadrature.CutForm` (runtime kernels). A form is written once in UFL
+with the measures
+
+* ``ci.dx``: the fluid domain Omega_f (standard kernels on uncut fluid cells, subdomain id
+  ``FLUID_ID``; runtime volume rules on cut cells, id ``CUT_ID``; nothing on solid cells),
+* ``ci.dGamma``: the interface Gamma_fs (runtime interface rules on cut cells, id ``IFACE_ID``),
+
+and with ``ci.n`` (unit normal out of the fluid, per interface point) and further per-point
+data declared by :meth:`CutIntegration.point_data`. :meth:`CutIntegration.form` compiles a
+UFL form; :meth:`CutIntegration.recut` moves the solid and updates every compiled form
+without recompiling while the rules fit the compiled capacity.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+import ufl
+
+import dolfinx.mesh
+from fsi_cutfem.cut import CUT, FLUID, Cutter, CutMesh, SolidBoundary
+from fsi_cutfem.quadrature import CutForm, RuntimeRule, point_data
+
+__all__ = ["FLUID_ID", "CUT_ID", "IFACE_ID", "CutIntegration"]
+
+FLUID_ID, CUT_ID, IFACE_ID = 0, 1, 2
+
+
+class _FluidMeasure:
+    """``expr * ci.dx`` = expr dx(FLUID_ID) + expr dx(CUT_ID) (with the given metadata)."""
+
+    def __init__(self, mesh, degree):
+        md = {"quadrature_degree": degree} if degree is not None else {}
+        self._std = ufl.Measure("dx", domain=mesh, subdomain_id=FLUID_ID, metadata=md)
+        self._cut = ufl.Measure("dx", domain=mesh, subdomain_id=CUT_ID)
+
+    def __rmul__(self, expr):
+        return expr * self._std + expr * self._cut
+
+
+class CutIntegration:
+    """Measures and runtime rules for a fixed background mesh cut by a moving solid.
+
+    Args:
+        msh: background fluid mesh (affine triangles).
+        boundary: initial solid boundary.
+        degree: polynomial degree integrated exactly on cut sub-triangles (and the quadrature
+            degree of the standard kernels on uncut cells, unless ``std_degree`` is given).
+        std_degree: quadrature degree on uncut fluid cells (default: UFL's estimate).
+        interface_degree: degree along interface pieces (default 2 * degree + 2).
+    """
+
+    def __init__(self, msh: dolfinx.mesh.Mesh, boundary: SolidBoundary, degree: int = 4,
+                 std_degree: int | None = None, interface_degree: int | None = None):
+        self.mesh = msh
+        self.cutter = Cutter(msh)
+        self.degree = degree
+        self.interface_degree = interface_degree
+        self.dx = _FluidMeasure(msh, std_degree)
+        self.dGamma = ufl.Measure("dx", domain=msh, subdomain_id=IFACE_ID)
+        self.n = point_data(msh, (2,), "n_fs")
+        self._pd_fns: dict = {}  # PointData -> callable(x, n, seg, t) -> values
+        self._forms: list[CutForm] = []
+        self.timings: dict[str, float] = {}
+        self.cut: CutMesh | None = None
+        self.recut(boundary)
+
+    # ------------------------------------------------------------------------------------
+    def point_data(self, shape: tuple[int, ...], name: str,
+                   values: Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]):
+        """Declare per-interface-point data: ``values(x, n, segment, t) -> array[..., *shape]``.
+
+        The callable receives arrays of shape (nc, N, 2), (nc, N, 2), (nc, N), (nc, N) (padding
+        points have segment -1) and is evaluated again after each :meth:`recut`.
+        """
+        pd = point_data(self.mesh, shape, name)
+        self._pd_fns[pd] = (shape, values)
+        return pd
+
+    def _point_values(self, forms_pd):
+        r = self.cut.interface
+        out = {}
+        for pd in forms_pd:
+            if pd is self.n:
+                out[pd] = r.normal
+            else:
+                shape, fn = self._pd_fns[pd]
+                v = np.asarray(fn(r.x, r.normal, r.segment, r.t), dtype=np.float64)
+                v = np.broadcast_to(v, r.weights.shape + tuple(shape)).copy()
+                v[r.weights == 0] = 0.0
+                if not np.all(np.isfinite(v)):
+                    raise FloatingPointError(f"point data {name_of(pd)} has non-finite values")
+                out[pd] = v
+        return out
+
+    def _rules(self):
+        c = self.cut
+        return {CUT_ID: RuntimeRule(c.volume.cells, c.volume.points, c.volume.weights),
+                IFACE_ID: RuntimeRule(c.interface.cells, c.interface.points,
+                                      c.interface.weights)}
+
+    def _used_pd(self, form: ufl.Form):
+        return [c for c in ufl.algorithms.extract_coefficients(form)
+                if c is self.n or c in self._pd_fns]
+
+    def form(self, form: ufl.Form) -> CutForm:
+        """Compile a UFL form written with ``dx``/``dGamma``; it follows later re-cuts."""
+        ids = {i.subdomain_id() for i in form.integrals_by_type("cell")}
+        rules = {k: v for k, v in self._rules().items() if k in ids}
+        pds = self._used_pd(form)
+        cf = CutForm(form, rules, point_data=self._point_values(pds),
+                     standard_cells={FLUID_ID: self.fluid_cells}, mesh=self.mesh)
+        cf._fsi_pd = pds
+        self._forms.append(cf)
+        return cf
+
+    @property
+    def fluid_cells(self) -> np.ndarray:
+        """Owned uncut fluid cells."""
+        nown = self.mesh.topology.index_map(2).size_local
+        return np.flatnonzero(self.cut.cell_class[:nown] == FLUID).astype(np.int32)
+
+    @property
+    def cut_cells(self) -> np.ndarray:
+        """Owned cut cells (those with runtime rules)."""
+        return self.cut.volume.cells
+
+    def recut(self, boundary: SolidBoundary) -> CutMesh:
+        """Cut by a new solid boundary; update all compiled forms (collective)."""
+        t0 = time.perf_counter()
+        self.cut = self.cutter.cut(boundary, self.degree, self.interface_degree)
+        self.boundary = boundary
+        t1 = time.perf_counter()
+        rules = self._rules()
+        for cf in self._forms:
+            cf.update(rules={k: rules[k] for k in cf.rules},
+                      point_data=self._point_values(cf._fsi_pd),
+                      standard_cells={FLUID_ID: self.fluid_cells})
+        t2 = time.perf_counter()
+        self.timings = {"cut": t1 - t0, "update_forms": t2 - t1, **self.cut.timings}
+        return self.cut
+
+    @property
+    def cell_class(self) -> np.ndarray:
+        return self.cut.cell_class
+
+    def active_cell_mask(self) -> np.ndarray:
+        cc = self.cut.cell_class
+        return (cc == FLUID) | (cc == CUT)
+
+
+def name_of(pd) -> str:
+    return str(pd)
