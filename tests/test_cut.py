@@ -208,3 +208,18 @@ def test_classification_and_bad_input():
         SolidBoundary.polygon(np.array([[0, 0], [0, 1], [1, 0]], float))
     with pytest.raises(ValueError, match="degree"):
         cut_mesh(msh, SolidBoundary.circle((0.5, 0.5), 0.3), degree=-1)
+
+
+@pytest.mark.mpi
+def test_rank_without_cut_cells(comm, cilium_boundary):
+    """A solid in one corner: some ranks have no cut cell; results still equal serial."""
+    b0, _ = cilium_boundary
+    b = b0.transformed(0.0, (-0.45, 0.0))  # cilium at x = 0.05
+    msh, _ = box_mesh((0, 0), (1, 1), (32, 32), comm=comm)
+    cm = cut_mesh(msh, b)
+    got = fluid_moments(msh, cm, POWERS[:6])
+    ms, _ = box_mesh((0, 0), (1, 1), (32, 32), comm=MPI.COMM_SELF)
+    ref = fluid_moments(ms, cut_mesh(ms, b), POWERS[:6])
+    assert np.allclose(got, ref, rtol=1e-12, atol=0)
+    # rules are padded to one point count on all ranks
+    assert comm.allgather(cm.volume.num_points) == [cm.volume.num_points] * comm.size

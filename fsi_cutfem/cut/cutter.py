@@ -281,6 +281,30 @@ class Cutter:
             comm_max_points: bool = True) -> CutMesh:
         """Classify the cells and build volume and interface rules on the cut cells.
 
+        Collective: an error on any rank is raised on every rank (no rank is left waiting).
+        See :meth:`_cut_local` for the arguments.
+        """
+        err = None
+        try:
+            cm = self._cut_local(boundary, degree, interface_degree)
+        except Exception as e:  # noqa: BLE001 - re-raised below on every rank
+            err = e
+        failed = self.comm.allreduce(err is not None, op=_lor())
+        if err is not None:
+            raise err
+        if failed:
+            raise DegenerateCutError("cutting failed on another rank (see its message)")
+        if comm_max_points:
+            nv = self.comm.allreduce(cm.volume.num_points, op=_max())
+            ni = self.comm.allreduce(cm.interface.num_points, op=_max())
+            cm.volume = _pad_rule(cm.volume, nv)
+            cm.interface = _pad_rule(cm.interface, ni)
+        return cm
+
+    def _cut_local(self, boundary: SolidBoundary, degree: int = 4,
+                   interface_degree: int | None = None) -> CutMesh:
+        """Classify the cells and build volume and interface rules on the cut cells.
+
         Args:
             boundary: the solid boundary curves (solid on their left).
             degree: polynomial degree (in x) integrated exactly on each curved sub-triangle.
@@ -450,7 +474,8 @@ class Cutter:
         allc = np.concatenate([Cs, Cs, cp_cell, cp_cell])
         allp = np.concatenate([Ps, Qs, g0, g1])
         cnt = np.bincount(pos_c(allc), minlength=cut_cells.size)
-        O = np.stack([np.bincount(pos_c(allc), allp[:, k], cut_cells.size) for k in range(2)], 1)
+        O = np.stack([np.bincount(pos_c(allc), allp[:, k], cut_cells.size) for k in range(2)],
+                     1).astype(np.float64)
         O /= np.maximum(cnt, 1)[:, None]
         # straight pieces: basix triangle rule of the degree
         qp, qw = basix.make_quadrature(basix.CellType.triangle, max(degree, 1))
@@ -478,7 +503,7 @@ class Cutter:
         vol_x = np.concatenate([xs.reshape(-1, 2), xc.reshape(-1, 2)])
         vol_w = np.concatenate([ws.ravel(), wc.ravel()])
         vol_c = np.concatenate([np.repeat(Cs, qw.size), np.repeat(cp_cell, nt * nsq)])
-        fluid_area = np.bincount(pos_c(vol_c), vol_w, cut_cells.size)
+        fluid_area = np.bincount(pos_c(vol_c), vol_w, cut_cells.size).astype(np.float64)
         frac = fluid_area / area[cut_cells]
 
         # interface pieces: wet, and not lying on an edge with the fluid outside the cell
@@ -555,12 +580,6 @@ class Cutter:
         iref = to_ref(icc, xi_f)
         iw_ref = wi_f / (2.0 * area[icc])
         Nv = Ni = None
-        if comm_max_points:
-            comm = self.comm
-            cv = np.bincount(np.searchsorted(rc, vc), minlength=rc.size)
-            ci_ = np.bincount(np.searchsorted(rc, icc), minlength=rc.size)
-            Nv = comm.allreduce(int(cv.max()) if cv.size else 0, op=_max())
-            Ni = comm.allreduce(int(ci_.max()) if ci_.size else 0, op=_max())
         (pv, wv), _ = _group_pad(vc, [vref, vw_ref], rc, Nv)
         (pi_, wi_, xg, ng, sg, tg), _ = _group_pad(
             icc, [iref, iw_ref, xi_f, ni_f, seg_f.astype(np.int32), tau_f], rc, Ni)
@@ -580,3 +599,24 @@ def _max():
     from mpi4py import MPI
 
     return MPI.MAX
+
+
+def _lor():
+    from mpi4py import MPI
+
+    return MPI.LOR
+
+
+def _pad_rule(rule: CellRule, N: int) -> CellRule:
+    """Zero-pad every per-point array of a rule to N points (segment ids with -1)."""
+    n0 = rule.num_points
+    if N == n0:
+        return rule
+    kw = {}
+    for name, val in vars(rule).items():
+        if name == "cells" or val is None:
+            kw[name] = val
+            continue
+        pad = [(0, 0), (0, N - n0)] + [(0, 0)] * (val.ndim - 2)
+        kw[name] = np.pad(val, pad, constant_values=-1 if name == "segment" else 0)
+    return type(rule)(**kw)
