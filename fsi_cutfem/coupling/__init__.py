@@ -1,0 +1,1 @@
+"""Interface coupling: weak Dirichlet conditions on cut interfaces, fluid-solid transfer."""

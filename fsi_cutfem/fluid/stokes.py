@@ -1,0 +1,302 @@
+"""Stokes flow on a cut fluid domain with a weakly imposed interface velocity (section 4.2).
+
+P2/P1 Taylor-Hood on the fixed background triangulation, integrated over the fluid part
+only (runtime rules on cut cells). The velocity u = u_fs on Gamma_fs is imposed by one of
+
+* ``gw_modified`` (default): modified Gerstenberger-Wall, eqs (4.27)-(4.33), stabilisation
+  viscosity kappa (kappa = eta gives the original scheme for a Newtonian fluid);
+* ``gw_original``: original Gerstenberger-Wall with the extra stress (4.23)-(4.26);
+* ``nitsche``: symmetric Nitsche with penalty gamma eta / h.
+
+The fictitious-domain Lagrange-multiplier baseline (section 4.2.1) is
+:class:`fsi_cutfem.fluid.lagrange.FictitiousDomainLM`. Strong Dirichlet data on tagged outer
+boundary facets, the pressure fixed at one point, dofs without fluid in their support
+constrained to zero, MUMPS direct solve (or GMRES + ILU as an option).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import basix.ufl
+import numpy as np
+import ufl
+from mpi4py import MPI
+from petsc4py import PETSc
+
+import dolfinx.fem as fem
+import dolfinx.mesh
+from fsi_cutfem.assembly import inactive_dofs
+from fsi_cutfem.assembly.integration import CutIntegration
+from fsi_cutfem.coupling.weak_dirichlet import (GWLocal, add_cell_matrices,
+                                                pressure_cell_dofs, velocity_cell_dofs)
+from fsi_cutfem.cut import SolidBoundary
+from fsi_cutfem.forms.fluid import newtonian_stress, stokes_volume
+from fsi_cutfem.forms.interface import consistency_traction, nitsche_terms
+
+__all__ = ["METHODS", "StokesResult", "CutStokes", "taylor_hood_space", "solve_direct"]
+
+METHODS = ("gw_modified", "gw_original", "nitsche")
+
+
+def taylor_hood_space(msh: dolfinx.mesh.Mesh) -> fem.FunctionSpace:
+    """Mixed P2 (vector) / P1 space on the background mesh."""
+    el = basix.ufl.mixed_element([basix.ufl.element("Lagrange", msh.basix_cell(), 2, shape=(2,)),
+                                  basix.ufl.element("Lagrange", msh.basix_cell(), 1)])
+    return fem.functionspace(msh, el)
+
+
+@dataclass
+class StokesResult:
+    """A solved Stokes state with its cost breakdown [s] and solver information."""
+
+    w: fem.Function
+    timings: dict = field(default_factory=dict)
+    dofs: int = 0
+    ksp_reason: int = 0
+
+
+def solve_direct(A: PETSc.Mat, b: PETSc.Vec, x: PETSc.Vec, solver: str = "mumps",
+                 timings: dict | None = None) -> int:
+    """Solve A x = b with MUMPS LU (``mumps``) or GMRES + ILU (``iterative``); returns reason.
+
+    Raises:
+        RuntimeError: when the solver fails or the solution is not finite.
+    """
+    ksp = PETSc.KSP().create(A.getComm())
+    ksp.setOperators(A)
+    if solver == "mumps":
+        ksp.setType("preonly")
+        pc = ksp.getPC()
+        pc.setType("lu")
+        pc.setFactorSolverType("mumps")
+        pc.setFactorSetUpSolverType()
+        pc.getFactorMatrix().setMumpsIcntl(14, 80)  # working-space headroom for pivoting
+        pc.getFactorMatrix().setMumpsIcntl(24, 1)  # null-pivot detection
+    elif solver == "iterative":
+        ksp.setType("gmres")
+        ksp.getPC().setType("bjacobi" if A.getComm().getSize() > 1 else "ilu")
+        ksp.setTolerances(rtol=1e-12, atol=1e-30, max_it=5000)
+        ksp.setGMRESRestart(300)
+    else:
+        raise ValueError(f"solver must be 'mumps' or 'iterative', got {solver!r}")
+    t0 = time.perf_counter()
+    ksp.setUp()
+    t1 = time.perf_counter()
+    ksp.solve(b, x)
+    t2 = time.perf_counter()
+    reason = ksp.getConvergedReason()
+    ksp.destroy()
+    if timings is not None:
+        timings["factor"] = t1 - t0
+        timings["solve"] = t2 - t1
+    if reason < 0:
+        raise RuntimeError(f"linear solver ({solver}) failed with PETSc reason {reason}; "
+                           "for ill-conditioned cut systems use solver='mumps'")
+    arr = x.getArray(readonly=True)
+    if not np.all(np.isfinite(arr)):
+        raise FloatingPointError("linear solve produced non-finite values (singular system? "
+                                 "check boundary conditions and the pressure constraint)")
+    return reason
+
+
+class CutStokes:
+    """Stokes problem on the fluid part of a cut background mesh.
+
+    Args:
+        msh: background mesh (affine triangles).
+        boundary: solid boundary (Gamma_fs is its wet part).
+        eta: viscosity [Pa s].
+        method: one of :data:`METHODS`.
+        kappa: GW stabilisation viscosity (``gw_modified``); default ``eta``.
+        u_fs: interface velocity, callable x[..., 2] -> [..., 2]; default no-slip (0).
+        dirichlet: ``(facet_tags, {tag: callable(x[2, n]) -> values[2, n]})`` strong
+            velocity data on outer boundary facets.
+        pressure_point: (point, value) where the pressure is fixed, or None.
+        degree: polynomial degree integrated exactly on cut sub-triangles.
+        nitsche_gamma: Nitsche penalty constant.
+        solver: ``mumps`` or ``iterative``.
+    """
+
+    def __init__(self, msh, boundary: SolidBoundary, eta: float, method: str = "gw_modified",
+                 kappa: float | None = None, u_fs: Callable | None = None,
+                 dirichlet=None, pressure_point=None, degree: int = 4,
+                 nitsche_gamma: float = 20.0, solver: str = "mumps"):
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        if not (eta > 0 and np.isfinite(eta)):
+            raise ValueError(f"eta must be a positive viscosity [Pa s], got {eta}")
+        kappa = eta if kappa is None else kappa
+        if not (kappa > 0 and np.isfinite(kappa)):
+            raise ValueError(f"kappa must be positive (kappa/eta in [0.1, 200] is accurate), "
+                             f"got {kappa}")
+        self.msh, self.eta, self.kappa, self.method = msh, float(eta), float(kappa), method
+        self.solver = solver
+        self.u_fs = u_fs
+        self.dirichlet = dirichlet
+        self.pressure_point = pressure_point
+        t0 = time.perf_counter()
+        self.ci = CutIntegration(msh, boundary, degree=degree)
+        self.timings = {"cut": time.perf_counter() - t0}
+        self.W = taylor_hood_space(msh)
+        self.w = fem.Function(self.W, name="w")
+        W = self.W
+        u, p = ufl.TrialFunctions(W)
+        v, q = ufl.TestFunctions(W)
+        ci = self.ci
+        n = ci.n
+        self._ufs_pd = ci.point_data((2,), "u_fs", self._ufs_values)
+        eta_c = fem.Constant(msh, self.eta)
+        a = stokes_volume(u, p, v, q, eta_c, ci.dx)
+        L = None
+        if method == "gw_modified":
+            a = a + consistency_traction(v, u, p, eta_c, n, ci.dGamma)
+        elif method == "nitsche":
+            h = ufl.CellDiameter(msh)
+            an, L = nitsche_terms(u, p, v, q, eta_c, n, ci.dGamma, nitsche_gamma, h,
+                                  u_fs=self._ufs_pd)
+            a = a + an
+        if L is None:
+            L = ufl.inner(fem.Constant(msh, np.zeros(2)), v) * ci.dx
+        self.a = ci.form(a)
+        self.L = ci.form(L)
+        self._setup_bcs()
+
+    # ------------------------------------------------------------------------------------
+    def _ufs_values(self, x, n, seg, t):
+        if self.u_fs is None:
+            return np.zeros(x.shape)
+        return np.asarray(self.u_fs(x), dtype=np.float64)
+
+    def _setup_bcs(self):
+        W, msh = self.W, self.msh
+        bcs = []
+        Vu, _ = W.sub(0).collapse()
+        if self.dirichlet is not None:
+            ft, data = self.dirichlet
+            for tag, fn in data.items():
+                g = fem.Function(Vu)
+                g.interpolate(fn)
+                dofs = fem.locate_dofs_topological((W.sub(0), Vu), 1, ft.find(tag))
+                bcs.append(fem.dirichletbc(g, dofs, W.sub(0)))
+        if self.pressure_point is not None:
+            (px, py), pval = self.pressure_point
+            Q, _ = W.sub(1).collapse()
+            pg = fem.Function(Q)
+            pg.x.array[:] = pval
+            dofs = fem.locate_dofs_geometrical(
+                (W.sub(1), Q), lambda x: np.isclose(x[0], px) & np.isclose(x[1], py))
+            bcs.append(fem.dirichletbc(pg, dofs, W.sub(1)))
+        self._outer_bcs = bcs
+        self._refresh_inactive()
+
+    def _refresh_inactive(self):
+        self.inactive = inactive_dofs(self.W, self.ci.cell_class)
+        zero = fem.Function(self.W)
+        self.bcs = self._outer_bcs + [fem.dirichletbc(zero, self.inactive)]
+        nloc = self.W.dofmap.index_map.size_local + self.W.dofmap.index_map.num_ghosts
+        self._bc_mask = np.zeros(nloc, bool)
+        self._bc_vals = np.zeros(nloc)
+        g = fem.Function(self.W)
+        for bc in self.bcs:
+            d = bc.dof_indices()[0]
+            self._bc_mask[d] = True
+        fem.set_bc(g.x.array, self.bcs)
+        self._bc_vals[:] = g.x.array[:nloc]
+
+    def recut(self, boundary: SolidBoundary):
+        """Move the solid: re-cut, update forms and inactive dofs."""
+        t0 = time.perf_counter()
+        self.ci.recut(boundary)
+        self._refresh_inactive()
+        self.timings["cut"] = time.perf_counter() - t0
+
+    # ------------------------------------------------------------------------------------
+    def _gw(self):
+        cut = self.ci.cut
+        return GWLocal(self.msh, cut.volume, cut.interface)
+
+    def _ufs_at_interface(self):
+        r = self.ci.cut.interface
+        v = self._ufs_values(r.x, r.normal, r.segment, r.t)
+        v = np.broadcast_to(v, r.x.shape).copy()
+        v[r.weights == 0] = 0.0
+        return v
+
+    def assemble(self):
+        """Assemble the system matrix and right-hand side (with all constraints)."""
+        t0 = time.perf_counter()
+        A = self.a.assemble_matrix(bcs=self.bcs)
+        b = self.L.assemble_vector(bcs=self.bcs, a=self.a)
+        if self.method in ("gw_modified", "gw_original"):
+            gw = self._gw()
+            cells = self.ci.cut.volume.cells
+            ufs = self._ufs_at_interface()
+            vd = velocity_cell_dofs(self.W, cells).reshape(cells.size, 12)
+            if self.method == "gw_modified":
+                K, f = gw.modified(self.kappa, ufs)
+                dofs = vd
+            else:
+                K, f = gw.original(self.eta, ufs)
+                dofs = np.concatenate([vd, pressure_cell_dofs(self.W, cells)], axis=1)
+            add_cell_matrices(A, dofs, K, self._bc_mask, b, f, self._bc_vals)
+            b.assemble()
+            b.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+        self.timings["assemble"] = time.perf_counter() - t0
+        return A, b
+
+    def solve(self) -> StokesResult:
+        """Assemble and solve; the solution is in ``self.w`` (u = w.sub(0), p = w.sub(1))."""
+        A, b = self.assemble()
+        x = A.createVecRight()
+        reason = solve_direct(A, b, x, self.solver, self.timings)
+        imap = self.W.dofmap.index_map
+        self.w.x.array[: imap.size_local] = x.getArray(readonly=True)[: imap.size_local]
+        self.w.x.scatter_forward()
+        A.destroy(), b.destroy(), x.destroy()
+        return StokesResult(self.w, dict(self.timings), imap.size_global, reason)
+
+    # ------------------------------------------------------------------------------------
+    def l2_errors(self, u_exact, p_exact) -> tuple[float, float]:
+        """Relative L2 errors (4.58), (4.59) over Omega_f for UFL exact solutions."""
+        uh, ph = ufl.split(self.w)
+        ci = self.ci
+        vals = []
+        for expr in (ufl.inner(uh - u_exact, uh - u_exact), ufl.inner(u_exact, u_exact),
+                     (ph - p_exact) ** 2, p_exact ** 2):
+            vals.append(ci.form(expr * ci.dx).assemble_scalar())
+        return float(np.sqrt(vals[0] / vals[1])), float(np.sqrt(vals[2] / vals[3]))
+
+    def interface_force(self) -> np.ndarray:
+        """Force of the fluid on the solid, F = -int_Gamma t ds, from the method's weak traction.
+
+        t = n . sigma(u, p) + 2 kappa n . (E - D) (modified GW), n . sigma_hat (original GW),
+        n . sigma - gamma eta / h (u - u_fs) (Nitsche); n points out of the fluid.
+        """
+        uh, ph = ufl.split(self.w)
+        ci = self.ci
+        sig = newtonian_stress(uh, ph, self.eta)
+        F = np.array([ci.form(ufl.dot(sig, ci.n)[i] * ci.dGamma).assemble_scalar()
+                      for i in range(2)])
+        if self.method in ("gw_modified", "gw_original"):
+            F += self._gw_traction_correction()
+        elif self.method == "nitsche":
+            raise NotImplementedError("Nitsche force: use a GW method for interface forces")
+        return -F
+
+    def _gw_traction_correction(self) -> np.ndarray:
+        """int_Gamma 2 kappa n . (E - D) ds (both GW variants: for kappa = eta they coincide)."""
+        cells = self.ci.cut.volume.cells
+        kappa = self.kappa if self.method == "gw_modified" else self.eta
+        gw = self._gw()
+        vd = velocity_cell_dofs(self.W, cells).reshape(cells.size, 12)
+        u_loc = self.w.x.array[vd]
+        Hu = np.einsum("cei,ci->ce", gw.H, u_loc) - gw.h_of(self._ufs_at_interface())
+        e = gw.e_minus_d(Hu).reshape(cells.size, 3, 3)  # (k, s)
+        from fsi_cutfem.coupling.weak_dirichlet import _S
+
+        # n . (E - D) at the interface points: sum_k,s e_ks lambda_k (S_s n)
+        val = np.einsum("cks,cqk,cqsj,cq->j", e, gw._li, gw._Sn, gw._wi)
+        return self.msh.comm.allreduce(2.0 * kappa * val, MPI.SUM)

@@ -1,0 +1,68 @@
+"""Interface-condition forms on Gamma_fs (pure UFL), thesis section 4.2.
+
+Sign convention: n is the unit normal pointing *out of the fluid* (into the solid), as in the
+thesis (4.17). With the traction t = n . sigma, the fluid momentum equation reads
+(D(v), sigma)_{Omega_f} - (v, t)_{Gamma_fs} + ... = 0 (4.19).
+
+Modified Gerstenberger-Wall (4.27-4.33). Eliminating E from (4.29) gives
+E - D(u) = -M^{-1} H(u - u_fs) with M = (phi, phi)_{K_f} and H(w) = (phi : sym(n (x) w))_{Gamma_K},
+so the weak traction is t = n . sigma(u, p) + 2 kappa n . (E - D), and the fluid equation gets
+-(v, n . sigma)_Gamma + 2 kappa H(v)^T M^{-1} H(u - u_fs), which is eq. (4.33). (Eqs. 4.30,
+4.35 and 4.40 as printed carry the opposite sign in front of (E - D); 4.29 and 4.33 fix it.)
+The elimination is done per cut cell by :mod:`fsi_cutfem.coupling.weak_dirichlet`; here are
+the UFL pieces it is built from, for form-level checks: (v n, kappa phi)_Gamma,
+(phi, psi)_{K_f} and (phi, sym(n (x) u))_Gamma.
+"""
+
+from __future__ import annotations
+
+import ufl
+
+from fsi_cutfem.forms.fluid import newtonian_stress
+
+__all__ = ["consistency_traction", "nitsche_terms", "gw_local_forms"]
+
+
+def consistency_traction(v, u, p, eta, n, dGamma, stress=None):
+    """-(v, n . sigma(u, p))_Gamma: the boundary term of (4.19) on Gamma_fs.
+
+    Args:
+        stress: optional UFL stress expression replacing the Newtonian sigma(u, p).
+    """
+    sigma = newtonian_stress(u, p, eta) if stress is None else stress
+    return -ufl.inner(v, ufl.dot(sigma, n)) * dGamma
+
+
+def nitsche_terms(u, p, v, q, eta, n, dGamma, gamma, h, u_fs=None):
+    """Symmetric Nitsche terms for u = u_fs on Gamma (comparison method).
+
+    -(v, sigma(u,p) n) - (u - u_fs, sigma(v, q) n) + gamma eta / h (v, u - u_fs), the
+    adjoint term with sigma(v, q) = 2 eta D(v) - q I so the Stokes system stays symmetric.
+    Returns (bilinear form, linear form) (linear form None when u_fs is None).
+    """
+    sig_u = newtonian_stress(u, p, eta)
+    sig_v = newtonian_stress(v, q, eta)
+    a = (-ufl.inner(v, ufl.dot(sig_u, n)) - ufl.inner(u, ufl.dot(sig_v, n))
+         + gamma * eta / h * ufl.inner(u, v)) * dGamma
+    L = None
+    if u_fs is not None:
+        L = (-ufl.inner(u_fs, ufl.dot(sig_v, n)) + gamma * eta / h * ufl.inner(u_fs, v)) * dGamma
+    return a, L
+
+
+def gw_local_forms(phi, psi, u, v, n, kappa, dK, dGamma):
+    """UFL forms of the local Gerstenberger-Wall matrices (eq. 4.31-4.33).
+
+    Args:
+        phi, psi: test/trial functions of the discontinuous E space (symmetric tensors).
+        u, v: velocity trial/test functions.
+        n: interface normal (out of the fluid); kappa: stabilisation viscosity [Pa s].
+        dK, dGamma: cut-cell fluid measure and interface measure.
+
+    Returns:
+        dict with ``M`` = (phi, psi)_{K_f}, ``H`` = (phi, sym(n (x) u))_Gamma and
+        ``G`` = (v n, kappa psi)_Gamma (so the GW matrix is 2 G^T M^{-1} H).
+    """
+    return {"M": ufl.inner(phi, psi) * dK,
+            "H": ufl.inner(phi, ufl.sym(ufl.outer(n, u))) * dGamma,
+            "G": kappa * ufl.inner(ufl.outer(v, n), psi) * dGamma}
