@@ -7,6 +7,8 @@ with the measures
 * ``ci.dx``: the fluid domain Omega_f (standard kernels on uncut fluid cells, subdomain id
   ``FLUID_ID``; runtime volume rules on cut cells, id ``CUT_ID``; nothing on solid cells),
 * ``ci.dGamma``: the interface Gamma_fs (runtime interface rules on cut cells, id ``IFACE_ID``),
+* ``ci.dS_gp``: interior facets with a cut neighbour and fluid on both sides (ghost penalty,
+  id ``GP_ID``),
 
 and with ``ci.n`` (unit normal out of the fluid, per interface point) and further per-point
 data declared by :meth:`CutIntegration.point_data`. :meth:`CutIntegration.form` compiles a
@@ -26,9 +28,9 @@ import dolfinx.mesh
 from fsi_cutfem.cut import CUT, FLUID, Cutter, CutMesh, SolidBoundary
 from fsi_cutfem.quadrature import CutForm, RuntimeRule, point_data
 
-__all__ = ["FLUID_ID", "CUT_ID", "IFACE_ID", "CutIntegration"]
+__all__ = ["FLUID_ID", "CUT_ID", "IFACE_ID", "GP_ID", "CutIntegration"]
 
-FLUID_ID, CUT_ID, IFACE_ID = 0, 1, 2
+FLUID_ID, CUT_ID, IFACE_ID, GP_ID = 0, 1, 2, 3
 
 
 class _FluidMeasure:
@@ -63,6 +65,14 @@ class CutIntegration:
         self.interface_degree = interface_degree
         self.dx = _FluidMeasure(msh, std_degree)
         self.dGamma = ufl.Measure("dx", domain=msh, subdomain_id=IFACE_ID)
+        self.dS_gp = ufl.Measure("dS", domain=msh, subdomain_id=GP_ID)
+        msh.topology.create_connectivity(1, 2)
+        f2c = msh.topology.connectivity(1, 2)
+        nf_own = msh.topology.index_map(1).size_local
+        off = f2c.offsets[: nf_own + 1]
+        interior = np.flatnonzero(np.diff(off) == 2).astype(np.int32)
+        self._int_facets = interior
+        self._int_cells = np.stack([f2c.array[off[interior]], f2c.array[off[interior] + 1]], 1)
         self.n = point_data(msh, (2,), "n_fs")
         self._pd_fns: dict = {}  # PointData -> callable(x, n, seg, t) -> values
         self._forms: list[CutForm] = []
@@ -114,7 +124,8 @@ class CutIntegration:
         rules = {k: v for k, v in self._rules().items() if k in ids}
         pds = self._used_pd(form)
         cf = CutForm(form, rules, point_data=self._point_values(pds),
-                     standard_cells={FLUID_ID: self.fluid_cells}, mesh=self.mesh)
+                     standard_cells={FLUID_ID: self.fluid_cells}, mesh=self.mesh,
+                     standard_facets={GP_ID: self.ghost_penalty_facets})
         cf._fsi_pd = pds
         self._forms.append(cf)
         return cf
@@ -124,6 +135,14 @@ class CutIntegration:
         """Owned uncut fluid cells."""
         nown = self.mesh.topology.index_map(2).size_local
         return np.flatnonzero(self.cut.cell_class[:nown] == FLUID).astype(np.int32)
+
+    @property
+    def ghost_penalty_facets(self) -> np.ndarray:
+        """Owned interior facets with a cut neighbour and fluid in both neighbours."""
+        cc = self.cut.cell_class[self._int_cells]
+        active = (cc == FLUID) | (cc == CUT)
+        sel = active.all(axis=1) & (cc == CUT).any(axis=1)
+        return self._int_facets[sel]
 
     @property
     def cut_cells(self) -> np.ndarray:
@@ -140,7 +159,8 @@ class CutIntegration:
         for cf in self._forms:
             cf.update(rules={k: rules[k] for k in cf.rules},
                       point_data=self._point_values(cf._fsi_pd),
-                      standard_cells={FLUID_ID: self.fluid_cells})
+                      standard_cells={FLUID_ID: self.fluid_cells},
+                      standard_facets={GP_ID: self.ghost_penalty_facets})
         t2 = time.perf_counter()
         self.timings = {"cut": t1 - t0, "update_forms": t2 - t1, **self.cut.timings}
         return self.cut

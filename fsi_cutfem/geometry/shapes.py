@@ -91,8 +91,7 @@ def _mesh_and_distribute(comm: MPI.Comm, h: float, order: int, curve_loop_builde
                 gmsh.model.addPhysicalGroup(1, clamped, CLAMPED, name="clamped")
             gmsh.model.addPhysicalGroup(1, wet, WET, name="wet")
             gmsh.option.setNumber("Mesh.MeshSizeMax", h)
-            gmsh.option.setNumber("Mesh.MeshSizeMin", 0.5 * h)
-            gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 12)
+            gmsh.option.setNumber("Mesh.MeshSizeMin", 0.0)
             gmsh.option.setNumber("Mesh.Algorithm", 6)
             gmsh.model.mesh.generate(2)
             if order == 2:
@@ -147,28 +146,31 @@ def rounded_cilium(
     Q = _rot(math.radians(angle_deg - 90.0))
     b = np.asarray(base, dtype=float)
 
-    def P(x, y):  # local (x across, y along the axis) -> gmsh point
+    # the tip arcs get a finer size so P2 arcs stay accurate (the rest of the mesh uses h)
+    h_tip = min(h, 0.5 * r) if r > 0 else h
+
+    def P(x, y, lc=h):  # local (x across, y along the axis) -> gmsh point
         gx, gy = b + Q @ np.array([x, y])
-        return gmsh.model.geo.addPoint(gx, gy, 0.0)
+        return gmsh.model.geo.addPoint(gx, gy, 0.0, lc)
 
     def build():
         geo = gmsh.model.geo
         p0, p1 = P(-t2, 0.0), P(t2, 0.0)
         base_l = geo.addLine(p0, p1)
         if r > 0:
-            p2 = P(t2, length - r)
-            c_r = P(t2 - r, length - r)
-            c_l = P(-t2 + r, length - r)
-            p5 = P(-t2, length - r)
+            p2 = P(t2, length - r, h_tip)
+            c_r = P(t2 - r, length - r, h_tip)
+            c_l = P(-t2 + r, length - r, h_tip)
+            p5 = P(-t2, length - r, h_tip)
             right = geo.addLine(p1, p2)
             if r < t2:
-                p3, p4 = P(t2 - r, length), P(-t2 + r, length)
+                p3, p4 = P(t2 - r, length, h_tip), P(-t2 + r, length, h_tip)
                 arc_r = geo.addCircleArc(p2, c_r, p3)
                 top = geo.addLine(p3, p4)
                 arc_l = geo.addCircleArc(p4, c_l, p5)
                 tip = [arc_r, top, arc_l]
             else:  # semicircle: split in two arcs (gmsh arcs must be < pi)
-                p3 = P(0.0, length)
+                p3 = P(0.0, length, h_tip)
                 tip = [geo.addCircleArc(p2, c_r, p3), geo.addCircleArc(p3, c_l, p5)]
             left = geo.addLine(p5, p0)
         else:

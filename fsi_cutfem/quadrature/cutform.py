@@ -106,6 +106,10 @@ class CutForm:
             by :func:`~fsi_cutfem.quadrature.rule.capacity_for`).
         cache_dir: compiled-kernel cache (default ``~/.cache/fsi_cutfem/quadrature``).
         mesh: the dolfinx mesh; needed only for a functional without Functions/arguments.
+        standard_facets: ``{subdomain_id: local facet indices}`` for interior-facet integrals
+            ``dS(id)`` whose facet set changes with the cut (e.g. ghost-penalty facets);
+            overrides the measure's ``subdomain_data``. Give each interior facet on one rank
+            only (owned facets).
 
     Runtime kernels are compiled for ``capacity >= N`` points, with ``N`` the maximum point
     count over all cells and ranks; :meth:`update` recompiles only when ``N`` outgrows it.
@@ -114,7 +118,7 @@ class CutForm:
     def __init__(self, form: ufl.Form, rules: dict[int, RuntimeRule],
                  point_data: dict | None = None, standard_cells=None,
                  capacity: int | dict[int, int] | None = None, cache_dir=None,
-                 mesh: dolfinx.mesh.Mesh | None = None):
+                 mesh: dolfinx.mesh.Mesh | None = None, standard_facets: dict | None = None):
         if not isinstance(form, ufl.Form):
             raise TypeError(f"form must be a ufl.Form, got {type(form).__name__}")
         domains = ufl.domain.extract_domains(form)
@@ -154,10 +158,12 @@ class CutForm:
         self._rules: dict[int, RuntimeRule] = {}
         self._pd: dict[tuple[int, PointData], np.ndarray] = {}
         self._standard_cells: dict[int, np.ndarray] = {}
+        self._standard_facets: dict[int, np.ndarray] = {}
         self._standard_tags = None
         self._capacity: dict[int, int] = {}
         self._compiled: fk.CompiledForm | None = None
-        self.update(rules=rules, point_data=point_data or {}, standard_cells=standard_cells)
+        self.update(rules=rules, point_data=point_data or {}, standard_cells=standard_cells,
+                    standard_facets=standard_facets)
 
     # ------------------------------------------------------------------ configuration
     @property
@@ -175,7 +181,7 @@ class CutForm:
         return self._form
 
     def update(self, rules: dict[int, RuntimeRule] | None = None, point_data: dict | None = None,
-               standard_cells=None) -> None:
+               standard_cells=None, standard_facets: dict | None = None) -> None:
         """Replace rules, point data and/or standard cells (e.g. after re-cutting).
 
         Recompiles only if a rule's point count (max over ranks) exceeds the compiled capacity.
@@ -192,6 +198,9 @@ class CutForm:
         self._rules.update({int(k): r for k, r in rules.items()})
         if standard_cells is not None:
             self._set_standard_cells(standard_cells)
+        if standard_facets is not None:
+            self._standard_facets.update({int(k): np.ascontiguousarray(v, dtype=np.int32)
+                                          for k, v in standard_facets.items()})
         for key, arr in (point_data or {}).items():
             if isinstance(key, tuple):
                 sid, pd = key
@@ -326,6 +335,9 @@ class CutForm:
         topo.create_connectivity(tdim - 1, tdim)
         topo.create_connectivity(tdim, tdim - 1)
         key = "exterior_facet" if itype == 1 else "interior_facet"
+        if itype == 2 and sid in self._standard_facets:
+            return np.asarray(_cpp.fem.compute_integration_domains(
+                t, topo._cpp_object, self._standard_facets[sid]), dtype=np.int32)
         if sid == -1:
             if itype == 1:
                 facets = _cpp.mesh.exterior_facet_indices(topo._cpp_object)

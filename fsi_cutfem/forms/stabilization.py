@@ -1,0 +1,55 @@
+"""Ghost-penalty stabilisation on faces of cut cells (pure UFL).
+
+Small cut cells make the cut system ill-conditioned and, for Nitsche, non-coercive. The
+ghost penalty (Burman 2010; Burman-Hansbo 2014 for Stokes) adds, on interior facets F with
+at least one cut neighbour and both neighbours containing fluid,
+
+    j_u(u, v) = gamma_u eta sum_{j=1..k} h^(2j-1) ([d^j u / dn^j], [d^j v / dn^j])_F
+    j_p(p, q) = gamma_p / eta sum_{j=1..k_p} h^(2j+1) ([d^j p / dn^j], [d^j q / dn^j])_F
+
+(k = 2 for P2 velocity, k_p = 1 for P1 pressure), entering as a + j_u - j_p. The jumps of
+polynomials that agree across F vanish, so the penalty is weakly consistent; it extends the
+coercivity and the conditioning of uncut cells to the cut ones, independently of the cut.
+"""
+
+from __future__ import annotations
+
+import ufl
+
+__all__ = ["ghost_penalty"]
+
+
+def _dn(w, n, order):
+    g = ufl.grad(w)
+    if order == 1:
+        return ufl.dot(g, n)
+    return ufl.dot(ufl.dot(ufl.grad(g), n), n)
+
+
+def ghost_penalty(u, p, v, q, eta, dS, gamma_u: float = 0.05, gamma_p: float = 0.05,
+                  k_u: int = 2, k_p: int = 1):
+    """Ghost-penalty bilinear form j_u(u, v) - j_p(p, q) on the facets of ``dS``.
+
+    Args:
+        u, p, v, q: velocity/pressure trial and test functions.
+        eta: viscosity [Pa s] (scales j_u by eta and j_p by 1/eta).
+        dS: interior-facet measure restricted to ghost-penalty facets.
+        gamma_u, gamma_p: dimensionless penalty constants.
+        k_u, k_p: highest normal-derivative order penalised (the polynomial degrees).
+    """
+    if k_u not in (1, 2) or k_p not in (0, 1, 2):
+        raise ValueError("ghost penalty orders: k_u in {1, 2}, k_p in {0, 1, 2}")
+    msh = u.ufl_function_space().mesh
+    n = ufl.FacetNormal(msh)
+    h = ufl.avg(ufl.CellDiameter(msh))
+    np_ = n("+")
+    form = 0
+    for j in range(1, k_u + 1):
+        ju = _dn(u("+"), np_, j) - _dn(u("-"), np_, j)
+        jv = _dn(v("+"), np_, j) - _dn(v("-"), np_, j)
+        form = form + gamma_u * eta * h ** (2 * j - 1) * ufl.inner(ju, jv) * dS
+    for j in range(1, k_p + 1):
+        jp = _dn(p("+"), np_, j) - _dn(p("-"), np_, j)
+        jq = _dn(q("+"), np_, j) - _dn(q("-"), np_, j)
+        form = form - gamma_p / eta * h ** (2 * j + 1) * jp * jq * dS
+    return form
