@@ -35,6 +35,7 @@ from fsi_cutfem.coupling.weak_dirichlet import (GWLocal, add_cell_matrices,
 from fsi_cutfem.cut import SolidBoundary
 from fsi_cutfem.forms.fluid import newtonian_stress, stokes_volume
 from fsi_cutfem.forms.interface import consistency_traction, nitsche_terms
+from fsi_cutfem.forms.stabilization import ghost_penalty as ghost_penalty_form
 
 __all__ = ["METHODS", "StokesResult", "CutStokes", "taylor_hood_space", "solve_direct"]
 
@@ -118,12 +119,15 @@ class CutStokes:
         degree: polynomial degree integrated exactly on cut sub-triangles.
         nitsche_gamma: Nitsche penalty constant.
         solver: ``mumps`` or ``iterative``.
+        ghost_penalty: ``(gamma_u, gamma_p)`` to add the ghost penalty on faces of cut cells
+            (:func:`fsi_cutfem.forms.stabilization.ghost_penalty`), or None.
     """
 
     def __init__(self, msh, boundary: SolidBoundary, eta: float, method: str = "gw_modified",
                  kappa: float | None = None, u_fs: Callable | None = None,
                  dirichlet=None, pressure_point=None, degree: int = 4,
-                 nitsche_gamma: float = 20.0, solver: str = "mumps"):
+                 nitsche_gamma: float = 20.0, solver: str = "mumps",
+                 ghost_penalty: tuple[float, float] | None = None):
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         if not (eta > 0 and np.isfinite(eta)):
@@ -158,6 +162,12 @@ class CutStokes:
             an, L = nitsche_terms(u, p, v, q, eta_c, n, ci.dGamma, nitsche_gamma, h,
                                   u_fs=self._ufs_pd)
             a = a + an
+        if ghost_penalty is not None:
+            gu, gp = ghost_penalty
+            if not (gu >= 0 and gp >= 0):
+                raise ValueError(f"ghost_penalty constants must be >= 0, got {ghost_penalty}")
+            a = a + ghost_penalty_form(u, p, v, q, eta_c, ci.dS_gp, gu, gp)
+        self.ghost_penalty = ghost_penalty
         if L is None:
             L = ufl.inner(fem.Constant(msh, np.zeros(2)), v) * ci.dx
         self.a = ci.form(a)

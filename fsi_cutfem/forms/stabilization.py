@@ -39,7 +39,7 @@ def ghost_penalty(u, p, v, q, eta, dS, gamma_u: float = 0.05, gamma_p: float = 0
     """
     if k_u not in (1, 2) or k_p not in (0, 1, 2):
         raise ValueError("ghost penalty orders: k_u in {1, 2}, k_p in {0, 1, 2}")
-    msh = u.ufl_function_space().mesh
+    msh = dS.ufl_domain()
     n = ufl.FacetNormal(msh)
     h = ufl.avg(ufl.CellDiameter(msh))
     np_ = n("+")
