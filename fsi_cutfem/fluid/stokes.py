@@ -37,7 +37,7 @@ from fsi_cutfem.forms.fluid import newtonian_stress, stokes_volume
 from fsi_cutfem.forms.interface import consistency_traction, nitsche_terms
 from fsi_cutfem.forms.stabilization import ghost_penalty as ghost_penalty_form
 
-__all__ = ["METHODS", "StokesResult", "CutStokes", "taylor_hood_space", "solve_direct"]
+__all__ = ["METHODS", "StokesResult", "CutStokes", "outer_bcs", "taylor_hood_space", "solve_direct"]
 
 METHODS = ("gw_modified", "gw_original", "nitsche")
 
@@ -75,7 +75,6 @@ def solve_direct(A: PETSc.Mat, b: PETSc.Vec, x: PETSc.Vec, solver: str = "mumps"
         pc.setFactorSolverType("mumps")
         pc.setFactorSetUpSolverType()
         pc.getFactorMatrix().setMumpsIcntl(14, 80)  # working-space headroom for pivoting
-        pc.getFactorMatrix().setMumpsIcntl(24, 1)  # null-pivot detection
     elif solver == "iterative":
         ksp.setType("gmres")
         ksp.getPC().setType("bjacobi" if A.getComm().getSize() > 1 else "ilu")
@@ -100,7 +99,48 @@ def solve_direct(A: PETSc.Mat, b: PETSc.Vec, x: PETSc.Vec, solver: str = "mumps"
     if not np.all(np.isfinite(arr)):
         raise FloatingPointError("linear solve produced non-finite values (singular system? "
                                  "check boundary conditions and the pressure constraint)")
+    r = b.duplicate()
+    A.mult(x, r)
+    r.axpy(-1.0, b)
+    rel = r.norm() / max(b.norm(), 1e-300)
+    r.destroy()
+    if timings is not None:
+        timings["residual"] = rel
+    if rel > 1e-6:
+        raise RuntimeError(f"linear solve inaccurate: relative residual {rel:.2e} (singular or "
+                           "badly conditioned system: check constraints; for tiny cut cells "
+                           "enable the ghost penalty)")
     return reason
+
+
+def outer_bcs(W: fem.FunctionSpace, dirichlet=None, pressure_point=None) -> list:
+    """Strong velocity data on tagged outer facets and a pressure point constraint.
+
+    Args:
+        W: Taylor-Hood space.
+        dirichlet: ``(facet_tags, {tag: callable(x[2, n]) -> values[2, n]})`` or None.
+        pressure_point: ``((x, y), value)`` or None.
+    """
+    bcs = []
+    Vu, _ = W.sub(0).collapse()
+    if dirichlet is not None:
+        ft, data = dirichlet
+        for tag, fn in data.items():
+            g = fem.Function(Vu)
+            g.interpolate(fn)
+            dofs = fem.locate_dofs_topological((W.sub(0), Vu), 1, ft.find(tag))
+            bcs.append(fem.dirichletbc(g, dofs, W.sub(0)))
+    if pressure_point is not None:
+        (px, py), pval = pressure_point
+        Q, _ = W.sub(1).collapse()
+        pg = fem.Function(Q)
+        pg.x.array[:] = pval
+        dofs = fem.locate_dofs_geometrical(
+            (W.sub(1), Q), lambda x: np.isclose(x[0], px) & np.isclose(x[1], py))
+        if W.mesh.comm.allreduce(len(dofs[0]), MPI.SUM) == 0:
+            raise ValueError(f"pressure_point {pressure_point[0]} is not a mesh vertex")
+        bcs.append(fem.dirichletbc(pg, dofs, W.sub(1)))
+    return bcs
 
 
 class CutStokes:
@@ -116,6 +156,9 @@ class CutStokes:
         dirichlet: ``(facet_tags, {tag: callable(x[2, n]) -> values[2, n]})`` strong
             velocity data on outer boundary facets.
         pressure_point: (point, value) where the pressure is fixed, or None.
+        pressure_mean: mean pressure over Omega_f [Pa] imposed with a Lagrange multiplier
+            (alternative to ``pressure_point``; use one of the two when the velocity is
+            prescribed on the whole boundary).
         degree: polynomial degree integrated exactly on cut sub-triangles.
         nitsche_gamma: Nitsche penalty constant.
         solver: ``mumps`` or ``iterative``.
@@ -127,7 +170,8 @@ class CutStokes:
                  kappa: float | None = None, u_fs: Callable | None = None,
                  dirichlet=None, pressure_point=None, degree: int = 4,
                  nitsche_gamma: float = 20.0, solver: str = "mumps",
-                 ghost_penalty: tuple[float, float] | None = None):
+                 ghost_penalty: tuple[float, float] | None = None,
+                 pressure_mean: float | None = None):
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         if not (eta > 0 and np.isfinite(eta)):
@@ -141,6 +185,9 @@ class CutStokes:
         self.u_fs = u_fs
         self.dirichlet = dirichlet
         self.pressure_point = pressure_point
+        if pressure_point is not None and pressure_mean is not None:
+            raise ValueError("give pressure_point or pressure_mean, not both")
+        self.pressure_mean = pressure_mean
         t0 = time.perf_counter()
         self.ci = CutIntegration(msh, boundary, degree=degree)
         self.timings = {"cut": time.perf_counter() - t0}
@@ -172,6 +219,9 @@ class CutStokes:
             L = ufl.inner(fem.Constant(msh, np.zeros(2)), v) * ci.dx
         self.a = ci.form(a)
         self.L = ci.form(L)
+        if pressure_mean is not None:
+            self._mean_form = ci.form(q * ci.dx)
+            self._area_form = ci.form(fem.Constant(msh, 1.0) * ci.dx)
         self._setup_bcs()
 
     # ------------------------------------------------------------------------------------
@@ -181,25 +231,7 @@ class CutStokes:
         return np.asarray(self.u_fs(x), dtype=np.float64)
 
     def _setup_bcs(self):
-        W, msh = self.W, self.msh
-        bcs = []
-        Vu, _ = W.sub(0).collapse()
-        if self.dirichlet is not None:
-            ft, data = self.dirichlet
-            for tag, fn in data.items():
-                g = fem.Function(Vu)
-                g.interpolate(fn)
-                dofs = fem.locate_dofs_topological((W.sub(0), Vu), 1, ft.find(tag))
-                bcs.append(fem.dirichletbc(g, dofs, W.sub(0)))
-        if self.pressure_point is not None:
-            (px, py), pval = self.pressure_point
-            Q, _ = W.sub(1).collapse()
-            pg = fem.Function(Q)
-            pg.x.array[:] = pval
-            dofs = fem.locate_dofs_geometrical(
-                (W.sub(1), Q), lambda x: np.isclose(x[0], px) & np.isclose(x[1], py))
-            bcs.append(fem.dirichletbc(pg, dofs, W.sub(1)))
-        self._outer_bcs = bcs
+        self._outer_bcs = outer_bcs(self.W, self.dirichlet, self.pressure_point)
         self._refresh_inactive()
 
     def _refresh_inactive(self):
@@ -260,13 +292,57 @@ class CutStokes:
     def solve(self) -> StokesResult:
         """Assemble and solve; the solution is in ``self.w`` (u = w.sub(0), p = w.sub(1))."""
         A, b = self.assemble()
-        x = A.createVecRight()
-        reason = solve_direct(A, b, x, self.solver, self.timings)
         imap = self.W.dofmap.index_map
-        self.w.x.array[: imap.size_local] = x.getArray(readonly=True)[: imap.size_local]
+        if self.pressure_mean is None:
+            x = A.createVecRight()
+            reason = solve_direct(A, b, x, self.solver, self.timings)
+            self.w.x.array[: imap.size_local] = x.getArray(readonly=True)[: imap.size_local]
+            x.destroy()
+        else:
+            reason = self._solve_mean_constrained(A, b)
         self.w.x.scatter_forward()
-        A.destroy(), b.destroy(), x.destroy()
+        A.destroy(), b.destroy()
         return StokesResult(self.w, dict(self.timings), imap.size_global, reason)
+
+    def _solve_mean_constrained(self, A, b) -> int:
+        """Solve [[A, c], [c^T, 0]] [x; mu] = [b; m |Omega_f|] with c_i = (q_i, 1)_{Omega_f}.
+
+        The multiplier mu fixes the mean pressure over the fluid domain and absorbs the
+        (discretisation-level) incompatibility of the boundary data, instead of a pressure
+        spike at a pinned dof.
+        """
+        comm = self.msh.comm
+        cvec = self._mean_form.assemble_vector()
+        c = cvec.getArray(readonly=True).copy()
+        c[self._bc_mask[: c.size]] = 0.0  # constrained dofs keep their rows
+        area = self._area_form.assemble_scalar()
+        n_loc, N = A.getLocalSize()[0], A.getSize()[0]
+        one = 1 if comm.rank == 0 else 0
+        C = PETSc.Mat().createAIJ(((n_loc, N), (one, 1)), nnz=(1, 1), comm=comm)
+        r0 = A.getOwnershipRange()[0]
+        rows = np.flatnonzero(c != 0)
+        for i in rows:
+            C.setValue(r0 + int(i), 0, c[i])
+        C.assemble()
+        Ct = C.copy().transpose()
+        K = PETSc.Mat().createNest([[A, C], [Ct, None]], comm=comm)
+        isr = K.getNestISs()[0]
+        Kc = K.convert("aij")
+        rhs, x = Kc.createVecLeft(), Kc.createVecRight()
+        sub = rhs.getSubVector(isr[0])
+        sub.array[:] = b.getArray(readonly=True)
+        rhs.restoreSubVector(isr[0], sub)
+        sub = rhs.getSubVector(isr[1])
+        sub.array[:] = self.pressure_mean * area
+        rhs.restoreSubVector(isr[1], sub)
+        reason = solve_direct(Kc, rhs, x, self.solver, self.timings)
+        sub = x.getSubVector(isr[0])
+        imap = self.W.dofmap.index_map
+        self.w.x.array[: imap.size_local] = sub.getArray(readonly=True)[: imap.size_local]
+        x.restoreSubVector(isr[0], sub)
+        for m in (C, Ct, K, Kc, rhs, x, cvec):
+            m.destroy()
+        return reason
 
     # ------------------------------------------------------------------------------------
     def l2_errors(self, u_exact, p_exact) -> tuple[float, float]:

@@ -428,8 +428,21 @@ class CutForm:
         return packed
 
     def create_matrix(self) -> PETSc.Mat:
-        """A PETSc matrix with this form's sparsity (changes when the rules' cells change)."""
-        return dolfinx.fem.petsc.create_matrix(self._form)
+        """A PETSc matrix with this form's sparsity (changes when the rules' cells change).
+
+        For a square form (same test and trial space) the full diagonal is in the pattern, so
+        constrained dofs outside every integrated cell (e.g. dofs inside the solid) still get
+        their unit diagonal from the bcs.
+        """
+        V0, V1 = self._form.function_spaces
+        if V0 is not V1 and V0 != V1:
+            return dolfinx.fem.petsc.create_matrix(self._form)
+        sp = dolfinx.fem.create_sparsity_pattern(self._form)
+        imap = V0.dofmap.index_map
+        nloc = imap.size_local * V0.dofmap.index_map_bs
+        sp.insert_diagonal(np.arange(nloc, dtype=np.int32))
+        sp.finalize()
+        return dolfinx.cpp.la.petsc.create_matrix(self.comm, sp)
 
     def assemble_matrix(self, bcs: typing.Sequence = (), diag: float = 1.0,
                         A: PETSc.Mat | None = None) -> PETSc.Mat:
@@ -440,10 +453,7 @@ class CutForm:
             raise ValueError(f"assemble_matrix needs a bilinear form, rank {self._form.rank}")
         coeffs = self.pack_coefficients()
         if A is None:
-            A = dolfinx.fem.petsc.assemble_matrix(self._form, bcs=list(bcs), diag=diag,
-                                                  coeffs=coeffs)
-            A.assemble()
-            return A
+            A = self.create_matrix()
         A.zeroEntries()
         dolfinx.fem.petsc.assemble_matrix(A, self._form, bcs=list(bcs), diag=diag,
                                           coeffs=coeffs)
