@@ -51,8 +51,8 @@ from fsi_cutfem.io import FieldWriter, write_json
 
 R, ETA = 0.2, 1.0
 METHODS = ("gw_modified", "gw_original", "nitsche", "lagrange_multiplier")
-#: ghost-penalty constants used when the stabilisation is on
-GP = (0.05, 0.05)
+#: ghost penalty when the stabilisation is on: each method's default constants
+GP = "default"
 
 
 def exact_np(x, c=(0.0, 0.0)):
@@ -76,7 +76,7 @@ def exact_ufl(x, c=(0.0, 0.0)):
     return u, -2 * co / r + 10
 
 
-def make(method, n, c=(0.0, 0.0), kappa=ETA, gp=None, degree=4, comm=MPI.COMM_WORLD):
+def make(method, n, c=(0.0, 0.0), kappa=ETA, gp=GP, degree=4, comm=MPI.COMM_WORLD):
     msh, ft = box_mesh((-1, -1), (1, 1), (n, n), comm=comm)
     g = lambda x: exact_np(x, c)[0]  # noqa: E731
     bc = (ft, {t: g for t in (LEFT, RIGHT, BOTTOM, TOP)})
@@ -185,10 +185,12 @@ def study_kappa(quick, out):
 
 
 def _cond_est(st):
-    A, _ = st.assemble()
+    """1-norm condition estimate of the matrix that is solved (serial; scipy LU)."""
+    A, b, _, extra = st.system()
     ai, aj, av = A.getValuesCSR()
     M = scipy.sparse.csc_matrix(scipy.sparse.csr_matrix((av, aj, ai), shape=A.getSize()))
-    A.destroy()
+    for m in [A, b, *extra]:  # the converted matrix first: it shares the nest's blocks
+        m.destroy()
     lu = scipy.sparse.linalg.splu(M)
     Ainv = scipy.sparse.linalg.LinearOperator(M.shape, matvec=lu.solve,
                                               rmatvec=lambda y: lu.solve(y, trans="T"))

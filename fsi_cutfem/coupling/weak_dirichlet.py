@@ -65,9 +65,13 @@ class GWLocal:
         msh: background mesh (affine triangles).
         volume: the cut volume rule (reference points/weights on the fluid part of cut cells).
         interface: the interface rule on the same cells (weights, normals).
+        mass_floor: delta >= 0; the local E-space mass becomes M(K_f) + delta M(K). The
+            scheme stays consistent for any SPD M (the kappa term vanishes when
+            H(u - u_fs) = 0); delta > 0 bounds the penalty kappa |Gamma_K|^2 / |K_f| on
+            tiny cuts. delta = 0 is the thesis' scheme (and kappa = eta the original GW).
     """
 
-    def __init__(self, msh, volume: CellRule, interface: InterfaceRule):
+    def __init__(self, msh, volume: CellRule, interface: InterfaceRule, mass_floor: float = 0.0):
         if not np.array_equal(volume.cells, interface.cells):
             raise ValueError("volume and interface rules must be on the same cells")
         self.cells = volume.cells
@@ -81,6 +85,11 @@ class GWLocal:
         wv = volume.weights * self.detJ[:, None]
         lv = _p1(volume.points)
         self.m = np.einsum("cq,cqk,cql->ckl", wv, lv, lv)
+        if mass_floor < 0:
+            raise ValueError(f"mass_floor must be >= 0, got {mass_floor}")
+        if mass_floor > 0:  # P1 mass of the whole cell: |K|/12 (1 + delta_kl)
+            mK = (np.ones((3, 3)) + np.eye(3)) / 24.0
+            self.m = self.m + mass_floor * self.detJ[:, None, None] * mK
         self._wv, self._lv, self._vpts = wv, lv, volume.points
         # interface
         wi = interface.weights * self.detJ[:, None]

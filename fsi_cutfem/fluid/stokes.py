@@ -37,9 +37,13 @@ from fsi_cutfem.forms.fluid import newtonian_stress, stokes_volume
 from fsi_cutfem.forms.interface import consistency_traction, nitsche_terms
 from fsi_cutfem.forms.stabilization import ghost_penalty as ghost_penalty_form
 
-__all__ = ["METHODS", "StokesResult", "CutStokes", "outer_bcs", "taylor_hood_space", "solve_direct"]
+__all__ = ["METHODS", "DEFAULT_GHOST_PENALTY", "StokesResult", "CutStokes", "outer_bcs", "taylor_hood_space", "solve_direct"]
 
 METHODS = ("gw_modified", "gw_original", "nitsche")
+#: ghost-penalty constants (gamma_u, gamma_p) per method, chosen from the small-cut and
+#: convergence studies of demos/cylinder.py
+DEFAULT_GHOST_PENALTY = {"gw_modified": (1e-3, 1e-3), "gw_original": (1e-3, 1e-3),
+                         "nitsche": (5e-2, 5e-2)}
 
 
 def taylor_hood_space(msh: dolfinx.mesh.Mesh) -> fem.FunctionSpace:
@@ -162,16 +166,24 @@ class CutStokes:
         degree: polynomial degree integrated exactly on cut sub-triangles.
         nitsche_gamma: Nitsche penalty constant.
         solver: ``mumps`` or ``iterative``.
-        ghost_penalty: ``(gamma_u, gamma_p)`` to add the ghost penalty on faces of cut cells
-            (:func:`fsi_cutfem.forms.stabilization.ghost_penalty`), or None.
+        ghost_penalty: ``(gamma_u, gamma_p)`` of the ghost penalty on faces of cut cells
+            (:func:`fsi_cutfem.forms.stabilization.ghost_penalty`), or None to switch it off.
+            ``"default"`` uses :data:`DEFAULT_GHOST_PENALTY` of the method. For the GW
+            schemes (1e-3, 1e-3): on the cylinder test it bounds the condition number (~1e6
+            at h = 0.125 for cut fractions down to 1e-12, against up to 1e25 without) at
+            unchanged errors, while 1e-2 and above add visible consistency error. Nitsche
+            needs (5e-2, 5e-2) for coercivity on small cuts (with 1e-3 its rates collapse).
+            Measured by demos/cylinder.py small-cuts / convergence.
+        gw_mass_floor: delta in M(K_f) + delta M(K) for the local GW mass (see
+            :class:`~fsi_cutfem.coupling.weak_dirichlet.GWLocal`); 0 is the thesis' scheme.
     """
 
     def __init__(self, msh, boundary: SolidBoundary, eta: float, method: str = "gw_modified",
                  kappa: float | None = None, u_fs: Callable | None = None,
                  dirichlet=None, pressure_point=None, degree: int = 4,
                  nitsche_gamma: float = 20.0, solver: str = "mumps",
-                 ghost_penalty: tuple[float, float] | None = None,
-                 pressure_mean: float | None = None):
+                 ghost_penalty: tuple[float, float] | None | str = "default",
+                 pressure_mean: float | None = None, gw_mass_floor: float = 0.0):
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         if not (eta > 0 and np.isfinite(eta)):
@@ -188,6 +200,7 @@ class CutStokes:
         if pressure_point is not None and pressure_mean is not None:
             raise ValueError("give pressure_point or pressure_mean, not both")
         self.pressure_mean = pressure_mean
+        self.gw_mass_floor = float(gw_mass_floor)
         t0 = time.perf_counter()
         self.ci = CutIntegration(msh, boundary, degree=degree)
         self.timings = {"cut": time.perf_counter() - t0}
@@ -209,6 +222,11 @@ class CutStokes:
             an, L = nitsche_terms(u, p, v, q, eta_c, n, ci.dGamma, nitsche_gamma, h,
                                   u_fs=self._ufs_pd)
             a = a + an
+        if isinstance(ghost_penalty, str):
+            if ghost_penalty != "default":
+                raise ValueError(f"ghost_penalty must be (gamma_u, gamma_p), None or 'default', "
+                                 f"got {ghost_penalty!r}")
+            ghost_penalty = DEFAULT_GHOST_PENALTY[method]
         if ghost_penalty is not None:
             gu, gp = ghost_penalty
             if not (gu >= 0 and gp >= 0):
@@ -258,7 +276,7 @@ class CutStokes:
     # ------------------------------------------------------------------------------------
     def _gw(self):
         cut = self.ci.cut
-        return GWLocal(self.msh, cut.volume, cut.interface)
+        return GWLocal(self.msh, cut.volume, cut.interface, self.gw_mass_floor)
 
     def _ufs_at_interface(self):
         r = self.ci.cut.interface
@@ -289,60 +307,62 @@ class CutStokes:
         self.timings["assemble"] = time.perf_counter() - t0
         return A, b
 
-    def solve(self) -> StokesResult:
-        """Assemble and solve; the solution is in ``self.w`` (u = w.sub(0), p = w.sub(1))."""
+    def system(self):
+        """The matrix and right-hand side actually solved, and a function to store x.
+
+        With ``pressure_mean`` the system is augmented by one multiplier row/column
+        [[A, c], [c^T, 0]] [x; mu] = [b; m |Omega_f|], c_i = (q_i, 1)_{Omega_f}, which fixes
+        the mean pressure and absorbs the discretisation-level incompatibility of the
+        boundary data instead of a pressure spike at a pinned dof.
+        """
         A, b = self.assemble()
         imap = self.W.dofmap.index_map
         if self.pressure_mean is None:
-            x = A.createVecRight()
-            reason = solve_direct(A, b, x, self.solver, self.timings)
-            self.w.x.array[: imap.size_local] = x.getArray(readonly=True)[: imap.size_local]
-            x.destroy()
-        else:
-            reason = self._solve_mean_constrained(A, b)
-        self.w.x.scatter_forward()
-        A.destroy(), b.destroy()
-        return StokesResult(self.w, dict(self.timings), imap.size_global, reason)
-
-    def _solve_mean_constrained(self, A, b) -> int:
-        """Solve [[A, c], [c^T, 0]] [x; mu] = [b; m |Omega_f|] with c_i = (q_i, 1)_{Omega_f}.
-
-        The multiplier mu fixes the mean pressure over the fluid domain and absorbs the
-        (discretisation-level) incompatibility of the boundary data, instead of a pressure
-        spike at a pinned dof.
-        """
+            def store(x):
+                self.w.x.array[: imap.size_local] = x.getArray(readonly=True)[: imap.size_local]
+                self.w.x.scatter_forward()
+            return A, b, store, []
         comm = self.msh.comm
         cvec = self._mean_form.assemble_vector()
         c = cvec.getArray(readonly=True).copy()
-        c[self._bc_mask[: c.size]] = 0.0  # constrained dofs keep their rows
+        c[self._bc_mask[: c.size]] = 0.0  # constrained dofs keep their identity rows
         area = self._area_form.assemble_scalar()
         n_loc, N = A.getLocalSize()[0], A.getSize()[0]
         one = 1 if comm.rank == 0 else 0
         C = PETSc.Mat().createAIJ(((n_loc, N), (one, 1)), nnz=(1, 1), comm=comm)
         r0 = A.getOwnershipRange()[0]
-        rows = np.flatnonzero(c != 0)
-        for i in rows:
+        for i in np.flatnonzero(c != 0):
             C.setValue(r0 + int(i), 0, c[i])
         C.assemble()
         Ct = C.copy().transpose()
         K = PETSc.Mat().createNest([[A, C], [Ct, None]], comm=comm)
         isr = K.getNestISs()[0]
         Kc = K.convert("aij")
-        rhs, x = Kc.createVecLeft(), Kc.createVecRight()
+        rhs = Kc.createVecLeft()
         sub = rhs.getSubVector(isr[0])
         sub.array[:] = b.getArray(readonly=True)
         rhs.restoreSubVector(isr[0], sub)
         sub = rhs.getSubVector(isr[1])
         sub.array[:] = self.pressure_mean * area
         rhs.restoreSubVector(isr[1], sub)
-        reason = solve_direct(Kc, rhs, x, self.solver, self.timings)
-        sub = x.getSubVector(isr[0])
-        imap = self.W.dofmap.index_map
-        self.w.x.array[: imap.size_local] = sub.getArray(readonly=True)[: imap.size_local]
-        x.restoreSubVector(isr[0], sub)
-        for m in (C, Ct, K, Kc, rhs, x, cvec):
+
+        def store(x):
+            sx = x.getSubVector(isr[0])
+            self.w.x.array[: imap.size_local] = sx.getArray(readonly=True)[: imap.size_local]
+            x.restoreSubVector(isr[0], sx)
+            self.w.x.scatter_forward()
+        return Kc, rhs, store, [A, b, C, Ct, K, cvec]
+
+    def solve(self) -> StokesResult:
+        """Assemble and solve; the solution is in ``self.w`` (u = w.sub(0), p = w.sub(1))."""
+        K, rhs, store, extra = self.system()
+        x = K.createVecRight()
+        reason = solve_direct(K, rhs, x, self.solver, self.timings)
+        store(x)
+        for m in [K, rhs, x, *extra]:
             m.destroy()
-        return reason
+        return StokesResult(self.w, dict(self.timings), self.W.dofmap.index_map.size_global,
+                            reason)
 
     # ------------------------------------------------------------------------------------
     def l2_errors(self, u_exact, p_exact) -> tuple[float, float]:

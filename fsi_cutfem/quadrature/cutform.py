@@ -439,8 +439,7 @@ class CutForm:
             return dolfinx.fem.petsc.create_matrix(self._form)
         sp = dolfinx.fem.create_sparsity_pattern(self._form)
         imap = V0.dofmap.index_map
-        nloc = imap.size_local * V0.dofmap.index_map_bs
-        sp.insert_diagonal(np.arange(nloc, dtype=np.int32))
+        sp.insert_diagonal(np.arange(imap.size_local, dtype=np.int32))  # block rows
         sp.finalize()
         return dolfinx.cpp.la.petsc.create_matrix(self.comm, sp)
 

@@ -160,13 +160,15 @@ class MBFMSolver:
         rtol, atol: Newton stops when ||R|| <= max(rtol ||R_0||, atol) (l2, N m^-1);
             default atol = 1e-11 ||R_load|| (the residual of the pressure load at rest), above
             the round-off floor.
+        stol: ... or when every field's Newton correction is below stol times that field's
+            max-norm (then the corrected state is accepted and its residual recorded).
         max_iterations: Newton iterations per step.
     """
 
     def __init__(self, geometry: ConformingMesh, *, eta: float = 1e-3, G_s: float = 1e6,
                  pressure_drop: float = 10.0, p_right: float = 0.0, dt: float = 1e-4,
                  quadrature_degree: int = 4, rtol: float = 1e-10, atol: float | None = None,
-                 max_iterations: int = 15):
+                 stol: float = 1e-10, max_iterations: int = 15):
         for k, v in dict(eta=eta, G_s=G_s, dt=dt, rtol=rtol).items():
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{k} must be > 0 and finite, got {v!r}")
@@ -180,7 +182,7 @@ class MBFMSolver:
         self.params = dict(geometry.params)
         self.eta, self.G_s, self.dt = float(eta), float(G_s), float(dt)
         self.pressure_drop, self.p_right = float(pressure_drop), float(p_right)
-        self.rtol, self.max_iterations = float(rtol), int(max_iterations)
+        self.rtol, self.stol, self.max_iterations = float(rtol), float(stol), int(max_iterations)
         self.t = 0.0
         self.n_steps = 0
         self.reports: list[MBFMStepReport] = []
@@ -294,10 +296,6 @@ class MBFMSolver:
         pc = self._ksp.getPC()
         pc.setType("lu")
         pc.setFactorSolverType("mumps")
-        self._ksp.setOptionsPrefix(f"mbfm_{id(self)}_")
-        opts = PETSc.Options()
-        opts[f"mbfm_{id(self)}_mat_mumps_icntl_14"] = 80  # workspace headroom (%)
-        self._ksp.setFromOptions()
 
         # --- validity check of cells: J at the P2 nodes -------------------------------------
         pts = np.array([[0, 0], [1, 0], [0, 1], [0.5, 0.5], [0, 0.5], [0.5, 0]], dtype=float)
@@ -373,6 +371,7 @@ class MBFMSolver:
         tim = dict(assemble=0.0, factor=0.0, solve=0.0, check=0.0)
         self.w_n.x.array[:] = self.w.x.array
         x = self.w.x.petsc_vec
+        small_step = False
         for it in range(self.max_iterations + 1):
             ta = time.perf_counter()
             self._assemble_residual()
@@ -381,7 +380,7 @@ class MBFMSolver:
             if not math.isfinite(r):
                 self._fail(rep, f"residual is {r}")
             rep.residuals.append(r)
-            if r <= max(self.rtol * rep.residuals[0], self.atol):
+            if r <= max(self.rtol * rep.residuals[0], self.atol) or small_step:
                 break
             if it == self.max_iterations:
                 self._fail(rep, f"no convergence in max_iterations={self.max_iterations}")
@@ -401,6 +400,7 @@ class MBFMSolver:
             self.w.x.scatter_forward()
             rep.corrections.append(self._dx.norm())
             rep.iterations += 1
+            small_step = self._small_correction()
             tc = time.perf_counter()
             jf, js = self.min_jacobians()
             tim["check"] += time.perf_counter() - tc
@@ -422,6 +422,21 @@ class MBFMSolver:
         log.info("MBFM step %d t=%.4g: %d Newton its, residuals %s", self.n_steps, self.t,
                  rep.iterations, ["%.2e" % q for q in rep.residuals])
         return rep
+
+    def _small_correction(self) -> bool:
+        """True when every field's last Newton correction is below stol times the field's
+        max-norm (round-off level; the residual norm has a floor ~1e-16 G_s h sqrt(n) from the
+        cancellation in P = G_s (F - F^-T), which the residual test cannot see through)."""
+        dx, x = self._dx.array_r, self.w.x.array
+        nown = self.W.dofmap.index_map.size_local
+        ok = True
+        for sm in self.sub_maps:
+            sm = sm[sm < nown]
+            a = float(np.max(np.abs(dx[sm]), initial=0.0))
+            b = float(np.max(np.abs(x[sm]), initial=0.0))
+            a, b = self.comm.allreduce(a, MPI.MAX), self.comm.allreduce(b, MPI.MAX)
+            ok = ok and a <= self.stol * b
+        return ok
 
     def _fail(self, rep, why):
         self.w.x.array[:] = self.w_n.x.array
