@@ -16,7 +16,8 @@ STUDY and JSON keys:
     convergence  per method: {"h", "err_u", "err_p", "rate_u", "rate_p" (two finest meshes),
                  "force" [Fx, Fy] at the finest mesh (exact 4 pi eta, 0), "dofs", "time_s"};
                  also writes ParaView files (u, p, cell class) for n = 32 and a PNG.
-    kappa        {"h", "kappa_over_eta", "err_u", "err_p", "accurate_range"}.
+    kappa        {"h", "kappa_over_eta", "err_u", "err_p", "accurate_range" (errors within 10x
+                 of the minimum), "range_within_2x"}.
     small-cuts   per "<method>/<gp|nogp>": {"positions", "min_cut_fraction", "err_u", "err_p",
                  "cond_est", "worst_over_best_u", "worst_over_best_p"} (1-norm condition
                  estimate of the assembled matrix).
@@ -59,11 +60,13 @@ def exact_np(x, c=(0.0, 0.0)):
     """(u, p) of (4.57) at points x[2, m] (or x[..., 2] with ``last=True``)."""
     dx, dy = x[0] - c[0], x[1] - c[1]
     r2 = dx * dx + dy * dy
-    r = np.sqrt(r2)
-    co, si = dx / r, dy / r
-    ux = ((R**2 - r2) * co**2 + r2 * np.log(r / R) + 0.5 * (r2 - R**2)) / r2
-    uy = (R**2 - r2) * co * si / r2
-    return np.vstack([ux, uy]), -2 * co / r + 10
+    with np.errstate(divide="ignore", invalid="ignore"):  # r = 0 (inside the solid) unused
+        r = np.sqrt(r2)
+        co, si = dx / r, dy / r
+        ux = ((R**2 - r2) * co**2 + r2 * np.log(r / R) + 0.5 * (r2 - R**2)) / r2
+        uy = (R**2 - r2) * co * si / r2
+        p = -2 * co / r + 10
+    return np.vstack([ux, uy]), p
 
 
 def exact_ufl(x, c=(0.0, 0.0)):
@@ -166,7 +169,7 @@ def _paraview(st, out):
 
 def study_kappa(quick, out):
     n = 53  # h = 2/53 = 0.0377, the thesis' figure 4.9
-    ratios = np.logspace(-3, 4, 8 if quick else 22)
+    ratios = np.unique(np.concatenate([np.logspace(-3, 4, 8 if quick else 29), [0.1, 200.0]]))
     err_u, err_p = [], []
     for k in ratios:
         _, r = run_one("gw_modified", n, kappa=k * ETA)
@@ -174,11 +177,24 @@ def study_kappa(quick, out):
         err_p.append(r["err_p"])
         _log(f"kappa/eta={k:9.3e} err_u={r['err_u']:.3e} err_p={r['err_p']:.3e}")
     eu, ep = np.array(err_u), np.array(err_p)
-    # accurate: within 2x of the best error in both fields
-    ok = (eu <= 2 * eu.min()) & (ep <= 2 * ep.min())
-    rng = [float(ratios[ok].min()), float(ratios[ok].max())] if ok.any() else None
+
+    def contiguous_range(factor):
+        ok = (eu <= factor * eu.min()) & (ep <= factor * ep.min())
+        i = int(np.argmin(eu))
+        if not ok[i]:
+            return None
+        lo = hi = i
+        while lo > 0 and ok[lo - 1]:
+            lo -= 1
+        while hi < ok.size - 1 and ok[hi + 1]:
+            hi += 1
+        return [float(ratios[lo]), float(ratios[hi])]
+
     data = dict(h=2.0 / n, kappa_over_eta=ratios.tolist(), err_u=err_u, err_p=err_p,
-                accurate_range=rng, accurate_criterion="both errors within 2x of their minimum")
+                accurate_range=contiguous_range(10.0),
+                accurate_criterion="contiguous kappa range with both errors within 10x (one "
+                                   "decade on figure 4.9's log scale) of their minimum",
+                range_within_2x=contiguous_range(2.0))
     _plot(out / "cylinder_kappa.png", {"gw_modified": data}, "kappa_over_eta",
           ("err_u", "err_p"), loglog=True)
     return data

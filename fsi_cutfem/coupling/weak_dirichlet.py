@@ -69,9 +69,13 @@ class GWLocal:
             scheme stays consistent for any SPD M (the kappa term vanishes when
             H(u - u_fs) = 0); delta > 0 bounds the penalty kappa |Gamma_K|^2 / |K_f| on
             tiny cuts. delta = 0 is the thesis' scheme (and kappa = eta the original GW).
+        e_degree: polynomial degree of the discontinuous E space (1: the smallest space
+            containing D(u) of P2 velocities; 2: a richer space, closer to the thesis'
+            Q2 discontinuous choice; a larger space gives a stronger penalty).
     """
 
-    def __init__(self, msh, volume: CellRule, interface: InterfaceRule, mass_floor: float = 0.0):
+    def __init__(self, msh, volume: CellRule, interface: InterfaceRule, mass_floor: float = 0.0,
+                 e_degree: int = 1):
         if not np.array_equal(volume.cells, interface.cells):
             raise ValueError("volume and interface rules must be on the same cells")
         self.cells = volume.cells
@@ -81,41 +85,49 @@ class GWLocal:
         self.Jinv = np.linalg.inv(J)
         p2 = basix.create_element(basix.ElementFamily.P, basix.CellType.triangle, 2,
                                   basix.LagrangeVariant.gll_warped)
+        if e_degree not in (1, 2):
+            raise ValueError(f"e_degree must be 1 or 2, got {e_degree}")
+        ebasis = basix.create_element(basix.ElementFamily.P, basix.CellType.triangle, e_degree,
+                                      basix.LagrangeVariant.gll_warped, discontinuous=True)
+        self.nb = ebasis.dim
+        self.ne = 3 * self.nb
         # volume
         wv = volume.weights * self.detJ[:, None]
-        lv = _p1(volume.points)
+        lv = _tab(ebasis, volume.points)[0]
         self.m = np.einsum("cq,cqk,cql->ckl", wv, lv, lv)
         if mass_floor < 0:
             raise ValueError(f"mass_floor must be >= 0, got {mass_floor}")
-        if mass_floor > 0:  # P1 mass of the whole cell: |K|/12 (1 + delta_kl)
-            mK = (np.ones((3, 3)) + np.eye(3)) / 24.0
+        if mass_floor > 0:  # E-space mass of the whole reference cell, times |det J|
+            qp, qw = basix.make_quadrature(basix.CellType.triangle, 2 * e_degree)
+            t = ebasis.tabulate(0, qp)[0, :, :, 0]
+            mK = np.einsum("q,qk,ql->kl", qw, t, t)
             self.m = self.m + mass_floor * self.detJ[:, None, None] * mK
         self._wv, self._lv, self._vpts = wv, lv, volume.points
         # interface
         wi = interface.weights * self.detJ[:, None]
-        li = _p1(interface.points)
+        li = _tab(ebasis, interface.points)[0]
         psi = _tab(p2, interface.points)[0]  # (nc, nq, 6)
         Sn = np.einsum("sij,cqi->cqsj", _S, interface.normal)  # (S_s n)_j = S_ij n_i
         # H[c, k, s, a, alpha] = sum_q w lambda_k psi_a (S_s n)_alpha
         self.H = np.einsum("cq,cqk,cqa,cqsj->cksaj", wi, li, psi, Sn).reshape(
-            self.cells.size, 9, 12)
+            self.cells.size, self.ne, 12)
         self._wi, self._li, self._Sn = wi, li, Sn
         self._p2 = p2
         self._minv_H = None
 
     # ---------------------------------------------------------------------------------
     def _Minv(self, B):
-        """Apply M^{-1} = m^{-1} (x) I_3 to B[c, 9, ...] (E index = (k, s))."""
+        """Apply M^{-1} = m^{-1} (x) I_3 to B[c, ne, ...] (E index = (k, s))."""
         nc = B.shape[0]
         rest = B.shape[2:]
-        Bk = B.reshape(nc, 3, -1)
+        Bk = B.reshape(nc, self.nb, -1)
         X = np.linalg.solve(self.m, Bk)
-        return X.reshape((nc, 9) + rest)
+        return X.reshape((nc, self.ne) + rest)
 
     def h_of(self, w_pts: np.ndarray) -> np.ndarray:
-        """H(w) for values w[c, q, 2] at the interface points: float[c, 9]."""
+        """H(w) for values w[c, q, 2] at the interface points: float[c, ne]."""
         return np.einsum("cq,cqk,cqsj,cqj->cks", self._wi, self._li, self._Sn,
-                         w_pts).reshape(self.cells.size, 9)
+                         w_pts).reshape(self.cells.size, self.ne)
 
     def modified(self, kappa: float, u_fs: np.ndarray | None = None):
         """Cell matrices 2 kappa H^T M^-1 H (c, 12, 12) and vectors 2 kappa H^T M^-1 H(u_fs)."""
@@ -128,7 +140,7 @@ class GWLocal:
         return K, f
 
     def e_minus_d(self, Hu_minus_ufs: np.ndarray) -> np.ndarray:
-        """Coefficients of E - D = -M^{-1} H(u - u_fs) in the (k, s) basis: float[c, 9]."""
+        """Coefficients of E - D = -M^{-1} H(u - u_fs) in the (k, s) basis: float[c, ne]."""
         return -self._Minv(Hu_minus_ufs)
 
     def original(self, eta: float, u_fs: np.ndarray | None = None):
@@ -144,9 +156,10 @@ class GWLocal:
         # D(psi_a e_alpha)_ij = (delta_i,alpha d_j psi_a + delta_j,alpha d_i psi_a)/2
         # S_s : D = (S_s)_{alpha j} d_j psi_a  (S symmetric)
         SD = np.einsum("sAj,cqaj->cqsaA", _S, grad)
-        BD = np.einsum("cq,cqk,cqsaA->cksaA", self._wv, self._lv, SD).reshape(nc, 9, 12)
+        BD = np.einsum("cq,cqk,cqsaA->cksaA", self._wv, self._lv, SD).reshape(nc, self.ne, 12)
         trS = np.einsum("sii->s", _S)
-        Bp = np.einsum("cq,cqk,s,cql->cksl", self._wv, self._lv, trS, self._lv).reshape(nc, 9, 3)
+        Bp = np.einsum("cq,cqk,s,cql->cksl", self._wv, self._lv, trS,
+                       _p1(self._vpts)).reshape(nc, self.ne, 3)
         R = np.concatenate([2.0 * eta * (BD - self.H), -Bp], axis=2)  # sigma_hat = M^-1 R [u;p]
         K = np.zeros((nc, 15, 15))
         K[:, :12, :] = -np.einsum("cei,cej->cij", self.H, self._Minv(R))

@@ -15,7 +15,8 @@ Strong form (inertialess Stokes fluid, quasi-static incompressible neo-Hookean s
   ``div sigma_f = 0``, ``div u = 0``, ``sigma_f = 2 eta D(u) - p_f I``;
 - solid, total Lagrangian (eqs. 4.47-4.48, eq. 2.10 with G_sII = 0):
   ``Div P(F, p_s) = 0``, ``det F = 1``, ``P = G_s (F - F^-T) - p_s F^-T`` (J = 1), F = I + Grad d;
-- mesh motion (eq. 4.49): ``Laplace d = 0`` in Omega_f, d = d_solid on Gamma_fs, d = 0 on the
+- mesh motion (eq. 4.49): ``Laplace d = 0`` (or ``div(kappa Grad d) = 0``, see
+  ``mesh_stiffening``) in Omega_f, d = d_solid on Gamma_fs, d = 0 on the
   channel walls; the fluid map has F_m = I + Grad d, J_m = det F_m;
 - interface (eqs. 2.11-2.12): ``u = (d - d_n) / dt`` (backward Euler, appendix A.1) and
   ``n_f . sigma_f + n_s . sigma_s = 0``;
@@ -163,15 +164,24 @@ class MBFMSolver:
         stol: ... or when every field's Newton correction is below stol times that field's
             max-norm (then the corrected state is accepted and its residual recorded).
         max_iterations: Newton iterations per step.
+        mesh_stiffening: exponent chi of the mesh diffusivity kappa = (A_min / A_K)^chi of the
+            mesh equation div(kappa Grad d) = 0 (A_K: reference cell area). 0 is the harmonic
+            extension of eq. 4.49; the default 1 stiffens the small cells near the beam so they
+            move almost rigidly, which keeps the mesh valid for tip deflections of several beam
+            thicknesses (the harmonic extension of a thin beam's motion has a sqrt(r) boundary
+            layer at the tip that inverts the tip cells at ~3 T_c deflection).
     """
 
     def __init__(self, geometry: ConformingMesh, *, eta: float = 1e-3, G_s: float = 1e6,
                  pressure_drop: float = 10.0, p_right: float = 0.0, dt: float = 1e-4,
                  quadrature_degree: int = 4, rtol: float = 1e-10, atol: float | None = None,
-                 stol: float = 1e-10, max_iterations: int = 15):
+                 stol: float = 1e-10, max_iterations: int = 15, mesh_stiffening: float = 1.0):
         for k, v in dict(eta=eta, G_s=G_s, dt=dt, rtol=rtol).items():
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{k} must be > 0 and finite, got {v!r}")
+        if not (math.isfinite(mesh_stiffening) and 0.0 <= mesh_stiffening <= 3.0):
+            raise ValueError(f"mesh_stiffening must be in [0, 3] (0 = harmonic), got "
+                             f"{mesh_stiffening!r}")
         for k, v in dict(pressure_drop=pressure_drop, p_right=p_right).items():
             if not math.isfinite(v):
                 raise ValueError(f"{k} must be finite, got {v!r}")
@@ -246,7 +256,20 @@ class MBFMSolver:
         R_solid = (sf.elastic_residual(d, ps, v, self.c_G, 0.0, self.dx_s)
                    + c_s * sf.incompressibility_residual(d, qs, self.dx_s))
         R_kin = c_k * ufl.inner(d - d_n - self.c_dt * u, wd) * self.dx_s
-        R_mesh = c_m * ufl.inner(ufl.grad(d), ufl.grad(wd)) * self.dx_f
+        # mesh diffusivity kappa_K = (A_min / A_K)^chi on the reference cells (chi = 0: the
+        # harmonic extension of eq. 4.49; chi > 0: Jacobian-based stiffening, small cells near
+        # the beam move almost rigidly)
+        self.mesh_stiffening = float(mesh_stiffening)
+        self.kappa_m = fem.Function(DG0, name="mesh_diffusivity")
+        self.kappa_m.x.array[:] = 1.0
+        if self.mesh_stiffening > 0:
+            area = fem.Function(DG0)
+            area.interpolate(fem.Expression(ufl.CellVolume(m), DG0.element.interpolation_points))
+            a = area.x.array
+            amin = self.comm.allreduce(float(np.min(a[self._is_fluid_cell], initial=np.inf)),
+                                       MPI.MIN)
+            self.kappa_m.x.array[:] = np.minimum((amin / a) ** self.mesh_stiffening, 1.0)
+        R_mesh = c_m * self.kappa_m * ufl.inner(ufl.grad(d), ufl.grad(wd)) * self.dx_f
         R_main = R_fluid + R_solid + R_kin
         dw = ufl.TrialFunction(W)
         self._R_main = fem.form(R_main)

@@ -1,0 +1,226 @@
+"""Weak no-slip on cut interfaces (thesis 4.2): forms, GW elimination, cylinder convergence.
+
+The cylinder problem of demos/cylinder.py (R = 0.2 in [-1, 1]^2, exact solution 4.57) on a
+short mesh sequence; the full study is the demo.
+"""
+
+import sys
+from pathlib import Path
+
+import basix.ufl
+import numpy as np
+import pytest
+import ufl
+from mpi4py import MPI
+from petsc4py import PETSc
+
+import dolfinx.fem as fem
+from fsi_cutfem.coupling.weak_dirichlet import GWLocal, add_cell_matrices, velocity_cell_dofs
+from fsi_cutfem.cut import SolidBoundary
+from fsi_cutfem.forms.fluid import stokes_volume
+from fsi_cutfem.forms.interface import consistency_traction, gw_local_forms, nitsche_terms
+from fsi_cutfem.fluid import CutStokes
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "demos"))
+import cylinder as cyl  # noqa: E402
+
+
+def _dense(A):
+    ai, aj, av = A.getValuesCSR()
+    import scipy.sparse
+
+    return scipy.sparse.csr_matrix((av, aj, ai), shape=A.getSize()).toarray()
+
+
+# ---------------------------------------------------------------------------------- form level
+def test_form_structure():
+    """Arguments, coefficients and integral types of the interface forms."""
+    dom = ufl.Mesh(basix.ufl.element("Lagrange", "triangle", 1, shape=(2,)))
+    V = ufl.FunctionSpace(dom, basix.ufl.element("Lagrange", "triangle", 2, shape=(2,)))
+    E = ufl.FunctionSpace(dom, basix.ufl.element("DG", "triangle", 1, shape=(2, 2),
+                                                 symmetry=True))
+    N = ufl.FunctionSpace(dom, basix.ufl.quadrature_element("triangle", (2,), degree=2))
+    n = ufl.Coefficient(N)
+    u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
+    phi, psi = ufl.TestFunction(E), ufl.TrialFunction(E)
+    dK = ufl.Measure("dx", domain=dom, subdomain_id=1)
+    dG = ufl.Measure("dx", domain=dom, subdomain_id=2)
+    f = gw_local_forms(phi, psi, u, v, n, 1.5, dK, dG)
+    assert [a.ufl_function_space() for a in f["M"].arguments()] == [E, E]
+    assert [a.ufl_function_space() for a in f["H"].arguments()] == [E, V]
+    assert [a.ufl_function_space() for a in f["G"].arguments()] == [V, E]
+    for k, sid in (("M", 1), ("H", 2), ("G", 2)):
+        ints = f[k].integrals()
+        assert [i.integral_type() for i in ints] == ["cell"] and ints[0].subdomain_id() == sid
+    assert n in f["H"].coefficients() and n in f["G"].coefficients()
+    assert n not in f["M"].coefficients()
+    # Jacobians equal ufl.derivative of the residuals (Stokes + consistency traction)
+    W = ufl.FunctionSpace(dom, basix.ufl.mixed_element(
+        [basix.ufl.element("Lagrange", "triangle", 2, shape=(2,)),
+         basix.ufl.element("Lagrange", "triangle", 1)]))
+    w, dw = ufl.Coefficient(W), ufl.TrialFunction(W)
+    uk, pk = ufl.split(w)
+    vv, qq = ufl.TestFunctions(W)
+    du, dp = ufl.split(dw)
+    F = stokes_volume(uk, pk, vv, qq, 1.0, dK) + consistency_traction(vv, uk, pk, 1.0, n, dG)
+    J = ufl.algorithms.expand_derivatives(ufl.derivative(F, w, dw))
+    a = stokes_volume(du, dp, vv, qq, 1.0, dK) + consistency_traction(vv, du, dp, 1.0, n, dG)
+    assert J.signature() == ufl.algorithms.expand_derivatives(a).signature()
+    an, Ln = nitsche_terms(du, dp, vv, qq, 1.0, n, dG, 10.0, ufl.CellDiameter(dom), u_fs=None)
+    assert Ln is None and len(an.arguments()) == 2
+
+
+@pytest.fixture(scope="module")
+def small_problem():
+    st = cyl.make("gw_modified", 8, (0.013, -0.021), gp=None)
+    return st
+
+
+def test_gw_elimination_matches_ufl_local_forms(small_problem):
+    """2 kappa G M^-1 H from UFL forms on a DG E space == the numpy cell elimination."""
+    st = small_problem
+    msh, ci, W = st.msh, st.ci, st.W
+    kappa = 1.7
+    E = fem.functionspace(msh, basix.ufl.element("DG", "triangle", 1, shape=(2, 2),
+                                                 symmetry=True))
+    Vu, vmap = W.sub(0).collapse()
+    phi, psi = ufl.TestFunction(E), ufl.TrialFunction(E)
+    u, v = ufl.TrialFunction(Vu), ufl.TestFunction(Vu)
+    dK = ufl.Measure("dx", domain=msh, subdomain_id=1)  # CUT_ID: runtime volume rule
+    f = gw_local_forms(phi, psi, u, v, ci.n, kappa, dK, ci.dGamma)
+    M = _dense(ci.form(f["M"]).assemble_matrix())
+    H = _dense(ci.form(f["H"]).assemble_matrix())
+    G = _dense(ci.form(f["G"]).assemble_matrix())
+    used = np.flatnonzero(np.abs(M).sum(axis=1) > 0)  # E dofs of cut cells
+    Mi = np.zeros_like(M)
+    Mi[np.ix_(used, used)] = np.linalg.inv(M[np.ix_(used, used)])
+    K_ufl = 2.0 * G @ Mi @ H  # (v, u) on the collapsed velocity space
+    # numpy elimination, inserted into a matrix on W, restricted to the velocity dofs
+    gw = GWLocal(msh, ci.cut.volume, ci.cut.interface)
+    K, _ = gw.modified(kappa)
+    cells = ci.cut.volume.cells
+    nW = W.dofmap.index_map.size_local
+    A = PETSc.Mat().createAIJ([nW, nW], nnz=60, comm=PETSc.COMM_SELF)
+    A.setLGMap(PETSc.LGMap().create(np.arange(nW, dtype=PETSc.IntType)))
+    A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, False)
+    add_cell_matrices(A, velocity_cell_dofs(W, cells).reshape(cells.size, 12), K,
+                      np.zeros(nW, bool))
+    K_np = _dense(A)[np.ix_(vmap[0], vmap[0])]
+    scale = np.abs(K_ufl).max()
+    # both are sums of the same ~1e2 products per entry: round-off level
+    assert np.abs(K_np - K_ufl).max() < 1e-11 * scale
+
+
+def test_kappa_eta_reproduces_original_gw(small_problem):
+    """Modified GW with kappa = eta == original GW (eliminated) for a Newtonian fluid."""
+    st = small_problem
+    A1, b1 = st.assemble()
+    orig = cyl.make("gw_original", 8, (0.013, -0.021), gp=None)
+    A2, b2 = orig.assemble()
+    D1, D2 = _dense(A1), _dense(A2)
+    assert np.abs(D1 - D2).max() < 1e-11 * np.abs(D1).max()  # same matrix up to round-off
+    assert np.abs(b1.getArray() - b2.getArray()).max() < 1e-11 * np.abs(b1.getArray()).max()
+
+
+def test_kappa_term_vanishes_when_E_equals_D(small_problem):
+    """H(u - u_fs) = 0 when u_fs is the trace of u: the GW term K u - f is zero."""
+    st = small_problem
+    gw = GWLocal(st.msh, st.ci.cut.volume, st.ci.cut.interface)
+    cells = st.ci.cut.volume.cells
+    Vu, vmap = st.W.sub(0).collapse()
+    uq = fem.Function(Vu)
+    uq.interpolate(lambda x: np.vstack([x[0] ** 2 - x[1], 3 * x[0] * x[1] + 1]))
+    w = fem.Function(st.W)
+    w.x.array[vmap[0]] = uq.x.array
+    r = st.ci.cut.interface
+    from fsi_cutfem.cut.checks import to_physical
+
+    xq = to_physical(st.msh, r.cells, r.points)
+    ufs = np.stack([xq[..., 0] ** 2 - xq[..., 1], 3 * xq[..., 0] * xq[..., 1] + 1], -1)
+    K, f = gw.modified(2.5, ufs)
+    uloc = w.x.array[velocity_cell_dofs(st.W, cells).reshape(cells.size, 12)]
+    res = np.einsum("cij,cj->ci", K, uloc) - f
+    assert np.abs(res).max() < 1e-11 * np.abs(f).max()  # P2 reproduces the quadratic exactly
+    # and the weak traction correction E - D vanishes too
+    Hu = np.einsum("cei,ci->ce", gw.H, uloc) - gw.h_of(ufs)
+    scale = np.abs(gw.e_minus_d(np.einsum("cei,ci->ce", gw.H, uloc))).max()
+    assert np.abs(gw.e_minus_d(Hu)).max() < 1e-9 * scale
+
+
+# ------------------------------------------------------------------------------- cylinder runs
+def _rates(method, ns, **kw):
+    e = [cyl.run_one(method, n, **kw)[1] for n in ns]
+    h = [2.0 / n for n in ns]
+    ru = np.log(e[-2]["err_u"] / e[-1]["err_u"]) / np.log(h[-2] / h[-1])
+    rp = np.log(e[-2]["err_p"] / e[-1]["err_p"]) / np.log(h[-2] / h[-1])
+    return e, ru, rp
+
+
+@pytest.mark.parametrize("method", ["gw_modified", "gw_original", "nitsche"])
+def test_cylinder_convergence_rates(method):
+    """Optimal P2/P1 rates on h = 2/32 -> 2/64: velocity >= 2.8, pressure >= 1.8 (issue 4)."""
+    e, ru, rp = _rates(method, [32, 64])
+    assert ru >= 2.8 and rp >= 1.8, (method, ru, rp, e)
+    # force on the cylinder: the exact solution's drag is 4 pi eta (x), 0 (y)
+    if method != "nitsche":
+        F = e[-1]["force"]
+        assert abs(F[0] - 4 * np.pi) < 2e-3 * 4 * np.pi and abs(F[1]) < 2e-3 * 4 * np.pi
+
+
+def test_lagrange_multiplier_baseline_is_first_order():
+    """The fictitious-domain baseline converges, but only at about first order (section 4.2.1)."""
+    e, ru, rp = _rates("lagrange_multiplier", [16, 32])
+    assert 0.6 < ru < 1.8, ru  # kink of u across Gamma not representable: O(h) at best
+    assert e[-1]["err_u"] > 10 * cyl.run_one("gw_modified", 32)[1]["err_u"]
+
+
+@pytest.mark.parametrize("ratio", [0.1, 200.0])
+def test_kappa_range_accurate(ratio):
+    """kappa/eta in [0.1, 200] stays accurate (figure 4.9, read on its log scale: within one
+    decade of the error at kappa = eta). Measured at h = 1/16: 5.2x (u) and 1.9x (p) at 0.1,
+    1.8x and 1.2x at 200; the kappa study of the demo reports the 2x range as well."""
+    ref = cyl.run_one("gw_modified", 32)[1]
+    r = cyl.run_one("gw_modified", 32, kappa=ratio * cyl.ETA)[1]
+    assert r["err_u"] < 10 * ref["err_u"] and r["err_p"] < 10 * ref["err_p"]
+
+
+@pytest.mark.parametrize("ratio", [1e-3, 1e4])
+def test_kappa_extremes_solve(ratio):
+    """At the extremes of kappa the solve still succeeds (finite, bounded errors)."""
+    r = cyl.run_one("gw_modified", 16, kappa=ratio * cyl.ETA)[1]
+    assert np.isfinite(r["err_u"]) and r["err_u"] < 1.0 and r["err_p"] < 10.0
+
+
+def test_small_cut_robustness():
+    """Tiny cut fractions (down to 1e-10 h offsets) leave the errors within 3x of the best."""
+    pos = cyl.small_cut_positions(16, quick=True)
+    errs = []
+    for c in pos[::3]:
+        st, r = cyl.run_one("gw_modified", 16, tuple(c))
+        errs.append((r["err_u"], r["err_p"], st.ci.cut.fluid_fraction.min()))
+    e = np.array(errs)
+    assert e[:, 2].min() < 1e-8  # the positions include tiny cuts
+    assert e[:, 0].max() < 3 * e[:, 0].min() and e[:, 1].max() < 3 * e[:, 1].min()
+
+
+@pytest.mark.mpi
+def test_cylinder_parallel_equals_serial(comm):
+    _, r = cyl.run_one("gw_modified", 16, (0.013, -0.021), comm=comm)
+    if comm.size > 1:
+        _, s = cyl.run_one("gw_modified", 16, (0.013, -0.021), comm=MPI.COMM_SELF)
+        assert abs(r["err_u"] - s["err_u"]) < 1e-10 and abs(r["err_p"] - s["err_p"]) < 1e-10
+        assert np.allclose(r["force"], s["force"], atol=1e-9)
+    assert r["err_u"] < 3e-3
+
+
+def test_bad_input():
+    msh = cyl.make("gw_modified", 4).msh
+    b = SolidBoundary.circle((0, 0), 0.2)
+    with pytest.raises(ValueError, match="method"):
+        CutStokes(msh, b, 1.0, method="penalty")
+    with pytest.raises(ValueError, match="kappa"):
+        CutStokes(msh, b, 1.0, kappa=-1.0)
+    with pytest.raises(ValueError, match="eta"):
+        CutStokes(msh, b, 0.0)
+    with pytest.raises(ValueError, match="ghost_penalty"):
+        CutStokes(msh, b, 1.0, ghost_penalty="strong")
