@@ -180,6 +180,7 @@ def test_degenerate_cuts(case):
     area = fluid_integral(msh, cm, lambda x: np.ones(x.shape[:-1]), degree=1)
     A = solid_moments(b, [(0, 0)])[0] if case != "outside" else 0.5 * math.pi * 0.25 ** 2
     assert abs(area + A - 1.0) < 1e-13
+    assert cm.components.max() <= (2 if case == "twice" else 1)
     if case == "sliver":
         # the sliver cell is kept as cut, with its tiny fluid area right to 1e-3 relative
         # (the area is 1e-12 |K|; round-off in the cone sums is ~1e-16 |K|)
@@ -189,6 +190,8 @@ def test_degenerate_cuts(case):
         r = cm.interface
         nrm = r.normal[..., 1][r.weights > 0]
         assert (nrm > 0.99).any() and (nrm < -0.99).any()
+        # and they are detected: two crossings, two separate fluid parts
+        assert cm.chains.max() == 2 and cm.components.max() == 2
     if case == "edge":
         # the interface along mesh edges is counted once: its length is the perimeter
         per = interface_integral(msh, cm, lambda x, n: np.ones(x.shape[:-1]))

@@ -62,6 +62,32 @@ class SolidBoundary:
     def num_segments(self) -> int:
         return int(self.kind.size)
 
+    def curve_positions(self) -> tuple[np.ndarray, np.ndarray]:
+        """(loop id, position along its closed loop) of every segment, from ``prev``.
+
+        Depends only on the topology (``prev``), so it is cached on the object and shared by
+        rigidly moved copies.
+        """
+        cached = getattr(self, "_curve_pos", None)
+        if cached is not None:
+            return cached
+        ns = self.num_segments
+        nxt = np.empty(ns, np.int64)
+        nxt[self.prev] = np.arange(ns)
+        loop = np.full(ns, -1, np.int64)
+        pos = np.zeros(ns, np.int64)
+        lid = 0
+        for s0 in range(ns):  # O(ns) walk, ns = number of boundary facets
+            if loop[s0] >= 0:
+                continue
+            s, k = s0, 0
+            while loop[s] < 0:
+                loop[s], pos[s] = lid, k
+                s, k = nxt[s], k + 1
+            lid += 1
+        self._curve_pos = (loop, pos)
+        return loop, pos
+
     # ---- evaluation (vectorised over arrays of segment ids and parameters) ----------------
     def eval(self, seg: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Points gamma_seg(t); ``seg`` and ``t`` broadcast; returns (..., 2)."""
@@ -309,9 +335,12 @@ class SolidBoundary:
         isarc = self.kind == ARC
         arc[isarc, :2] = (arc[isarc, :2] - c) @ Q.T + c + sh
         arc[isarc, 3:5] += th
-        return SolidBoundary(self.kind.copy(), nodes, arc, self.prev.copy(), self.wet.copy(),
-                             self.solid_id.copy(), self.facet.copy(), self.solid_cell.copy(),
-                             self.local_facet.copy(), self.flip.copy())
+        out = SolidBoundary(self.kind.copy(), nodes, arc, self.prev.copy(), self.wet.copy(),
+                            self.solid_id.copy(), self.facet.copy(), self.solid_cell.copy(),
+                            self.local_facet.copy(), self.flip.copy())
+        if getattr(self, "_curve_pos", None) is not None:
+            out._curve_pos = self._curve_pos
+        return out
 
     @staticmethod
     def merge(parts: list[SolidBoundary]) -> SolidBoundary:

@@ -103,6 +103,12 @@ class CutMesh:
         volume: rule for the fluid part of owned cut cells.
         interface: rule on the wet interface pieces of owned cut cells.
         fluid_fraction: float[nc] |K_f| / |K| for the cells of ``volume``.
+        chains: int[nc] number of separate pieces of solid boundary crossing each cell of
+            ``volume``; two or more mean fluid on several sides of the solid inside one
+            cell (e.g. a cilium thinner than the cell), which one set of dofs per node
+            cannot represent.
+        components: int[nc] number of connected fluid parts in each cell of ``volume``
+            (boundary loops of K_f: arcs of the cell boundary joined by the chains).
         timings: seconds spent in the phases (``pairs``, ``clip``, ``close``, ``rules``,
             ``classify``).
     """
@@ -111,6 +117,8 @@ class CutMesh:
     volume: CellRule
     interface: InterfaceRule
     fluid_fraction: np.ndarray
+    chains: np.ndarray = None
+    components: np.ndarray = None
     timings: dict = field(default_factory=dict)
 
     def cells_of(self, cls: int, owned_only: bool = True, num_owned: int | None = None):
@@ -415,8 +423,26 @@ class Cutter:
         end_cell = np.concatenate([cells[ei], cells[xi]])
         end_s = np.concatenate([_perimeter_coord(lam_e), _perimeter_coord(lam_x)])
         end_type = np.concatenate([np.ones(ei.size, np.int8), np.zeros(xi.size, np.int8)])  # 1 entry
+        loop_id, loop_pos = boundary.curve_positions()
+
+        def degenerate(pi, pk):  # piece on a cell edge with the solid on the cell's side
+            tm_ = 0.5 * (ta[pi, pk] + tb[pi, pk])
+            lam_m = _barycentric(Wc[pi], boundary.eval(segs[pi], tm_))
+            k_ = np.argmin(np.abs(lam_m), axis=1)
+            on = np.abs(lam_m[np.arange(pi.size), k_]) <= TOL_ON
+            Wp = Wc[pi]
+            ii = np.arange(pi.size)
+            edir = Wp[ii, (k_ + 2) % 3] - Wp[ii, (k_ + 1) % 3]
+            tang = boundary.deriv(segs[pi], tm_)
+            return on & (np.einsum("ij,ij->i", tang, edir) > 0)
+
+        end_degen = np.concatenate([degenerate(ei, ek), degenerate(xi, xk)])
+        end_seg = np.concatenate([segs[ei], segs[xi]])
+        end_curve = np.concatenate([loop_pos[segs[ei]] + ta[ei, ek], loop_pos[segs[xi]] + tb[xi, xk]])
+        end_loop = loop_id[end_seg]
         order = np.lexsort((end_s, end_cell))
         end_cell, end_s, end_type = end_cell[order], end_s[order], end_type[order]
+        end_curve, end_loop, end_degen = end_curve[order], end_loop[order], end_degen[order]
         npts = end_cell.size
         if npts:
             start_of = np.searchsorted(end_cell, end_cell, "left")
@@ -563,6 +589,14 @@ class Cutter:
         t0 = time.perf_counter()
         rc = cut_cells[(cls_cut == CUT) & (cut_cells < nowned)]
         frac_rc = frac[np.searchsorted(cut_cells, rc)]
+        nchain = np.zeros(rc.size, np.int64)
+        if arc_cell.size:
+            ent_cells = arc_cell[np.isin(arc_cell, rc)]
+            np.add.at(nchain, np.searchsorted(rc, ent_cells), 1)
+        ncomp = np.minimum(nchain, 1)
+        for i in np.flatnonzero(nchain >= 2):  # rare: count the fluid parts of the cell
+            ncomp[i] = _fluid_components(rc[i], end_cell, end_type, end_curve, end_loop,
+                                         end_degen)
 
         def to_ref(c, x):
             v0 = V[c, 0]
@@ -587,13 +621,46 @@ class Cutter:
         volume = CellRule(rc.astype(np.int32), pv, wv)
         interface = InterfaceRule(rc.astype(np.int32), pi_, wi_, x=xg, normal=ng, segment=sg, t=tg)
         timings["pad"] = time.perf_counter() - t0
-        return CutMesh(cell_class, volume, interface, frac_rc, timings)
+        return CutMesh(cell_class, volume, interface, frac_rc, nchain, ncomp, timings)
 
 
 def cut_mesh(msh: dolfinx.mesh.Mesh, boundary: SolidBoundary, degree: int = 4,
              interface_degree: int | None = None, comm_max_points: bool = True) -> CutMesh:
     """One-off cut (builds a :class:`Cutter`; reuse a Cutter when the solid moves)."""
     return Cutter(msh).cut(boundary, degree, interface_degree, comm_max_points)
+
+def _fluid_components(cell, end_cell, end_type, end_curve, end_loop, end_degen) -> int:
+    """Number of boundary loops of K_f in one cell (= connected fluid parts).
+
+    The fluid boundary alternates between cell-boundary arcs (entry -> next exit, ccw) and
+    reversed chains (that exit -> its chain's entry); each cycle of the map
+    entry -> entry of the chain whose exit ends the arc is one loop. Chains lying on a cell
+    edge with the solid on the cell's side bound no fluid and are left out.
+    """
+    sel = np.flatnonzero((end_cell == cell) & ~end_degen)  # sorted by perimeter position
+    if sel.size == 0:
+        return 0
+    typ, cur, lp = end_type[sel], end_curve[sel], end_loop[sel]
+    n = sel.size
+    ent = np.flatnonzero(typ == 1)
+    # the exit matching an entry: next exit along the same closed curve (cyclic)
+    entry_of_exit = {}
+    for x in np.flatnonzero(typ == 0):
+        cand = [e for e in ent if lp[e] == lp[x]]
+        before = [e for e in cand if cur[e] <= cur[x]]
+        entry_of_exit[x] = max(before, key=lambda e: cur[e]) if before else \
+            max(cand, key=lambda e: cur[e])
+    sigma = {e: entry_of_exit[(e + 1) % n] for e in ent}
+    seen, loops = set(), 0
+    for e in ent:
+        if e in seen:
+            continue
+        loops += 1
+        while e not in seen:
+            seen.add(e)
+            e = sigma[e]
+    return loops
+
 
 def _max():
     from mpi4py import MPI

@@ -176,7 +176,10 @@ class CutStokes:
             Measured by demos/cylinder.py small-cuts / convergence.
         gw_mass_floor: delta in M(K_f) + delta M(K) for the local GW mass (see
             :class:`~fsi_cutfem.coupling.weak_dirichlet.GWLocal`); 0 is the thesis' scheme.
-        gw_e_degree: degree of the discontinuous E space (1 or 2). Default 2: like the
+        gw_e_degree: degree of the discontinuous E space (1 or 2).
+        pressure_bcs: ``(facet_tags, {tag: p})`` traction boundaries t = -p n (a pressure
+            drop p1 - p2 between inflow and outflow); untagged outer facets without Dirichlet
+            data are stress-free outflows (natural condition). Default 2: like the
             thesis' Q2-discontinuous E it contains the velocity shape functions, and it keeps
             the error flatter in kappa (at h = 1/16: err_u 1.2e-3 vs 2.4e-3 for P1 at
             kappa/eta = 0.1, 2.3e-4 vs 2.8e-4 at kappa = eta).
@@ -188,7 +191,7 @@ class CutStokes:
                  nitsche_gamma: float = 20.0, solver: str = "mumps",
                  ghost_penalty: tuple[float, float] | None | str = "default",
                  pressure_mean: float | None = None, gw_mass_floor: float = 0.0,
-                 gw_e_degree: int = 2):
+                 gw_e_degree: int = 2, pressure_bcs=None):
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         if not (eta > 0 and np.isfinite(eta)):
@@ -241,6 +244,15 @@ class CutStokes:
         self.ghost_penalty = ghost_penalty
         if L is None:
             L = ufl.inner(fem.Constant(msh, np.zeros(2)), v) * ci.dx
+        if pressure_bcs is not None:
+            ft, data = pressure_bcs
+            ds = ufl.Measure("ds", domain=msh, subdomain_data=ft)
+            nn = ufl.FacetNormal(msh)
+            for tag, pv in data.items():
+                if not np.isfinite(pv):
+                    raise ValueError(f"pressure_bcs[{tag}] must be finite, got {pv}")
+                # -(v, t)_{Gamma_N} with t = -p n moves to the right-hand side as -p (v . n)
+                L = L - fem.Constant(msh, float(pv)) * ufl.dot(v, nn) * ds(tag)
         self.a = ci.form(a)
         self.L = ci.form(L)
         if pressure_mean is not None:

@@ -1,0 +1,414 @@
+"""Monolithic inertialess FSI on cut cells (thesis 4.2.4, eqs 4.35-4.44; 4.4).
+
+Unknowns: fluid velocity/pressure (u, p_f) on the fixed background mesh (P2/P1, cut by the
+current solid boundary) and solid displacement/pressure (d, p_s) on the solid's own mesh
+(P2/P1, total Lagrangian). With n the normal out of the fluid and the solid velocity
+d_dot = (d - d_n) / dt (backward Euler, 4.37), the residuals are
+
+  fluid   (D(v), sigma_f) - (q, div u) - (v, n . sigma_f)_Gamma
+          + 2 kappa H(v)^T M^-1 H(u - d_dot)                             (4.40-4.42, 4.33)
+  solid   R_s(d, p_s; w, r) + (w, t_f)_Gamma,  t_f = n . sigma_f + 2 kappa n . (E - D)
+          = ... + (w, n . sigma_f)_Gamma - 2 kappa H(w)^T M^-1 H(u - d_dot)   (4.43)
+
+(see :mod:`fsi_cutfem.forms.interface` for the sign of the kappa term). The fluid traction
+enters the solid equation, so the dynamic condition holds weakly and the tractions cancel for
+rigid test motions (momentum conservation). All Gamma integrals use the interface rule of the
+current cut: each interface point carries its solid facet and parameter, i.e. its reference
+coordinates on the solid mesh, so the solid basis is evaluated there exactly
+("evaluation matrix" Q: point values x solid dofs).
+
+Jacobian and interface motion: every Newton iteration re-cuts the fluid mesh with the current
+solid boundary X + d and rebuilds all blocks; the Jacobian holds the geometry (cut cells,
+points, normals) fixed at the current iterate and differentiates only through the field
+values. The neglected shape derivative makes Newton converge linearly, with a contraction
+rate set by how much the interface moves per iteration (small here: the coupling residual
+is dominated by the field terms); the residual is recomputed on the new geometry, so the
+converged solution is exact for the discrete problem.
+
+Parallel layout: the fluid is distributed; the solid mesh is small and replicated on every
+rank (COMM_SELF), its unknowns owned by rank 0 in the global system. Blocks are assembled
+as PETSc AIJ matrices (off-process rows go through PETSc's stash), combined in a MatNest
+and factorised by MUMPS.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import basix
+import numpy as np
+import scipy.sparse
+import ufl
+from mpi4py import MPI
+from petsc4py import PETSc
+
+import dolfinx.fem as fem
+import dolfinx.fem.petsc as fpetsc
+from fsi_cutfem.coupling.weak_dirichlet import GWLocal, velocity_cell_dofs, pressure_cell_dofs
+from fsi_cutfem.cut import SolidBoundary
+from fsi_cutfem.fluid.stokes import CutStokes, solve_direct
+from fsi_cutfem.logging import get_logger
+
+_log = get_logger(__name__)
+
+__all__ = ["ThinSolidError", "FSINewtonError", "MonolithicFSI", "StepReport"]
+
+
+class ThinSolidError(ValueError):
+    """A fluid cell holds fluid on two sides of the solid (needs a finer fluid mesh)."""
+
+
+class FSINewtonError(RuntimeError):
+    """The monolithic Newton iteration failed (the message names what to change)."""
+
+
+@dataclass
+class StepReport:
+    t: float
+    iterations: int
+    residuals: list = field(default_factory=list)
+    timings: dict = field(default_factory=dict)
+
+
+_P2 = basix.create_element(basix.ElementFamily.P, basix.CellType.triangle, 2,
+                           basix.LagrangeVariant.gll_warped)
+
+
+class MonolithicFSI:
+    """Inertialess FSI: cut-cell Stokes fluid + incompressible hyperelastic solid.
+
+    Args:
+        fluid_mesh: background mesh (affine triangles, distributed).
+        solid: a :class:`fsi_cutfem.solid.SolidProblem` on ``MPI.COMM_SELF`` (replicated).
+        eta: fluid viscosity [Pa s].
+        dt: time step [s].
+        kappa: GW stabilisation viscosity (default eta).
+        dirichlet, pressure_bcs: outer fluid boundary data (see :class:`CutStokes`).
+        degree: cut-cell quadrature degree.
+        rtol, max_iterations: Newton tolerance on the residual relative to its largest value
+            in the step, and the iteration limit.
+            Default 1e-6: re-cutting moves the quadrature points with the interface, so the
+            residual carries a quadrature-noise floor (observed ~1e-7 relative) below which
+            iterations only wander.
+        max_split_cells: accepted number of cells with fluid on both sides of the solid
+            (tip cells), see :meth:`_check_thin`.
+    """
+
+    def __init__(self, fluid_mesh, solid, eta: float, dt: float, kappa: float | None = None,
+                 dirichlet=None, pressure_bcs=None, degree: int = 4, rtol: float = 1e-6,
+                 max_iterations: int = 25, ghost_penalty="default",
+                 max_split_cells: int = 2):
+        if solid.mesh.comm.size != 1:
+            raise ValueError("the solid must live on MPI.COMM_SELF (it is replicated on every "
+                             "rank and owned by rank 0 in the monolithic system)")
+        if not (dt > 0 and np.isfinite(dt)):
+            raise ValueError(f"dt must be a positive time step [s], got {dt}")
+        self.comm = fluid_mesh.comm
+        self.solid = solid
+        self.eta = float(eta)
+        self.kappa = self.eta if kappa is None else float(kappa)
+        self.dt = float(dt)
+        self.rtol, self.max_iterations = float(rtol), int(max_iterations)
+        self.max_split_cells = int(max_split_cells)
+        self.t = 0.0
+        self.solid.dt.value = self.dt
+        self._cell_of = np.argsort(np.asarray(solid.mesh.topology.original_cell_index))
+        t0 = time.perf_counter()
+        b = self._boundary()
+        self.fluid = CutStokes(fluid_mesh, b, eta, method="gw_modified", kappa=self.kappa,
+                               dirichlet=dirichlet, pressure_bcs=pressure_bcs, degree=degree,
+                               ghost_penalty=ghost_penalty)
+        self._check_thin()
+        self.timings = {"cut": time.perf_counter() - t0}
+        Ws = solid.W
+        self.ns = Ws.dofmap.index_map.size_local * Ws.dofmap.index_map_bs
+        self._solid_vd = np.stack([Ws.sub(0).sub(a).dofmap.list for a in range(2)], axis=-1)
+        self._sbc = np.zeros(self.ns, bool)
+        for bc in solid.bcs:
+            self._sbc[bc.dof_indices()[0]] = True
+        self.d_n = np.zeros(self.ns)  # solid state at the previous time (W-vector)
+
+    # ------------------------------------------------------------------------ geometry
+    def _boundary(self) -> SolidBoundary:
+        return SolidBoundary.from_solid_mesh(self.solid_mesh_obj(), self.solid.displacement())
+
+    def solid_mesh_obj(self):
+        sp = self.solid
+
+        class _SM:  # the minimal SolidMesh interface from_solid_mesh needs
+            mesh, facet_tags = sp.mesh, sp.facet_tags
+        return _SM
+
+    def _check_thin(self):
+        """Detect cells with fluid on two sides of the solid (components >= 2).
+
+        Near a rounded tip a few such cells always exist when h is comparable to the tip
+        radius: the two fluid parts meet just outside the cell, and sharing their dofs smears
+        the jump across the tip locally. Up to ``max_split_cells`` (default 2 per solid) are
+        accepted with a warning; more mean the solid is thinner than the cells along its
+        length and the run is refused.
+        """
+        comp = self.fluid.ci.cut.components
+        bad = self.comm.allreduce(int(np.sum(comp >= 2)) if comp is not None else 0, MPI.SUM)
+        self.split_cells = bad
+        if bad > self.max_split_cells:
+            cells = self.fluid.ci.cut.volume.cells
+            h = float(self.fluid.msh.h(2, cells).max()) if cells.size else 0.0
+            h = self.comm.allreduce(h, MPI.MAX)
+            raise ThinSolidError(
+                f"{bad} fluid cells hold fluid on two sides of the solid (cell size h = {h:.3g}"
+                "): one set of velocity dofs per node would couple both sides through the "
+                "solid. Refine the fluid mesh so h < thickness / 1.5 near the solid (a graded "
+                "mesh is enough).")
+        if bad and self.comm.rank == 0:
+            _log.warning("%d cut cell(s) near a tip hold fluid on both sides of the solid; "
+                         "their shared dofs smear the jump across the tip locally", bad)
+
+    def _interface_points(self):
+        """For interface points: solid cell (local), reference coordinates on it."""
+        r = self.fluid.ci.cut.interface
+        b = self.fluid.ci.boundary
+        ok = r.weights != 0
+        seg = np.where(ok, r.segment, 0)
+        cell = self._cell_of[b.solid_cell[seg]]
+        lf = b.local_facet[seg].astype(np.int64)
+        s = np.where(b.flip[seg], 1.0 - r.t, r.t)
+        R = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+        X = (1 - s)[..., None] * R[(lf + 1) % 3] + s[..., None] * R[(lf + 2) % 3]
+        return ok, cell, X
+
+    # ------------------------------------------------------------------------ operators
+    def _coupling(self):
+        """Per-rank sparse operators on this rank's cut cells (scipy, local fluid dofs)."""
+        fl = self.fluid
+        cut = fl.ci.cut
+        gw = GWLocal(fl.msh, cut.volume, cut.interface, fl.gw_mass_floor, fl.gw_e_degree)
+        cells = cut.volume.cells
+        nc, nq = cut.interface.weights.shape
+        ne = gw.ne
+        ok, scell, X = self._interface_points()
+        W = fl.W
+        nW = W.dofmap.index_map.size_local + W.dofmap.index_map.num_ghosts
+        # evaluation of the solid displacement basis at the points: Q[(c,q,alpha), solid dof]
+        phi = _P2.tabulate(0, X.reshape(-1, 2))[0, :, :, 0].reshape(nc, nq, 6)
+        sdofs = self._solid_vd[scell]  # (nc, nq, 6, 2)
+        # H_pts[(c,e), (c,q,alpha)] = w lambda_e (S n)_alpha  -> H_s = H_pts Q
+        Hq = np.einsum("cq,cqk,cqsj->cksqj", gw._wi, gw._li, gw._Sn).reshape(nc, ne, nq, 2)
+        rows = np.broadcast_to((np.arange(nc)[:, None] * ne + np.arange(ne))[:, :, None, None, None],
+                               (nc, ne, nq, 6, 2))
+        vals = Hq[:, :, :, None, :] * phi[:, None, :, :, None]
+        cols = np.broadcast_to(sdofs[:, None], (nc, ne, nq, 6, 2))
+        m = np.broadcast_to(ok[:, None, :, None, None], vals.shape)
+        Hs = scipy.sparse.csr_matrix((vals[m], (rows[m], cols[m])), shape=(nc * ne, self.ns))
+        vd = velocity_cell_dofs(W, cells).reshape(nc, 12)
+        rows = np.broadcast_to((np.arange(nc)[:, None] * ne + np.arange(ne))[:, :, None],
+                               (nc, ne, 12))
+        Hv = scipy.sparse.csr_matrix((gw.H.ravel(), (rows.ravel(),
+                                      np.broadcast_to(vd[:, None], (nc, ne, 12)).ravel())),
+                                     shape=(nc * ne, nW))
+        # block-diagonal M^-1 = m^-1 (x) I_3
+        minv = np.linalg.inv(gw.m)  # (nc, nb, nb)
+        Mi = np.zeros((nc, ne, ne))
+        for s3 in range(3):
+            Mi[:, s3::3, s3::3] = minv
+        bi = np.broadcast_to((np.arange(nc)[:, None, None] * ne + np.arange(ne)[:, None]),
+                             (nc, ne, ne))
+        bj = np.broadcast_to((np.arange(nc)[:, None, None] * ne + np.arange(ne)[None, :]),
+                             (nc, ne, ne))
+        Minv = scipy.sparse.csr_matrix((Mi.ravel(), (bi.ravel(), bj.ravel())),
+                                       shape=(nc * ne, nc * ne))
+        # traction n . sigma(u, p) at the points as a map of fluid dofs: T[(c,q,alpha), dof]
+        ref = cut.interface.points
+        tab = _P2.tabulate(1, ref.reshape(-1, 2))[..., 0].reshape(3, nc, nq, 6)
+        grad = np.einsum("rcqa,cri->cqai", tab[1:3], gw.Jinv)  # physical grad of psi_a
+        n = cut.interface.normal
+        gn = np.einsum("cqai,cqi->cqa", grad, n)
+        eye = np.eye(2)
+        # d(sigma n)_alpha / d u_(a,gamma) = eta (delta_alpha,gamma grad psi_a . n
+        #                                        + d_alpha psi_a n_gamma)
+        Tu = self.eta * (eye[None, None, None, :, :] * gn[..., None, None]
+                         + grad[:, :, :, :, None] * n[:, :, None, None, :])  # (c,q,a,alpha,gamma)
+        Tu = Tu.transpose(0, 1, 3, 2, 4).reshape(nc, nq, 2, 12)  # dof index (a, gamma)
+        lam = np.stack([1 - ref[..., 0] - ref[..., 1], ref[..., 0], ref[..., 1]], -1)
+        Tp = -n[..., :, None] * lam[..., None, :]  # (c,q,alpha,3)
+        pd = pressure_cell_dofs(W, cells)
+        wq = gw._wi * ok
+        # solid rows: sum_q w_q phi_(b,alpha)(X_q) T[q, alpha, :]
+        S_rows, S_cols, S_vals = [], [], []
+        for blk, dofs in ((Tu, vd), (Tp, pd)):
+            k = dofs.shape[1]
+            v = np.einsum("cq,cqb,cqjk->cqbjk", wq, phi, blk)  # (c,q,6,2,k)
+            S_rows.append(np.broadcast_to(sdofs[..., None], v.shape).ravel())
+            S_cols.append(np.broadcast_to(dofs[:, None, None, None, :], v.shape).ravel())
+            S_vals.append(v.ravel())
+        Tsf = scipy.sparse.csr_matrix((np.concatenate(S_vals), (np.concatenate(S_rows),
+                                       np.concatenate(S_cols))), shape=(self.ns, nW))
+        return Hv, Hs, Minv, Tsf
+
+    def _mat(self, S, row_l2g, col_l2g, rsizes, csizes, row_keep=None):
+        """scipy block (local indices) -> PETSc AIJ on the world communicator (entries added
+        with global indices; off-process rows travel through PETSc)."""
+        S = S.tocoo()
+        keep = np.ones(S.nnz, bool) if row_keep is None else row_keep[S.row]
+        r = row_l2g[S.row[keep]].astype(PETSc.IntType)
+        c = col_l2g[S.col[keep]].astype(PETSc.IntType)
+        M = PETSc.Mat().create(comm=self.comm)
+        M.setSizes((rsizes, csizes))
+        M.setType("aij")
+        M.setPreallocationCOO(r, c)
+        M.setValuesCOO(S.data[keep].astype(PETSc.ScalarType), addv=PETSc.InsertMode.ADD_VALUES)
+        M.assemble()
+        return M
+
+    def _layouts(self):
+        W = self.fluid.W
+        imap = W.dofmap.index_map
+        nW = imap.size_local + imap.num_ghosts
+        f_l2g = imap.local_to_global(np.arange(nW, dtype=np.int32)).astype(np.int64)
+        s_l2g = np.arange(self.ns, dtype=np.int64)
+        fs = (imap.size_local, imap.size_global)
+        ss = (self.ns if self.comm.rank == 0 else 0, self.ns)
+        return f_l2g, s_l2g, fs, ss
+
+    def _solid_residual_and_jacobian(self):
+        sp = self.solid
+        J = fpetsc.assemble_matrix(sp.jacobian, bcs=sp.bcs)
+        J.assemble()
+        R = fpetsc.assemble_vector(sp.residual)
+        fpetsc.apply_lifting(R, [sp.jacobian], bcs=[sp.bcs], x0=[sp.w.x.petsc_vec], alpha=-1.0)
+        R.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        fpetsc.set_bc(R, sp.bcs, sp.w.x.petsc_vec, -1.0)
+        return J, R
+
+    # ------------------------------------------------------------------------ Newton step
+    def step(self, t_new: float) -> StepReport:
+        """Advance to ``t_new`` (one backward-Euler step of size dt, loads evaluated there)."""
+        if abs((t_new - self.t) - self.dt) > 1e-12 * max(1.0, abs(t_new)):
+            raise ValueError(f"step must advance by dt = {self.dt} (from t = {self.t} to "
+                             f"{t_new})")
+        self.solid.set_time(t_new)
+        self.d_n = self.solid.w.x.array.copy()
+        rep = StepReport(t=t_new, iterations=0)
+        tim = {"cut": 0.0, "assemble": 0.0, "factor": 0.0, "solve": 0.0}
+        ref = None
+        for it in range(self.max_iterations + 1):
+            t0 = time.perf_counter()
+            if it > 0:
+                self.fluid.recut(self._boundary())
+                self._check_thin()
+            t1 = time.perf_counter()
+            J, r, store, extra = self._system()
+            t2 = time.perf_counter()
+            tim["cut"] += t1 - t0
+            tim["assemble"] += t2 - t1
+            rn = [float(v) for v in self._block_norms]
+            rep.residuals.append(rn)
+            _log.debug("t = %g, iteration %d: residuals fluid %.3e solid %.3e, %d cut cells",
+                       t_new, it, rn[0], rn[1], self.comm.allreduce(
+                           self.fluid.ci.cut.volume.cells.size, MPI.SUM))
+            # reference per block: the largest residual seen in this step (the solid one is
+            # ~0 before the first update brings in the fluid traction) or the load scale
+            ref = [max(v, r0) for v, r0 in zip(rn, ref or [0.0, 0.0])]
+            if not all(np.isfinite(rn)):
+                raise FSINewtonError(f"non-finite residual at t = {t_new}: reduce dt or check "
+                                     "the loads")
+            # converged: each block below rtol x its reference, or at its round-off floor
+            # (the solid's absolute tolerance scales with its modulus)
+            floors = (1e-14 * self._scales[0], self.solid.atol)
+            if it > 0 and all(v <= max(self.rtol * max(rf, sc), fl) for v, rf, sc, fl in
+                              zip(rn, ref, self._scales, floors)):
+                for m in [J, r, *extra]:
+                    m.destroy()
+                break
+            if it == self.max_iterations:
+                for m in [J, r, *extra]:
+                    m.destroy()
+                raise FSINewtonError(
+                    f"Newton did not converge in {self.max_iterations} iterations at t = "
+                    f"{t_new} (residuals fluid/solid {rn}); reduce dt, or increase "
+                    "max_iterations")
+            dx = J.createVecRight()
+            r.scale(-1.0)
+            solve_direct(J, r, dx, "mumps", tim2 := {})
+            tim["factor"] += tim2["factor"]
+            tim["solve"] += tim2["solve"]
+            store(dx)
+            for m in [J, r, dx, *extra]:
+                m.destroy()
+            rep.iterations = it + 1
+        self.t = t_new
+        rep.timings = tim
+        return rep
+
+    def _system(self):
+        """Jacobian (MatNest -> AIJ) and residual at the current state and cut."""
+        fl, sp = self.fluid, self.solid
+        A_ff, b_f = fl.assemble()
+        Hv, Hs, Minv, Tsf = self._coupling()
+        f_l2g, s_l2g, fs, ss = self._layouts()
+        fbc = fl._bc_mask
+        sbc = self._sbc
+        c2 = 2.0 * self.kappa
+        K_fs = -(c2 / self.dt) * (Hv.T @ Minv @ Hs)
+        K_sf = Tsf - c2 * (Hs.T @ Minv @ Hv)
+        K_ss = (c2 / self.dt) * (Hs.T @ Minv @ Hs)
+        A_fs = self._mat(K_fs, f_l2g, s_l2g, fs, ss, row_keep=~fbc)
+        A_sf = self._mat(K_sf, s_l2g, f_l2g, ss, fs, row_keep=~sbc)
+        J_s, R_s = self._solid_residual_and_jacobian()
+        # solid block: the solid Jacobian (rank 0's copy) plus the GW solid-solid block
+        Sd = J_s.getValuesCSR()
+        Jss = scipy.sparse.csr_matrix((Sd[2], Sd[1], Sd[0]), shape=(self.ns, self.ns))
+        if self.comm.rank != 0:
+            Jss = scipy.sparse.csr_matrix((self.ns, self.ns))
+        A_ss = self._mat(Jss.tocoo() + K_ss.multiply(~sbc[:, None]).tocoo(), s_l2g, s_l2g,
+                         ss, ss)
+        # residuals: fluid A x - b + coupling; solid R_s + coupling (non-bc rows)
+        xf = fl.w.x.array
+        xs = sp.w.x.array
+        vel_s = (xs - self.d_n) / self.dt
+        r_f = A_ff.createVecLeft()
+        A_ff.mult(fl.w.x.petsc_vec, r_f)
+        r_f.axpy(-1.0, b_f)
+        cf = -(c2 * (Hv.T @ (Minv @ (Hs @ vel_s))))
+        cf[fbc] = 0.0
+        r_f.setValues(f_l2g.astype(PETSc.IntType), cf, addv=PETSc.InsertMode.ADD_VALUES)
+        r_f.assemble()
+        cs = Tsf @ xf - c2 * (Hs.T @ (Minv @ (Hv @ xf - Hs @ vel_s)))
+        cs[sbc] = 0.0
+        cs = self.comm.allreduce(cs, MPI.SUM)
+        rs_loc = (R_s.getArray(readonly=True) + cs) if self.comm.rank == 0 else np.zeros(0)
+        self._block_norms = (r_f.norm(), float(np.linalg.norm(
+            self.comm.bcast(rs_loc if self.comm.rank == 0 else None, root=0))))
+        if not hasattr(self, "_scales"):
+            self._scales = (max(b_f.norm(), 1e-300), 0.0)
+        K = PETSc.Mat().createNest([[A_ff, A_fs], [A_sf, A_ss]], comm=self.comm)
+        isr = K.getNestISs()[0]
+        Kc = K.convert("aij")
+        rhs = Kc.createVecLeft()
+        sub = rhs.getSubVector(isr[0])
+        sub.array[:] = r_f.getArray(readonly=True)
+        rhs.restoreSubVector(isr[0], sub)
+        sub = rhs.getSubVector(isr[1])
+        sub.array[:] = rs_loc
+        rhs.restoreSubVector(isr[1], sub)
+        nfl = fl.W.dofmap.index_map.size_local
+
+        def store(dx):
+            sx = dx.getSubVector(isr[0])
+            fl.w.x.array[:nfl] += sx.getArray(readonly=True)
+            dx.restoreSubVector(isr[0], sx)
+            fl.w.x.scatter_forward()
+            sx = dx.getSubVector(isr[1])
+            ds = self.comm.bcast(sx.getArray(readonly=True).copy() if self.comm.rank == 0
+                                 else None, root=0)
+            dx.restoreSubVector(isr[1], sx)
+            sp.w.x.array[: self.ns] += ds
+            sp.w.x.scatter_forward()
+        extra = [A_ff, b_f, A_fs, A_sf, A_ss, J_s, R_s, r_f, K]
+        return Kc, rhs, store, extra
+
+    # ------------------------------------------------------------------------ outputs
+    def tip_displacement(self, X_tip) -> np.ndarray:
+        """Solid displacement at the reference point X_tip (identical on every rank)."""
+        return np.asarray(self.solid.evaluate_displacement(np.atleast_2d(X_tip)))[0]

@@ -1,0 +1,134 @@
+"""Monolithic FSI on cut cells (thesis 4.2.4, 4.4): Jacobian, conservation, extremes, MPI.
+
+A beam of length 0.5 and thickness 0.15 clamped to the floor of a unit channel, driven by a
+pressure drop between traction boundaries left/right, no-slip top/bottom; coarse enough for
+the fast suite. The thesis case (thickness 0.02 H) is demos/beam_pressure_drop.py.
+"""
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from fsi_cutfem.coupling.monolithic import MonolithicFSI, ThinSolidError
+from fsi_cutfem.geometry import BOTTOM, LEFT, RIGHT, TOP, box_mesh, rounded_cilium
+from fsi_cutfem.metrics import flow_rate_vertical
+from fsi_cutfem.solid import SolidProblem
+
+
+def _zero(x):
+    return np.zeros((2, x.shape[1]))
+
+
+def make(comm=MPI.COMM_WORLD, N=24, G=1e3, eta=1.0, dp=20.0, dt=1e-2, T=0.15):
+    sm = rounded_cilium(0.5, T, base=(0.5, 0.0), h=T / 2, comm=MPI.COMM_SELF)
+    sp = SolidProblem(sm, G_I=G)
+    msh, ft = box_mesh((0, 0), (1, 1), (N, N), comm=comm)
+    return MonolithicFSI(msh, sp, eta=eta, dt=dt, dirichlet=(ft, {BOTTOM: _zero, TOP: _zero}),
+                         pressure_bcs=(ft, {LEFT: dp, RIGHT: 0.0}))
+
+
+@pytest.fixture(scope="module")
+def stepped():
+    fsi = make()
+    rep = fsi.step(fsi.dt)
+    return fsi, rep
+
+
+def test_newton_converges_and_beam_bends_downstream(stepped):
+    fsi, rep = stepped
+    # the residual falls by rtol within the iteration limit (frozen-geometry Jacobian:
+    # linear convergence; observed 5-7 iterations)
+    assert rep.iterations <= fsi.max_iterations
+    last = rep.residuals[-1]
+    assert max(last) <= 1e-6 * max(max(r) for r in rep.residuals)
+    tip = fsi.tip_displacement([0.5, 0.5])
+    assert tip[0] > 0 and abs(tip[1]) < abs(tip[0])  # pushed downstream, bending
+
+
+def _state_vec(fsi, J):
+    return J.createVecRight()
+
+
+def test_finite_difference_jacobian(stepped):
+    """Hand-assembled coupling blocks (frozen geometry) equal the FD derivative of the residual."""
+    fsi, _ = stepped
+    J, r0, store, extra = fsi._system()
+    rng = np.random.default_rng(0)
+    d = J.createVecRight()
+    vals = rng.standard_normal(d.getLocalSize())
+    d.setArray(vals)
+    # no perturbation of constrained dofs (their rows are identities)
+    Jd = J.createVecLeft()
+    J.mult(d, Jd)
+
+    def residual():
+        Jx, rx, _, ex = fsi._system()
+        out = rx.copy()
+        for m in [Jx, rx, *ex]:
+            m.destroy()
+        return out
+
+    scale = np.abs(vals).max()
+    eps = 1e-6 / scale
+    d.scale(eps)
+    store(d)
+    rp = residual()
+    d.scale(-2.0)
+    store(d)
+    rm = residual()
+    d.scale(-0.5)
+    store(d)  # back to the original state
+    fd = rp.copy()
+    fd.axpy(-1.0, rm)
+    fd.scale(1.0 / (2 * eps))
+    # compare on the non-constrained rows (constrained ones: identity in J, 0 in r)
+    diff = fd.copy()
+    diff.axpy(-1.0, Jd)
+    rel = diff.norm() / Jd.norm()
+    # central differences of the (nonlinear) solid terms: O(eps^2) ~ 1e-12 relative, plus
+    # round-off ~ 1e-16 |r| / eps: 1e-6 is a safe bound
+    assert rel < 1e-6, rel
+    for m in [J, r0, d, Jd, rp, rm, fd, diff, *extra]:
+        m.destroy()
+
+
+def test_flux_conservation(stepped):
+    """Flux through vertical lines left and right of the beam and at the outlet agree."""
+    fsi, _ = stepped
+    u = fsi.fluid.w.sub(0).collapse()
+    q = [flow_rate_vertical(u, x) for x in (0.2137, 0.8113, 1.0 - 1e-9)]
+    assert q[0] > 0
+    # right of the beam to the outlet: no solid in between, Taylor-Hood conserves the flux
+    # up to the weak divergence constraint (observed ~1e-8 relative)
+    assert abs(q[1] - q[2]) < 1e-6 * abs(q[2])
+    # across the beam: the weak interface condition and the backward-Euler solid velocity
+    # make the exchange with the moving solid approximate; measured and reported by the demo
+    assert abs(q[0] - q[2]) < 2e-2 * abs(q[2])
+
+
+@pytest.mark.parametrize("G, eta", [(1e3, 1e-3), (1e8, 1e-3), (1e3, 1e1), (1e8, 1e1)])
+def test_extreme_moduli_and_viscosities(G, eta):
+    """The monolithic solve converges with the same dt for G_s 1e3..1e8 Pa, eta 1e-3..1e1 Pa s
+    (a partitioned scheme would not: the added-mass-like ratio spans 11 decades)."""
+    fsi = make(N=16, G=G, eta=eta, dp=20.0, dt=1e-2)
+    rep = fsi.step(fsi.dt)
+    assert rep.iterations <= fsi.max_iterations
+    tip = fsi.tip_displacement([0.5, 0.5])
+    assert np.all(np.isfinite(tip)) and tip[0] > 0
+
+
+@pytest.mark.mpi
+def test_parallel_equals_serial(comm):
+    fsi = make(comm, N=16)
+    fsi.step(fsi.dt)
+    tip = fsi.tip_displacement([0.5, 0.5])
+    if comm.size > 1:
+        ref = make(MPI.COMM_SELF, N=16)
+        ref.step(ref.dt)
+        assert np.allclose(tip, ref.tip_displacement([0.5, 0.5]), rtol=0, atol=1e-9 * abs(tip[0]))
+    assert tip[0] > 0
+
+
+def test_thin_solid_is_refused():
+    with pytest.raises(ThinSolidError, match="Refine"):
+        make(N=9, T=0.04)  # h = 0.111 > 2.5 T: split cells all along the beam
