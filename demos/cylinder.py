@@ -140,7 +140,7 @@ def study_convergence(quick, out):
             _log(f"{m:20s} h={2 / n:.5f} err_u={r['err_u']:.3e} err_p={r['err_p']:.3e} "
                  f"F={np.round(r['force'], 5)} dofs={r['dofs']} {r['time_s']:.1f}s")
             if n == 32 and m == "gw_modified":
-                _paraview(st, out)
+                _paraview(st, Path("output/cylinder"))
         rows["rate_u"] = _rate(rows["h"], rows["err_u"])
         rows["rate_p"] = _rate(rows["h"], rows["err_p"])
         data[m] = rows

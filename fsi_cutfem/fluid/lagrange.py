@@ -108,7 +108,8 @@ class FictitiousDomainLM:
         bc_dofs = np.concatenate([bc.dof_indices()[0] for bc in self.bcs])
         bc_vals = np.zeros(B.shape[1])
         tmp = fem.Function(self.W)
-        fem.set_bc(tmp.x.array, self.bcs)
+        for bc in self.bcs:
+            bc.set(tmp.x.array)
         bc_vals[bc_dofs] = tmp.x.array[bc_dofs]
         g = g - B[:, bc_dofs] @ bc_vals[bc_dofs]
         B = B.tolil()

@@ -281,7 +281,8 @@ class CutStokes:
         for bc in self.bcs:
             d = bc.dof_indices()[0]
             self._bc_mask[d] = True
-        fem.set_bc(g.x.array, self.bcs)
+        for bc in self.bcs:
+            bc.set(g.x.array)
         self._bc_vals[:] = g.x.array[:nloc]
 
     def recut(self, boundary: SolidBoundary):

@@ -599,11 +599,11 @@ class MBFMSolver:
             cells_by_edge[j].append(cf[0])
         rows = []
         for j, cells in cells_by_edge.items():
-            if not cells:
-                continue
             a, b = V[edges[j][0]], V[edges[j][1]]
             pts = a[None, :] + tpar[:, None] * (b - a)[None, :]
-            e = fem.Expression(expr_ufl, pts)
+            e = fem.Expression(expr_ufl, pts)  # collective (JIT): create on every rank
+            if not cells:
+                continue
             vals = e.eval(m, np.asarray(cells, dtype=np.int32)).reshape(len(cells),
                                                                         len(pts), 8)
             rows.append(vals.reshape(-1, 8))
