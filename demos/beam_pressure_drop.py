@@ -164,10 +164,11 @@ def run_mbfm(quick):
     from fsi_cutfem.solvers.mbfm import MBFMSolver, thesis_mesh
 
     t0 = time.perf_counter()
-    geo = thesis_mesh(resolution=0.5 if quick else 1.0)
-    solver = MBFMSolver(geo, eta=ETA, G_s=G_S, dp=DP, dt=DT)
+    geo = thesis_mesh(resolution=0.5 if quick else 2.0)  # 2.0: its finest, 287k dofs
+    solver = MBFMSolver(geo, eta=ETA, G_s=G_S, pressure_drop=DP, dt=DT)
     solver.run(2 if quick else NSTEPS)
     f = solver.interface_fields()
+    f = dict(f, s=f["s_ref"])  # compare on the reference arc length, as the XFEM fields
     return dict(tip=list(map(float, solver.tip_displacement())), fields=f,
                 time_s=time.perf_counter() - t0, dofs=int(solver.num_dofs))
 

@@ -19,7 +19,7 @@ Usage:
     .venv/bin/python demos/mbfm_beam.py [--quick] [--json PATH] [--out DIR]
     .venv/bin/mpiexec -n 2 .venv/bin/python demos/mbfm_beam.py --quick
 
-``--quick`` uses resolutions (0.25, 0.35, 0.5) (under 2 minutes on 2 cores); the default
+``--quick`` uses resolutions (0.25, 0.354, 0.5) (under 2 minutes on 2 cores); the default
 (0.5, 1, 2) is the converged study (~10 minutes serial).
 
 Outputs: JSON (default ``results/mbfm_beam.json``), ``mbfm_beam.png`` beside it (u_x, p,
@@ -68,7 +68,7 @@ DT = 1e-4         # s
 N_STEPS = 10
 STIFFENING = 1.0  # mesh diffusivity exponent (0 = pure harmonic, eq. 4.49)
 FULL = (0.5, 1.0, 2.0)
-QUICK = (0.25, 0.35, 0.5)
+QUICK = (0.25, 0.25 * math.sqrt(2.0), 0.5)
 
 
 def run_one(res: float, comm: MPI.Comm, output: str | None) -> tuple[dict, MBFMSolver]:

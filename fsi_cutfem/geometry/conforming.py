@@ -18,7 +18,7 @@ The values of LEFT/RIGHT/BOTTOM/TOP are those of :mod:`fsi_cutfem.geometry.backg
 Mesh size: ``h_beam`` on the beam sides, ``h_tip`` within a few tip radii of the tip, growing
 linearly with the distance from the beam to ``h_far`` (gmsh Distance + Threshold fields). The
 mesh is generated on rank 0 with gmsh's built-in kernel (Frontal-Delaunay) and distributed by
-``dolfinx.io.gmsh.model_to_mesh``. Geometry order 1 (affine cells): the arcs are approximated by
+``dolfinx.io.gmsh.model_to_mesh`` with shared-facet ghosting (interface integrals). Geometry order 1 (affine cells): the arcs are approximated by
 chords of length <= h_tip (area error <= r h_tip^2 / 6 per arc). Lengths in metres.
 """
 
@@ -228,7 +228,9 @@ def channel_with_beam(
             gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
             gmsh.option.setNumber("Mesh.Algorithm", 6)
             gmsh.model.mesh.generate(2)
-        data = dolfinx.io.gmsh.model_to_mesh(gmsh.model, comm, 0, gdim=2)
+        # shared-facet ghosting: Gamma_fs is an interior-facet (dS) integral for the solver
+        part = dolfinx.mesh.create_cell_partitioner(dolfinx.mesh.GhostMode.shared_facet, 2)
+        data = dolfinx.io.gmsh.model_to_mesh(gmsh.model, comm, 0, gdim=2, partitioner=part)
     finally:
         gmsh.model.remove()
         if owns:
