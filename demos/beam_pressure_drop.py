@@ -13,7 +13,8 @@ Usage:
 
 JSON keys (default results/beam_pressure_drop.json): ``N`` (XFEM resolutions run),
 ``diff_ux``, ``diff_p``, ``diff_tau`` (relative L2 differences along Gamma_fs against MBFM,
-one per N), ``tip_xfem`` [[dx, dy] per N], ``tip_mbfm`` [dx, dy], ``newton_iterations``
+one per N; u_x on Gamma is the solid velocity, ~0 once the beam has settled, so
+``diff_ux_over_U0`` also gives the rms difference over the channel velocity scale U0), ``tip_xfem`` [[dx, dy] per N], ``tip_mbfm`` [dx, dy], ``newton_iterations``
 (per N: list per step), ``step_time_s`` (per N: mean wall time per step), ``phase_time_s``
 (per N: {cut, assemble, factor, solve} summed over the run), ``dofs`` (per N),
 ``split_cells`` (per N: cells with fluid on both sides of the tip), ``flux_mismatch`` (per N:
@@ -44,6 +45,8 @@ H = 0.01
 L, T, R_TIP = 0.5 * H, 0.02 * H, 0.0099 * H
 ETA, G_S, DP = 1e-3, 1e6, 10.0
 DT, NSTEPS = 1e-4, 10
+#: velocity scale: mean Poiseuille velocity of the empty channel, dp H^2 / (12 eta W)
+U0 = DP * H**2 / (12 * ETA * H)
 
 
 def _log(msg):
@@ -157,6 +160,8 @@ def compare(xf, mb):
         num = np.trapezoid((xf[key] - ref) ** 2, s)
         den = np.trapezoid(ref ** 2, s)
         out[key] = float(np.sqrt(num / den))
+        if key == "ux":  # at steady state u = d_dot ~ 0 on Gamma: also scale by U0
+            out["ux_over_U0"] = float(np.sqrt(num / (s[-1] - s[0])) / U0)
     return out
 
 
@@ -239,7 +244,9 @@ def main(argv=None):
                              for r in runs])
     if mb is not None:
         diffs = [compare(r["fields"], mb["fields"]) for r in runs]
-        data.update(diff_ux=[d["ux"] for d in diffs], diff_p=[d["p"] for d in diffs],
+        data.update(diff_ux=[d["ux"] for d in diffs],
+                    diff_ux_over_U0=[d["ux_over_U0"] for d in diffs],
+                    diff_p=[d["p"] for d in diffs],
                     diff_tau=[d["tau_xy"] for d in diffs], tip_mbfm=mb["tip"],
                     mbfm=dict(dofs=mb["dofs"], time_s=mb["time_s"]))
     if MPI.COMM_WORLD.rank == 0:

@@ -31,7 +31,6 @@ The default JSON path is results/cylinder_<study>.json.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 

@@ -54,6 +54,7 @@ import dolfinx.cpp.mesh
 import dolfinx.fem as fem
 import dolfinx.mesh
 from fsi_cutfem.geometry.background import LEFT, RIGHT
+from fsi_cutfem.solvers.linear import solve_direct
 
 __all__ = ["PeriodicConstraint", "PeriodicMismatchError"]
 
@@ -376,38 +377,16 @@ class PeriodicConstraint:
             solver: ``mumps`` (LU) or ``iterative`` (GMRES + ILU / block Jacobi).
 
         Raises:
-            RuntimeError: if the solver fails; FloatingPointError on a non-finite solution.
+            RuntimeError: if the solver fails or the residual check fails; FloatingPointError
+                on a non-finite solution (see :func:`fsi_cutfem.solvers.linear.solve_direct`).
         """
         t0 = time.perf_counter()
         Ar, br = self.reduce_system(A, b)
         t1 = time.perf_counter()
         xr = self.create_reduced_vector()
-        ksp = PETSc.KSP().create(self.comm)
-        ksp.setOperators(Ar)
-        if solver == "mumps":
-            ksp.setType("preonly")
-            pc = ksp.getPC()
-            pc.setType("lu")
-            pc.setFactorSolverType("mumps")
-            pc.setFactorSetUpSolverType()
-            pc.getFactorMatrix().setMumpsIcntl(14, 80)
-            pc.getFactorMatrix().setMumpsIcntl(24, 1)
-        elif solver == "iterative":
-            ksp.setType("gmres")
-            ksp.getPC().setType("bjacobi" if self.comm.size > 1 else "ilu")
-            ksp.setTolerances(rtol=1e-12, atol=1e-30, max_it=5000)
-            ksp.setGMRESRestart(300)
-        else:
-            raise ValueError(f"solver must be 'mumps' or 'iterative', got {solver!r}")
-        ksp.solve(br, xr)
-        reason = ksp.getConvergedReason()
+        sub: dict = {}
+        reason = solve_direct(Ar, br, xr, solver, sub)
         t2 = time.perf_counter()
-        ksp.destroy()
-        if reason < 0:
-            raise RuntimeError(f"periodic reduced solve ({solver}) failed, PETSc reason {reason}")
-        if not np.all(np.isfinite(xr.array)):
-            raise FloatingPointError("periodic reduced solve produced non-finite values "
-                                     "(singular system? check bcs / pressure constraint)")
         self.expand(xr, x)
         for o in (Ar, br, xr):
             o.destroy()

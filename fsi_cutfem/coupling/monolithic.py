@@ -39,11 +39,9 @@ from dataclasses import dataclass, field
 import basix
 import numpy as np
 import scipy.sparse
-import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
 
-import dolfinx.fem as fem
 import dolfinx.fem.petsc as fpetsc
 from fsi_cutfem.coupling.weak_dirichlet import GWLocal, velocity_cell_dofs, pressure_cell_dofs
 from fsi_cutfem.cut import SolidBoundary
@@ -237,7 +235,6 @@ class MonolithicFSI:
         # solid rows: sum_q w_q phi_(b,alpha)(X_q) T[q, alpha, :]
         S_rows, S_cols, S_vals = [], [], []
         for blk, dofs in ((Tu, vd), (Tp, pd)):
-            k = dofs.shape[1]
             v = np.einsum("cq,cqb,cqjk->cqbjk", wq, phi, blk)  # (c,q,6,2,k)
             S_rows.append(np.broadcast_to(sdofs[..., None], v.shape).ravel())
             S_cols.append(np.broadcast_to(dofs[:, None, None, None, :], v.shape).ravel())

@@ -23,7 +23,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from mpi4py import MPI
 
 __all__ = ["P2", "ARC", "SolidBoundary"]
 

@@ -331,7 +331,7 @@ class Cutter:
         timings = {}
         t0 = time.perf_counter()
         V, W, area, hK = self.V, self.W, self.area, self.hK
-        ncell, nowned, msh = self.ncell, self.nowned, self.msh
+        ncell, nowned = self.ncell, self.nowned
         lo_s, hi_s = boundary.bbox()
         cells, segs = self.bins.pairs(lo_s, hi_s)
         ns = boundary.num_segments

@@ -36,6 +36,7 @@ from fsi_cutfem.cut import SolidBoundary
 from fsi_cutfem.forms.fluid import newtonian_stress, stokes_volume
 from fsi_cutfem.forms.interface import consistency_traction, nitsche_terms
 from fsi_cutfem.forms.stabilization import ghost_penalty as ghost_penalty_form
+from fsi_cutfem.solvers.linear import solve_direct
 
 __all__ = ["METHODS", "DEFAULT_GHOST_PENALTY", "StokesResult", "CutStokes", "outer_bcs", "taylor_hood_space", "solve_direct"]
 
@@ -61,60 +62,6 @@ class StokesResult:
     timings: dict = field(default_factory=dict)
     dofs: int = 0
     ksp_reason: int = 0
-
-
-def solve_direct(A: PETSc.Mat, b: PETSc.Vec, x: PETSc.Vec, solver: str = "mumps",
-                 timings: dict | None = None) -> int:
-    """Solve A x = b with MUMPS LU (``mumps``) or GMRES + ILU (``iterative``); returns reason.
-
-    Raises:
-        RuntimeError: when the solver fails or the solution is not finite.
-    """
-    ksp = PETSc.KSP().create(A.getComm())
-    ksp.setOperators(A)
-    if solver == "mumps":
-        ksp.setType("preonly")
-        pc = ksp.getPC()
-        pc.setType("lu")
-        pc.setFactorSolverType("mumps")
-        pc.setFactorSetUpSolverType()
-        pc.getFactorMatrix().setMumpsIcntl(14, 80)  # working-space headroom for pivoting
-    elif solver == "iterative":
-        ksp.setType("gmres")
-        ksp.getPC().setType("bjacobi" if A.getComm().getSize() > 1 else "ilu")
-        ksp.setTolerances(rtol=1e-12, atol=1e-30, max_it=5000)
-        ksp.setGMRESRestart(300)
-    else:
-        raise ValueError(f"solver must be 'mumps' or 'iterative', got {solver!r}")
-    t0 = time.perf_counter()
-    ksp.setUp()
-    t1 = time.perf_counter()
-    ksp.solve(b, x)
-    t2 = time.perf_counter()
-    reason = ksp.getConvergedReason()
-    ksp.destroy()
-    if timings is not None:
-        timings["factor"] = t1 - t0
-        timings["solve"] = t2 - t1
-    if reason < 0:
-        raise RuntimeError(f"linear solver ({solver}) failed with PETSc reason {reason}; "
-                           "for ill-conditioned cut systems use solver='mumps'")
-    arr = x.getArray(readonly=True)
-    if not np.all(np.isfinite(arr)):
-        raise FloatingPointError("linear solve produced non-finite values (singular system? "
-                                 "check boundary conditions and the pressure constraint)")
-    r = b.duplicate()
-    A.mult(x, r)
-    r.axpy(-1.0, b)
-    rel = r.norm() / max(b.norm(), 1e-300)
-    r.destroy()
-    if timings is not None:
-        timings["residual"] = rel
-    if rel > 1e-6:
-        raise RuntimeError(f"linear solve inaccurate: relative residual {rel:.2e} (singular or "
-                           "badly conditioned system: check constraints; for tiny cut cells "
-                           "enable the ghost penalty)")
-    return reason
 
 
 def outer_bcs(W: fem.FunctionSpace, dirichlet=None, pressure_point=None) -> list:
@@ -420,7 +367,6 @@ class CutStokes:
         u_loc = self.w.x.array[vd]
         Hu = np.einsum("cei,ci->ce", gw.H, u_loc) - gw.h_of(self._ufs_at_interface())
         e = gw.e_minus_d(Hu).reshape(cells.size, gw.nb, 3)  # (k, s)
-        from fsi_cutfem.coupling.weak_dirichlet import _S
 
         # n . (E - D) at the interface points: sum_k,s e_ks lambda_k (S_s n)
         val = np.einsum("cks,cqk,cqsj,cq->j", e, gw._li, gw._Sn, gw._wi)
