@@ -290,7 +290,18 @@ class Cutter:
         """Classify the cells and build volume and interface rules on the cut cells.
 
         Collective: an error on any rank is raised on every rank (no rank is left waiting).
-        See :meth:`_cut_local` for the arguments.
+
+        Args:
+            boundary: the solid boundary curves (solid on their left).
+            degree: polynomial degree (in x) integrated exactly on each curved sub-triangle.
+            interface_degree: degree integrated exactly along a P2 interface piece in its
+                parameter (default ``2 * degree + 2``, which covers the P2 curve's metric).
+            comm_max_points: pad rules to the maximum point count over all ranks (needed for
+                assembly with one compiled kernel).
+
+        Raises:
+            DegenerateCutError: when chains of curve pieces cannot be closed in a cell (the
+                message names the cell and its coordinates).
         """
         err = None
         try:
@@ -311,20 +322,7 @@ class Cutter:
 
     def _cut_local(self, boundary: SolidBoundary, degree: int = 4,
                    interface_degree: int | None = None) -> CutMesh:
-        """Classify the cells and build volume and interface rules on the cut cells.
-
-        Args:
-            boundary: the solid boundary curves (solid on their left).
-            degree: polynomial degree (in x) integrated exactly on each curved sub-triangle.
-            interface_degree: degree integrated exactly along a P2 interface piece in its
-                parameter (default ``2 * degree + 2``, which covers the P2 curve's metric).
-            comm_max_points: pad rules to the maximum point count over all ranks (needed for
-                assembly with one compiled kernel).
-
-        Raises:
-            DegenerateCutError: when chains of curve pieces cannot be closed in a cell (the
-                message names the cell and its coordinates).
-        """
+        """This rank's cut (rules padded to the local maximum point count); see :meth:`cut`."""
         if degree < 0 or int(degree) != degree:
             raise ValueError(f"degree must be a non-negative integer, got {degree}")
         qdeg = 2 * degree + 2 if interface_degree is None else int(interface_degree)
@@ -628,6 +626,7 @@ def cut_mesh(msh: dolfinx.mesh.Mesh, boundary: SolidBoundary, degree: int = 4,
              interface_degree: int | None = None, comm_max_points: bool = True) -> CutMesh:
     """One-off cut (builds a :class:`Cutter`; reuse a Cutter when the solid moves)."""
     return Cutter(msh).cut(boundary, degree, interface_degree, comm_max_points)
+
 
 def _fluid_components(cell, end_cell, end_type, end_curve, end_loop, end_degen) -> int:
     """Number of boundary loops of K_f in one cell (= connected fluid parts).
