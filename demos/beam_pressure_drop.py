@@ -123,7 +123,7 @@ def _reference_arclength(fsi, seg, t):
     right side, over the tip, down the left side; so s = (wet length) - (ccw length from
     the right base corner).
     """
-    b0 = type(fsi.fluid.ci.boundary).from_solid_mesh(fsi.solid_mesh_obj())  # reference
+    b0 = type(fsi.fluid.ci.boundary).from_solid_mesh(fsi.solid)  # reference configuration
     _, pos = b0.curve_positions()
     order = np.argsort(pos)
     gl, gw = np.polynomial.legendre.leggauss(8)

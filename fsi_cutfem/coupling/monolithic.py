@@ -129,14 +129,8 @@ class MonolithicFSI:
 
     # ------------------------------------------------------------------------ geometry
     def _boundary(self) -> SolidBoundary:
-        return SolidBoundary.from_solid_mesh(self.solid_mesh_obj(), self.solid.displacement())
-
-    def solid_mesh_obj(self):
-        sp = self.solid
-
-        class _SM:  # the minimal SolidMesh interface from_solid_mesh needs
-            mesh, facet_tags = sp.mesh, sp.facet_tags
-        return _SM
+        """Current solid boundary X + d (the SolidProblem has the mesh and facet tags)."""
+        return SolidBoundary.from_solid_mesh(self.solid, self.solid.displacement())
 
     def _check_thin(self):
         """Detect cells with fluid on two sides of the solid (components >= 2).
