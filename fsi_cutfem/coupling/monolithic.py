@@ -45,7 +45,8 @@ from petsc4py import PETSc
 import dolfinx.fem.petsc as fpetsc
 from fsi_cutfem.coupling.weak_dirichlet import GWLocal, velocity_cell_dofs, pressure_cell_dofs
 from fsi_cutfem.cut import SolidBoundary
-from fsi_cutfem.fluid.stokes import CutStokes, solve_direct
+from fsi_cutfem.fluid.stokes import CutStokes
+from fsi_cutfem.solvers.linear import block_values, nest_to_aij, solve_direct
 from fsi_cutfem.logging import get_logger
 
 _log = get_logger(__name__)
@@ -373,27 +374,15 @@ class MonolithicFSI:
             self.comm.bcast(rs_loc if self.comm.rank == 0 else None, root=0))))
         if not hasattr(self, "_scales"):
             self._scales = (max(b_f.norm(), 1e-300), 0.0)
-        K = PETSc.Mat().createNest([[A_ff, A_fs], [A_sf, A_ss]], comm=self.comm)
-        isr = K.getNestISs()[0]
-        Kc = K.convert("aij")
-        rhs = Kc.createVecLeft()
-        sub = rhs.getSubVector(isr[0])
-        sub.array[:] = r_f.getArray(readonly=True)
-        rhs.restoreSubVector(isr[0], sub)
-        sub = rhs.getSubVector(isr[1])
-        sub.array[:] = rs_loc
-        rhs.restoreSubVector(isr[1], sub)
+        Kc, rhs, isr, K = nest_to_aij([[A_ff, A_fs], [A_sf, A_ss]],
+                                      [r_f.getArray(readonly=True), rs_loc], self.comm)
         nfl = fl.W.dofmap.index_map.size_local
 
         def store(dx):
-            sx = dx.getSubVector(isr[0])
-            fl.w.x.array[:nfl] += sx.getArray(readonly=True)
-            dx.restoreSubVector(isr[0], sx)
+            fl.w.x.array[:nfl] += block_values(dx, isr[0])
             fl.w.x.scatter_forward()
-            sx = dx.getSubVector(isr[1])
-            ds = self.comm.bcast(sx.getArray(readonly=True).copy() if self.comm.rank == 0
-                                 else None, root=0)
-            dx.restoreSubVector(isr[1], sx)
+            ds = block_values(dx, isr[1])  # collective; only rank 0 holds solid entries
+            ds = self.comm.bcast(ds if self.comm.rank == 0 else None, root=0)
             sp.w.x.array[: self.ns] += ds
             sp.w.x.scatter_forward()
         extra = [A_ff, b_f, A_fs, A_sf, A_ss, J_s, R_s, r_f, K]

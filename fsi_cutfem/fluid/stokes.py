@@ -36,7 +36,7 @@ from fsi_cutfem.cut import SolidBoundary
 from fsi_cutfem.forms.fluid import newtonian_stress, stokes_volume
 from fsi_cutfem.forms.interface import consistency_traction, nitsche_terms
 from fsi_cutfem.forms.stabilization import ghost_penalty as ghost_penalty_form
-from fsi_cutfem.solvers.linear import solve_direct
+from fsi_cutfem.solvers.linear import block_values, nest_to_aij, solve_direct
 
 __all__ = ["METHODS", "DEFAULT_GHOST_PENALTY", "StokesResult", "CutStokes", "outer_bcs", "taylor_hood_space", "solve_direct"]
 
@@ -301,21 +301,12 @@ class CutStokes:
             C.setValue(r0 + int(i), 0, c[i])
         C.assemble()
         Ct = C.copy().transpose()
-        K = PETSc.Mat().createNest([[A, C], [Ct, None]], comm=comm)
-        isr = K.getNestISs()[0]
-        Kc = K.convert("aij")
-        rhs = Kc.createVecLeft()
-        sub = rhs.getSubVector(isr[0])
-        sub.array[:] = b.getArray(readonly=True)
-        rhs.restoreSubVector(isr[0], sub)
-        sub = rhs.getSubVector(isr[1])
-        sub.array[:] = self.pressure_mean * area
-        rhs.restoreSubVector(isr[1], sub)
+        Kc, rhs, isr, K = nest_to_aij([[A, C], [Ct, None]],
+                                      [b.getArray(readonly=True),
+                                       np.full(one, self.pressure_mean * area)], comm)
 
         def store(x):
-            sx = x.getSubVector(isr[0])
-            self.w.x.array[: imap.size_local] = sx.getArray(readonly=True)[: imap.size_local]
-            x.restoreSubVector(isr[0], sx)
+            self.w.x.array[: imap.size_local] = block_values(x, isr[0])[: imap.size_local]
             self.w.x.scatter_forward()
         return Kc, rhs, store, [A, b, C, Ct, K, cvec]
 

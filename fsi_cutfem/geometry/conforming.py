@@ -34,6 +34,7 @@ from mpi4py import MPI
 import dolfinx.io.gmsh
 import dolfinx.mesh
 from fsi_cutfem.geometry.background import BOTTOM, LEFT, RIGHT, TOP
+from fsi_cutfem.geometry.shapes import gmsh_session
 
 __all__ = ["FLUID", "SOLID_CELLS", "LEFT", "RIGHT", "TOP", "BOTTOM", "CLAMP", "INTERFACE",
            "ConformingMesh", "channel_with_beam"]
@@ -161,12 +162,7 @@ def channel_with_beam(
     if h_tip > h_beam or h_beam > h_far:
         raise ValueError(f"need h_tip <= h_beam <= h_far, got {h_tip}, {h_beam}, {h_far}")
 
-    owns = not gmsh.isInitialized()
-    if owns:
-        gmsh.initialize(interruptible=False)
-    gmsh.option.setNumber("General.Terminal", 0)
-    gmsh.model.add("fsi_cutfem_conforming")
-    try:
+    with gmsh_session("fsi_cutfem_conforming"):
         if comm.rank == 0:
             geo = gmsh.model.geo
             xl, xr, side = x_base - T2, x_base + T2, length - r
@@ -231,10 +227,6 @@ def channel_with_beam(
         # shared-facet ghosting: Gamma_fs is an interior-facet (dS) integral for the solver
         part = dolfinx.mesh.create_cell_partitioner(dolfinx.mesh.GhostMode.shared_facet, 2)
         data = dolfinx.io.gmsh.model_to_mesh(gmsh.model, comm, 0, gdim=2, partitioner=part)
-    finally:
-        gmsh.model.remove()
-        if owns:
-            gmsh.finalize()
     area = thickness * length - (4.0 - math.pi) * r * r / 2.0
     perim = 2 * length + thickness - 4 * r + math.pi * r
     params = dict(H=H, W=W, length=length, thickness=thickness, tip_radius=r, x_base=x_base,

@@ -53,13 +53,13 @@ class SolidMesh:
 
 
 @contextlib.contextmanager
-def _gmsh_session():
+def gmsh_session(name: str = "fsi_cutfem_solid"):
     """Initialise gmsh for one model and finalise it afterwards (unless already initialised)."""
     owns = not gmsh.isInitialized()
     if owns:
         gmsh.initialize(interruptible=False)
     gmsh.option.setNumber("General.Terminal", 0)
-    gmsh.model.add("fsi_cutfem_solid")
+    gmsh.model.add(name)
     try:
         yield
     finally:
@@ -81,7 +81,7 @@ def _check_order(order: int) -> None:
 
 def _mesh_and_distribute(comm: MPI.Comm, h: float, order: int, curve_loop_builder) -> tuple:
     """Build the model on rank 0 (``curve_loop_builder`` returns (clamped, wet) curve ids)."""
-    with _gmsh_session():
+    with gmsh_session():
         if comm.rank == 0:
             clamped, wet = curve_loop_builder()
             gmsh.model.geo.synchronize()

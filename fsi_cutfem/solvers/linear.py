@@ -7,7 +7,7 @@ import time
 import numpy as np
 from petsc4py import PETSc
 
-__all__ = ["solve_direct"]
+__all__ = ["solve_direct", "nest_to_aij", "block_values"]
 
 
 def solve_direct(A: PETSc.Mat, b: PETSc.Vec, x: PETSc.Vec, solver: str = "mumps",
@@ -62,3 +62,35 @@ def solve_direct(A: PETSc.Mat, b: PETSc.Vec, x: PETSc.Vec, solver: str = "mumps"
                            "badly conditioned system: check constraints; for tiny cut cells "
                            "enable the ghost penalty)")
     return reason
+
+
+def nest_to_aij(blocks: list[list], parts: list[np.ndarray], comm):
+    """Monolithic AIJ matrix and right-hand side from a block layout.
+
+    Args:
+        blocks: 2D list of PETSc matrices (None for zero blocks), as for ``createNest``.
+        parts: the local right-hand-side array of each block row.
+        comm: communicator.
+
+    Returns:
+        (K, rhs, index_sets, nest): the converted matrix, its right-hand side, the index set
+        of each block row (to read a block of a solution with :func:`block_values`) and the
+        nest itself. The converted matrix shares the blocks' memory: destroy it before them.
+    """
+    nest = PETSc.Mat().createNest(blocks, comm=comm)
+    isr = nest.getNestISs()[0]
+    K = nest.convert("aij")
+    rhs = K.createVecLeft()
+    for iset, arr in zip(isr, parts):
+        sub = rhs.getSubVector(iset)
+        sub.array[:] = arr
+        rhs.restoreSubVector(iset, sub)
+    return K, rhs, isr, nest
+
+
+def block_values(x: PETSc.Vec, iset) -> np.ndarray:
+    """Copy of the local entries of block ``iset`` of a monolithic vector (collective)."""
+    sub = x.getSubVector(iset)
+    vals = sub.getArray(readonly=True).copy()
+    x.restoreSubVector(iset, sub)
+    return vals
