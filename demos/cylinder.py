@@ -94,8 +94,8 @@ def make(method, n, c=(0.0, 0.0), kappa=ETA, gp=GP, degree=4, comm=MPI.COMM_WORL
                    dirichlet=bc, pressure_mean=0.0, degree=degree, ghost_penalty=gp)
     x = ufl.SpatialCoordinate(msh)
     ci = st.ci
-    pm = ci.form(exact_ufl(x, c)[1] * ci.dx).assemble_scalar() / \
-        ci.form(fem.Constant(msh, 1.0) * ci.dx).assemble_scalar()
+    pm = ci.form(exact_ufl(x, c)[1] * ci.dx, follow=False).assemble_scalar() / \
+        ci.form(fem.Constant(msh, 1.0) * ci.dx, follow=False).assemble_scalar()
     st.pressure_mean = pm
     return st
 

@@ -88,9 +88,9 @@ def test_gw_elimination_matches_ufl_local_forms(small_problem):
     u, v = ufl.TrialFunction(Vu), ufl.TestFunction(Vu)
     dK = ufl.Measure("dx", domain=msh, subdomain_id=1)  # CUT_ID: runtime volume rule
     f = gw_local_forms(phi, psi, u, v, ci.n, kappa, dK, ci.dGamma)
-    M = _dense(ci.form(f["M"]).assemble_matrix())
-    H = _dense(ci.form(f["H"]).assemble_matrix())
-    G = _dense(ci.form(f["G"]).assemble_matrix())
+    M = _dense(ci.form(f["M"], follow=False).assemble_matrix())
+    H = _dense(ci.form(f["H"], follow=False).assemble_matrix())
+    G = _dense(ci.form(f["G"], follow=False).assemble_matrix())
     used = np.flatnonzero(np.abs(M).sum(axis=1) > 0)  # E dofs of cut cells
     Mi = np.zeros_like(M)
     Mi[np.ix_(used, used)] = np.linalg.inv(M[np.ix_(used, used)])

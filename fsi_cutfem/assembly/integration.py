@@ -118,8 +118,15 @@ class CutIntegration:
         return [c for c in ufl.algorithms.extract_coefficients(form)
                 if c is self.n or c in self._pd_fns]
 
-    def form(self, form: ufl.Form) -> CutForm:
-        """Compile a UFL form written with ``dx``/``dGamma``; it follows later re-cuts."""
+    def form(self, form: ufl.Form, follow: bool = True) -> CutForm:
+        """Compile a UFL form written with ``dx``/``dGamma``.
+
+        Args:
+            form: the UFL form.
+            follow: update it on every later :meth:`recut` (the system forms). Use False for
+                one-off functionals (errors, forces), which would otherwise be re-tabulated
+                at every re-cut for the rest of the run.
+        """
         ids = {i.subdomain_id() for i in form.integrals_by_type("cell")}
         rules = {k: v for k, v in self._rules().items() if k in ids}
         pds = self._used_pd(form)
@@ -127,7 +134,8 @@ class CutIntegration:
                      standard_cells={FLUID_ID: self.fluid_cells}, mesh=self.mesh,
                      standard_facets={GP_ID: self.ghost_penalty_facets})
         cf._fsi_pd = pds
-        self._forms.append(cf)
+        if follow:
+            self._forms.append(cf)
         return cf
 
     @property

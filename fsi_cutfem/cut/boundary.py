@@ -90,36 +90,32 @@ class SolidBoundary:
     # ---- evaluation (vectorised over arrays of segment ids and parameters) ----------------
     def eval(self, seg: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Points gamma_seg(t); ``seg`` and ``t`` broadcast; returns (..., 2)."""
-        seg, t = np.broadcast_arrays(np.asarray(seg), np.asarray(t, dtype=float))
-        out = np.empty(seg.shape + (2,))
-        p2 = self.kind[seg] == P2
-        if p2.any():
-            s, tt = seg[p2], t[p2][:, None]
-            n = self.nodes[s]
-            out[p2] = (n[:, 0] * ((1 - tt) * (1 - 2 * tt)) + n[:, 1] * (4 * tt * (1 - tt))
-                       + n[:, 2] * (tt * (2 * tt - 1)))
-        if (~p2).any():
-            s, tt = seg[~p2], t[~p2]
-            a = self.arc[s]
-            th = a[:, 3] + tt * (a[:, 4] - a[:, 3])
-            out[~p2] = a[:, :2] + a[:, 2:3] * np.stack([np.cos(th), np.sin(th)], -1)
-        return out
+        return self._evaluate(seg, t, derivative=False)
 
     def deriv(self, seg: np.ndarray, t: np.ndarray) -> np.ndarray:
         """d gamma / dt; returns (..., 2)."""
+        return self._evaluate(seg, t, derivative=True)
+
+    def _evaluate(self, seg, t, derivative: bool) -> np.ndarray:
         seg, t = np.broadcast_arrays(np.asarray(seg), np.asarray(t, dtype=float))
         out = np.empty(seg.shape + (2,))
         p2 = self.kind[seg] == P2
         if p2.any():
-            s, tt = seg[p2], t[p2][:, None]
-            n = self.nodes[s]
-            out[p2] = n[:, 0] * (4 * tt - 3) + n[:, 1] * (4 - 8 * tt) + n[:, 2] * (4 * tt - 1)
+            tt = t[p2][:, None]
+            n = self.nodes[seg[p2]]
+            if derivative:  # Lagrange P2 shape functions at t = 0, 1/2, 1 and their slopes
+                w = (4 * tt - 3, 4 - 8 * tt, 4 * tt - 1)
+            else:
+                w = ((1 - tt) * (1 - 2 * tt), 4 * tt * (1 - tt), tt * (2 * tt - 1))
+            out[p2] = n[:, 0] * w[0] + n[:, 1] * w[1] + n[:, 2] * w[2]
         if (~p2).any():
-            s, tt = seg[~p2], t[~p2]
-            a = self.arc[s]
+            a = self.arc[seg[~p2]]
             dth = a[:, 4] - a[:, 3]
-            th = a[:, 3] + tt * dth
-            out[~p2] = (a[:, 2] * dth)[:, None] * np.stack([-np.sin(th), np.cos(th)], -1)
+            th = a[:, 3] + t[~p2] * dth
+            if derivative:
+                out[~p2] = (a[:, 2] * dth)[:, None] * np.stack([-np.sin(th), np.cos(th)], -1)
+            else:
+                out[~p2] = a[:, :2] + a[:, 2:3] * np.stack([np.cos(th), np.sin(th)], -1)
         return out
 
     def bbox(self) -> tuple[np.ndarray, np.ndarray]:

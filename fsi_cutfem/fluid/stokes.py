@@ -329,7 +329,7 @@ class CutStokes:
         vals = []
         for expr in (ufl.inner(uh - u_exact, uh - u_exact), ufl.inner(u_exact, u_exact),
                      (ph - p_exact) ** 2, p_exact ** 2):
-            vals.append(ci.form(expr * ci.dx).assemble_scalar())
+            vals.append(ci.form(expr * ci.dx, follow=False).assemble_scalar())
         return float(np.sqrt(vals[0] / vals[1])), float(np.sqrt(vals[2] / vals[3]))
 
     def interface_force(self) -> np.ndarray:
@@ -341,7 +341,7 @@ class CutStokes:
         uh, ph = ufl.split(self.w)
         ci = self.ci
         sig = newtonian_stress(uh, ph, self.eta)
-        F = np.array([ci.form(ufl.dot(sig, ci.n)[i] * ci.dGamma).assemble_scalar()
+        F = np.array([ci.form(ufl.dot(sig, ci.n)[i] * ci.dGamma, follow=False).assemble_scalar()
                       for i in range(2)])
         if self.method in ("gw_modified", "gw_original"):
             F += self._gw_traction_correction()
