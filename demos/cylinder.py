@@ -23,6 +23,10 @@ STUDY and JSON keys:
                  estimate of the assembled matrix).
     cost         {"rows": [{"n", "h", "degree", "dofs", "err_u", "err_p", "t_cut", "t_assemble",
                  "t_factor", "t_solve", "t_total"}]}, a table and a PNG.
+    options      the measurements behind the defaults: {"e_degree": [{e_degree, kappa_over_eta,
+                 err_u, err_p}], "pressure_constraint": [{pressure, center, err_u, err_p}],
+                 "ghost_penalty": [{method, ghost_penalty, err_u_max, err_p_max, cond_max}]}
+                 (tiny-cut positions at h = 0.125).
     interface-fields  {"theta", and per method "u_mag", "p", "vorticity", "shear", plus
                  "exact_p", "exact_vorticity", "exact_shear", "err_*"}, PNG like figure 4.1.
 The default JSON path is results/cylinder_<study>.json.
@@ -78,7 +82,8 @@ def exact_ufl(x, c=(0.0, 0.0)):
     return u, -2 * co / r + 10
 
 
-def make(method, n, c=(0.0, 0.0), kappa=ETA, gp=GP, degree=4, comm=MPI.COMM_WORLD):
+def make(method, n, c=(0.0, 0.0), kappa=ETA, gp=GP, degree=4, comm=MPI.COMM_WORLD,
+         pressure="mean", e_degree=2):
     msh, ft = box_mesh((-1, -1), (1, 1), (n, n), comm=comm)
     g = lambda x: exact_np(x, c)[0]  # noqa: E731
     bc = (ft, {t: g for t in (LEFT, RIGHT, BOTTOM, TOP)})
@@ -90,8 +95,14 @@ def make(method, n, c=(0.0, 0.0), kappa=ETA, gp=GP, degree=4, comm=MPI.COMM_WORL
                                   pressure_point=((-1.0, -1.0), p0), degree=degree)
     # pressure: mean over Omega_f fixed to the exact mean (computed with the same cut rules),
     # so no pinned pressure dof absorbs the O(h^3) flux mismatch of the interpolated data
+    if pressure == "corner":  # the thesis' choice, kept for the "options" study
+        p0 = float(exact_np(np.array([[-1.0], [-1.0]]), c)[1][0])
+        return CutStokes(msh, SolidBoundary.circle(c, R), ETA, method=method, kappa=kappa,
+                         dirichlet=bc, pressure_point=((-1.0, -1.0), p0), degree=degree,
+                         ghost_penalty=gp, gw_e_degree=e_degree)
     st = CutStokes(msh, SolidBoundary.circle(c, R), ETA, method=method, kappa=kappa,
-                   dirichlet=bc, pressure_mean=0.0, degree=degree, ghost_penalty=gp)
+                   dirichlet=bc, pressure_mean=0.0, degree=degree, ghost_penalty=gp,
+                   gw_e_degree=e_degree)
     x = ufl.SpatialCoordinate(msh)
     ci = st.ci
     pm = ci.form(exact_ufl(x, c)[1] * ci.dx, follow=False).assemble_scalar() / \
@@ -422,7 +433,46 @@ def _plot_interface(path, data):
     plt.close(fig)
 
 
-STUDIES = {"convergence": study_convergence, "kappa": study_kappa,
+def study_options(quick, out):
+    """The measurements behind CutStokes' defaults (E degree, pressure constraint, ghost
+    penalty constants)."""
+    if MPI.COMM_WORLD.size > 1:
+        raise SystemExit("options uses serial condition estimates: run it on one rank")
+    data = {}
+    rows = []
+    for ed in (1, 2):
+        for k in (0.1, 1.0, 200.0):
+            r = run_one("gw_modified", 32, kappa=k * ETA, e_degree=ed)[1]
+            rows.append(dict(e_degree=ed, kappa_over_eta=k, err_u=r["err_u"], err_p=r["err_p"]))
+            _log(f"E degree {ed}, kappa/eta {k}: err_u {r['err_u']:.3e} err_p {r['err_p']:.3e}")
+    data["e_degree"] = rows
+    rows = []
+    for pres in ("corner", "mean"):
+        for c in ((0.0, 0.0), (0.01, 0.0), (0.0, 0.01)):
+            r = run_one("gw_modified", 16, c, pressure=pres)[1]
+            rows.append(dict(pressure=pres, center=c, err_u=r["err_u"], err_p=r["err_p"]))
+            _log(f"pressure {pres}, centre {c}: err_u {r['err_u']:.3e} err_p {r['err_p']:.3e}")
+    data["pressure_constraint"] = rows
+    rows = []
+    pos = small_cut_positions(16, quick=False)[-12:][::3]  # the tiny-cut positions
+    for gp in (None, (1e-4, 1e-4), (1e-3, 1e-3), (1e-2, 1e-2), (5e-2, 5e-2)):
+        for m in ("gw_modified", "nitsche"):
+            if quick and m == "nitsche":
+                continue
+            eu, ep, cd = [], [], []
+            for c in pos:
+                st, r = run_one(m, 16, tuple(c), gp=gp)
+                eu.append(r["err_u"])
+                ep.append(r["err_p"])
+                cd.append(_cond_est(st))
+            rows.append(dict(method=m, ghost_penalty=gp, err_u_max=max(eu), err_p_max=max(ep),
+                             cond_max=max(cd)))
+            _log(f"{m} gp={gp}: max err_u {max(eu):.3e} err_p {max(ep):.3e} cond {max(cd):.2e}")
+    data["ghost_penalty"] = rows
+    return data
+
+
+STUDIES = {"convergence": study_convergence, "options": study_options, "kappa": study_kappa,
            "small-cuts": study_small_cuts, "cost": study_cost,
            "interface-fields": study_interface_fields}
 

@@ -116,20 +116,22 @@ class CutStokes:
         ghost_penalty: ``(gamma_u, gamma_p)`` of the ghost penalty on faces of cut cells
             (:func:`fsi_cutfem.forms.stabilization.ghost_penalty`), or None to switch it off.
             ``"default"`` uses :data:`DEFAULT_GHOST_PENALTY` of the method. For the GW
-            schemes (1e-3, 1e-3): on the cylinder test it bounds the condition number (~1e6
-            at h = 0.125 for cut fractions down to 1e-12, against up to 1e25 without) at
-            unchanged errors, while 1e-2 and above add visible consistency error. Nitsche
-            needs (5e-2, 5e-2) for coercivity on small cuts (with 1e-3 its rates collapse).
-            Measured by demos/cylinder.py small-cuts / convergence.
+            schemes (1e-3, 1e-3): on the cylinder test it bounds the condition number (<= 3e6
+            at h = 0.125 for cut fractions down to 1e-12, against up to 3e25 without) at
+            unchanged errors, while 1e-2 and above add visible consistency error (err_u x2.6
+            at 1e-2). Nitsche needs (5e-2, 5e-2): with 1e-3 its convergence rates collapse
+            on fine meshes (1.5 / 0.7 at h = 1/64). Measured by demos/cylinder.py options,
+            small-cuts and convergence.
         gw_mass_floor: delta in M(K_f) + delta M(K) for the local GW mass (see
             :class:`~fsi_cutfem.coupling.weak_dirichlet.GWLocal`); 0 is the thesis' scheme.
-        gw_e_degree: degree of the discontinuous E space (1 or 2).
+        gw_e_degree: degree of the discontinuous E space (1 or 2). Default 2: like the
+            thesis' Q2-discontinuous E it contains the velocity shape functions, and it keeps
+            the error flatter in kappa (h = 1/16: err_u 1.2e-3 vs 2.4e-3 for degree 1 at
+            kappa/eta = 0.1, 2.3e-4 vs 2.8e-4 at kappa = eta; degree 1 is slightly better at
+            kappa/eta = 200: 3.4e-4 vs 4.1e-4). Measured by demos/cylinder.py options.
         pressure_bcs: ``(facet_tags, {tag: p})`` traction boundaries t = -p n (a pressure
             drop p1 - p2 between inflow and outflow); untagged outer facets without Dirichlet
-            data are stress-free outflows (natural condition). Default 2: like the
-            thesis' Q2-discontinuous E it contains the velocity shape functions, and it keeps
-            the error flatter in kappa (at h = 1/16: err_u 1.2e-3 vs 2.4e-3 for P1 at
-            kappa/eta = 0.1, 2.3e-4 vs 2.8e-4 at kappa = eta).
+            data are stress-free outflows (natural condition).
     """
 
     def __init__(self, msh, boundary: SolidBoundary, eta: float, method: str = "gw_modified",
