@@ -26,7 +26,8 @@ STUDY and JSON keys:
     options      the measurements behind the defaults: {"e_degree": [{e_degree, kappa_over_eta,
                  err_u, err_p}], "pressure_constraint": [{pressure, center, err_u, err_p}],
                  "ghost_penalty": [{method, ghost_penalty, err_u_max, err_p_max, cond_max}]}
-                 (tiny-cut positions at h = 0.125).
+                 (tiny-cut positions at h = 0.125), "nitsche_penalty_rates": [{ghost_penalty,
+                 h, err_u, err_p, rate_u, rate_p}].
     interface-fields  {"theta", and per method "u_mag", "p", "vorticity", "shear", plus
                  "exact_p", "exact_vorticity", "exact_shear", "err_*"}, PNG like figure 4.1.
 The default JSON path is results/cylinder_<study>.json.
@@ -469,6 +470,16 @@ def study_options(quick, out):
                              cond_max=max(cd)))
             _log(f"{m} gp={gp}: max err_u {max(eu):.3e} err_p {max(ep):.3e} cond {max(cd):.2e}")
     data["ghost_penalty"] = rows
+    rows = []
+    for gp in ((1e-3, 1e-3), (5e-2, 5e-2)):  # Nitsche needs the larger penalty on fine meshes
+        e = [run_one("nitsche", n, gp=gp)[1] for n in (32, 64, 128)]
+        ru = [float(np.log2(e[i]["err_u"] / e[i + 1]["err_u"])) for i in range(2)]
+        rp = [float(np.log2(e[i]["err_p"] / e[i + 1]["err_p"])) for i in range(2)]
+        rows.append(dict(ghost_penalty=gp, h=[2 / 32, 2 / 64, 2 / 128],
+                         err_u=[x["err_u"] for x in e], err_p=[x["err_p"] for x in e],
+                         rate_u=ru, rate_p=rp))
+        _log(f"nitsche gp={gp}: rates u {np.round(ru, 2)} p {np.round(rp, 2)}")
+    data["nitsche_penalty_rates"] = rows
     return data
 
 

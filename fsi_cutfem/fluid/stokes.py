@@ -120,7 +120,7 @@ class CutStokes:
             at h = 0.125 for cut fractions down to 1e-12, against up to 3e25 without) at
             unchanged errors, while 1e-2 and above add visible consistency error (err_u x2.6
             at 1e-2). Nitsche needs (5e-2, 5e-2): with 1e-3 its convergence rates collapse
-            on fine meshes (1.5 / 0.7 at h = 1/64). Measured by demos/cylinder.py options,
+            on fine meshes (1.5 / 0.7 from h = 1/32 to 1/64). Measured by demos/cylinder.py options,
             small-cuts and convergence.
         gw_mass_floor: delta in M(K_f) + delta M(K) for the local GW mass (see
             :class:`~fsi_cutfem.coupling.weak_dirichlet.GWLocal`); 0 is the thesis' scheme.
