@@ -55,7 +55,7 @@ def _p1(pts):
 def _tab(element, pts, nderiv=0):
     nc, nq, _ = pts.shape
     t = element.tabulate(nderiv, pts.reshape(-1, 2))  # (nd, nc*nq, ndofs, 1)
-    return t[..., 0].reshape(t.shape[0], nc, nq, -1)
+    return t[..., 0].reshape(t.shape[0], nc, nq, t.shape[2])  # explicit: nc may be 0
 
 
 class GWLocal:
@@ -120,7 +120,9 @@ class GWLocal:
         """Apply M^{-1} = m^{-1} (x) I_3 to B[c, ne, ...] (E index = (k, s))."""
         nc = B.shape[0]
         rest = B.shape[2:]
-        Bk = B.reshape(nc, self.nb, -1)
+        Bk = B.reshape(nc, self.nb, 3 * int(np.prod(rest, dtype=int)))  # explicit: nc may be 0
+        if nc == 0:
+            return B.copy()
         X = np.linalg.solve(self.m, Bk)
         return X.reshape((nc, self.ne) + rest)
 
