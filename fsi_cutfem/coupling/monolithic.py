@@ -68,6 +68,7 @@ class StepReport:
     iterations: int
     residuals: list = field(default_factory=list)
     timings: dict = field(default_factory=dict)
+    max_move: float = 0.0  # largest solid node displacement in the step [m]
 
 
 _P2 = basix.create_element(basix.ElementFamily.P, basix.CellType.triangle, 2,
@@ -92,12 +93,24 @@ class MonolithicFSI:
             iterations only wander.
         max_split_cells: accepted number of cells with fluid on both sides of the solid
             (tip cells), see :meth:`_check_thin`.
+        periodic: ``facet_tags`` of the box (LEFT/RIGHT tags) to make the fluid periodic in x
+            (a transport channel): the fluid blocks are reduced with the constraint operator P
+            of :class:`~fsi_cutfem.assembly.periodic.PeriodicConstraint`
+            (J_ff -> P^T J_ff P, J_fs -> P^T J_fs, J_sf -> J_sf P, r_f -> P^T r_f) and the
+            fluid increment is P dx_r. Outer Dirichlet data must be pair-consistent (no-slip
+            on TOP/BOTTOM is) and the solid must not reach the periodic sides.
+        pressure_point: ``((x, y), value)``: a mesh vertex where the pressure is fixed (needed
+            when no pressure boundary makes it unique, e.g. a periodic channel). Choose an
+            interior vertex away from the solid: a pin on a periodic side is one-sided.
+        predictor: start each step's Newton iteration from the linear extrapolation of the
+            last two time levels (default True).
     """
 
     def __init__(self, fluid_mesh, solid, eta: float, dt: float, kappa: float | None = None,
                  dirichlet=None, pressure_bcs=None, degree: int = 4, rtol: float = 1e-6,
                  max_iterations: int = 25, ghost_penalty="default",
-                 max_split_cells: int = 2):
+                 max_split_cells: int = 2, periodic=None, pressure_point=None,
+                 predictor: bool = True):
         if solid.mesh.comm.size != 1:
             raise ValueError("the solid must live on MPI.COMM_SELF (it is replicated on every "
                              "rank and owned by rank 0 in the monolithic system)")
@@ -117,8 +130,15 @@ class MonolithicFSI:
         b = self._boundary()
         self.fluid = CutStokes(fluid_mesh, b, eta, method="gw_modified", kappa=self.kappa,
                                dirichlet=dirichlet, pressure_bcs=pressure_bcs, degree=degree,
-                               ghost_penalty=ghost_penalty)
+                               ghost_penalty=ghost_penalty, pressure_point=pressure_point)
+        self.periodic = None
+        if periodic is not None:
+            from fsi_cutfem.assembly.periodic import PeriodicConstraint
+            self.periodic = PeriodicConstraint(self.fluid.W, periodic)
+            imap = self.fluid.W.dofmap.index_map
+            self._side_dofs_local = self._local_side_mask(imap)
         self._check_thin()
+        self._check_periodic_sides()
         self.timings = {"cut": time.perf_counter() - t0}
         Ws = solid.W
         self.ns = Ws.dofmap.index_map.size_local * Ws.dofmap.index_map_bs
@@ -127,11 +147,35 @@ class MonolithicFSI:
         for bc in solid.bcs:
             self._sbc[bc.dof_indices()[0]] = True
         self.d_n = np.zeros(self.ns)  # solid state at the previous time (W-vector)
+        self.predictor = bool(predictor)
+        self._rate = None  # (fluid, solid) rate of the last step for the predictor
 
     # ------------------------------------------------------------------------ geometry
     def _boundary(self) -> SolidBoundary:
         """Current solid boundary X + d (the SolidProblem has the mesh and facet tags)."""
         return SolidBoundary.from_solid_mesh(self.solid, self.solid.displacement())
+
+    def _local_side_mask(self, imap):
+        """Mask of local (owned + ghost) fluid dofs that lie on a periodic side."""
+        nW = imap.size_local + imap.num_ghosts
+        g = imap.local_to_global(np.arange(nW, dtype=np.int32)).astype(np.int64)
+        pc = self.periodic
+        return np.isin(g, pc.slaves) | np.isin(g, pc.masters)
+
+    def _check_periodic_sides(self):
+        """The solid (its inactive dofs, its cut cells) must stay off the periodic sides."""
+        if self.periodic is None:
+            return
+        fl = self.fluid
+        cut_side = self._side_dofs_local[velocity_cell_dofs(fl.W, fl.ci.cut.volume.cells)
+                                         .ravel()].any() if fl.ci.cut.volume.cells.size else False
+        inact = np.zeros_like(self._side_dofs_local)
+        inact[np.asarray(fl.inactive)] = True
+        bad = self.comm.allreduce(bool(cut_side or (inact & self._side_dofs_local).any()),
+                                  MPI.LOR)
+        if bad:
+            raise ValueError("the solid reaches a periodic side of the channel: place the "
+                             "cilium further from x = 0 and x = width, or widen the channel")
 
     def _check_thin(self):
         """Detect cells with fluid on two sides of the solid (components >= 2).
@@ -154,9 +198,6 @@ class MonolithicFSI:
                 "): one set of velocity dofs per node would couple both sides through the "
                 "solid. Refine the fluid mesh so h < thickness / 1.5 near the solid (a graded "
                 "mesh is enough).")
-        if bad and self.comm.rank == 0:
-            _log.warning("%d cut cell(s) near a tip hold fluid on both sides of the solid; "
-                         "their shared dofs smear the jump across the tip locally", bad)
 
     def _interface_points(self):
         """For interface points: solid cell (local), reference coordinates on it."""
@@ -275,20 +316,36 @@ class MonolithicFSI:
 
     # ------------------------------------------------------------------------ Newton step
     def step(self, t_new: float) -> StepReport:
-        """Advance to ``t_new`` (one backward-Euler step of size dt, loads evaluated there)."""
-        if abs((t_new - self.t) - self.dt) > 1e-12 * max(1.0, abs(t_new)):
-            raise ValueError(f"step must advance by dt = {self.dt} (from t = {self.t} to "
-                             f"{t_new})")
+        """Advance from ``self.t`` to ``t_new`` by one backward-Euler step (loads at t_new).
+
+        The step size dt = t_new - t may change from step to step (adaptive stepping). The
+        Newton iteration starts from the linear extrapolation of the last two time levels
+        (predictor; the interface is re-cut there), which saves one to two iterations when
+        the motion is smooth. On :class:`FSINewtonError` or :class:`ThinSolidError` the
+        state is left at the failed iterate: restore it with :meth:`set_state`.
+        """
+        dt = float(t_new - self.t)
+        if not (dt > 0 and np.isfinite(dt)):
+            raise ValueError(f"step must advance in time: t = {self.t}, t_new = {t_new}")
+        self.dt = dt
+        self.solid.dt.value = dt
         self.solid.set_time(t_new)
         self.d_n = self.solid.w.x.array.copy()
+        xf_n = self.fluid.w.x.array.copy()
         rep = StepReport(t=t_new, iterations=0)
         tim = {"cut": 0.0, "assemble": 0.0, "factor": 0.0, "solve": 0.0}
+        if self.predictor and self._rate is not None:
+            self.solid.w.x.array[:] += dt * self._rate[1]
+            self.fluid.w.x.array[:] += dt * self._rate[0]
         ref = None
+        split = 0
         for it in range(self.max_iterations + 1):
             t0 = time.perf_counter()
-            if it > 0:
+            if it > 0 or (self.predictor and self._rate is not None):
                 self.fluid.recut(self._boundary())
                 self._check_thin()
+                self._check_periodic_sides()
+            split = max(split, self.split_cells)
             t1 = time.perf_counter()
             J, r, store, extra = self._system()
             t2 = time.perf_counter()
@@ -303,6 +360,8 @@ class MonolithicFSI:
             # ~0 before the first update brings in the fluid traction) or the load scale
             ref = [max(v, r0) for v, r0 in zip(rn, ref or [0.0, 0.0])]
             if not all(np.isfinite(rn)):
+                for m in [J, r, *extra]:
+                    m.destroy()
                 raise FSINewtonError(f"non-finite residual at t = {t_new}: reduce dt or check "
                                      "the loads")
             # converged: each block below rtol x its reference, or at its round-off floor
@@ -329,9 +388,38 @@ class MonolithicFSI:
             for m in [J, r, dx, *extra]:
                 m.destroy()
             rep.iterations = it + 1
+        if split and self.comm.rank == 0:
+            _log.warning("t = %.6g: %d cut cell(s) near a tip hold fluid on both sides of the "
+                         "solid; their shared dofs smear the jump across the tip locally",
+                         t_new, split)
+        self.split_cells = split
+        # parallel petsc4py objects that Python collected are destroyed only here (collective)
+        PETSc.garbage_cleanup(self.comm)
+        self._rate = ((self.fluid.w.x.array - xf_n) / dt, (self.solid.w.x.array - self.d_n) / dt)
+        dd = (self.solid.w.x.array - self.d_n)[self._solid_vd.reshape(-1, 2)]
+        rep.max_move = float(np.sqrt((dd ** 2).sum(axis=1)).max())
         self.t = t_new
         rep.timings = tim
         return rep
+
+    # ------------------------------------------------------------------------ state
+    def get_state(self) -> dict:
+        """Copy of everything a step depends on (for step rejection and checkpoints)."""
+        return {"t": self.t, "dt": self.dt, "fluid": self.fluid.w.x.array.copy(),
+                "solid": self.solid.w.x.array.copy(),
+                "rate_fluid": None if self._rate is None else self._rate[0].copy(),
+                "rate_solid": None if self._rate is None else self._rate[1].copy()}
+
+    def set_state(self, st: dict) -> None:
+        """Restore a state from :meth:`get_state` (re-cuts the fluid mesh)."""
+        self.t, self.dt = float(st["t"]), float(st["dt"])
+        self.fluid.w.x.array[:] = st["fluid"]
+        self.solid.w.x.array[:] = st["solid"]
+        self._rate = None if st["rate_fluid"] is None else (st["rate_fluid"].copy(),
+                                                           st["rate_solid"].copy())
+        self.solid.set_time(self.t)
+        self.fluid.recut(self._boundary())
+        self._check_thin()
 
     def _system(self):
         """Jacobian (MatNest -> AIJ) and residual at the current state and cut."""
@@ -374,18 +462,35 @@ class MonolithicFSI:
             self.comm.bcast(rs_loc if self.comm.rank == 0 else None, root=0))))
         if not hasattr(self, "_scales"):
             self._scales = (max(b_f.norm(), 1e-300), 0.0)
+        pc = self.periodic
+        if pc is not None:  # reduce the fluid blocks with the periodic constraint operator
+            full = [A_ff, A_fs, A_sf, r_f]
+            A_ff, A_fs, A_sf = A_ff.ptap(pc.P), pc.P.transposeMatMult(A_fs), A_sf.matMult(pc.P)
+            r_f = pc.reduce_vector(full[3])
+            self._block_norms = (r_f.norm(), self._block_norms[1])
         Kc, rhs, isr, K = nest_to_aij([[A_ff, A_fs], [A_sf, A_ss]],
                                       [r_f.getArray(readonly=True), rs_loc], self.comm)
         nfl = fl.W.dofmap.index_map.size_local
 
         def store(dx):
-            fl.w.x.array[:nfl] += block_values(dx, isr[0])
+            dxf = block_values(dx, isr[0])
+            if pc is not None:
+                xr = pc.create_reduced_vector()
+                xr.array[:] = dxf
+                xf_full = pc.P.createVecLeft()
+                pc.P.mult(xr, xf_full)
+                dxf = xf_full.getArray(readonly=True).copy()
+                xr.destroy()
+                xf_full.destroy()
+            fl.w.x.array[:nfl] += dxf
             fl.w.x.scatter_forward()
             ds = block_values(dx, isr[1])  # collective; only rank 0 holds solid entries
             ds = self.comm.bcast(ds if self.comm.rank == 0 else None, root=0)
             sp.w.x.array[: self.ns] += ds
             sp.w.x.scatter_forward()
         extra = [A_ff, b_f, A_fs, A_sf, A_ss, J_s, R_s, r_f, K]
+        if pc is not None:
+            extra += full
         return Kc, rhs, store, extra
 
     # ------------------------------------------------------------------------ outputs

@@ -14,7 +14,7 @@ from mpi4py import MPI
 
 import dolfinx.mesh
 
-__all__ = ["LEFT", "RIGHT", "BOTTOM", "TOP", "box_mesh", "graded_map"]
+__all__ = ["LEFT", "RIGHT", "BOTTOM", "TOP", "box_mesh", "graded_map", "band_map"]
 
 LEFT, RIGHT, BOTTOM, TOP = 1, 2, 3, 4
 
@@ -41,6 +41,31 @@ def graded_map(a: float, b: float, focus: float, ratio: float) -> Callable[[np.n
     return f
 
 
+def band_map(a: float, b: float, lo: float, hi: float, ratio: float,
+             transition: float | None = None) -> Callable[[np.ndarray], np.ndarray]:
+    """Monotone map of [a, b] onto itself with cells ``ratio`` times smaller inside [lo, hi].
+
+    The density is ``ratio`` on the band and 1 outside, with linear ramps of width
+    ``transition`` (default (b - a)/10) outside the band so neighbouring cells differ by a few
+    per cent only; ``ratio = 1`` is the identity.
+    """
+    if ratio < 1:
+        raise ValueError(f"band ratio must be >= 1, got {ratio}")
+    if not a <= lo < hi <= b:
+        raise ValueError(f"band [{lo}, {hi}] must be a non-empty sub-interval of [{a}, {b}]")
+    w = (b - a) / 10 if transition is None else float(transition)
+    s = np.linspace(a, b, 8001)
+    dist = np.maximum(lo - s, 0.0) + np.maximum(s - hi, 0.0)
+    dens = 1.0 + (ratio - 1.0) * np.clip(1.0 - dist / max(w, 1e-300), 0.0, 1.0)
+    cum = np.concatenate([[0.0], np.cumsum(0.5 * (dens[1:] + dens[:-1]) * np.diff(s))])
+    cum = a + (b - a) * cum / cum[-1]
+
+    def f(t: np.ndarray) -> np.ndarray:
+        return np.interp(t, cum, s)
+
+    return f
+
+
 def box_mesh(
     p0: tuple[float, float],
     p1: tuple[float, float],
@@ -56,7 +81,8 @@ def box_mesh(
         p1: upper-right corner.
         n: number of squares in x and y.
         comm: communicator.
-        grading: optional ``{"x": (focus, ratio), "y": (focus, ratio)}`` (see :func:`graded_map`).
+        grading: optional ``{"x": (focus, ratio), "y": (focus, ratio)}`` (see :func:`graded_map`)
+            or, per axis, ``("band", lo, hi, ratio)`` (see :func:`band_map`).
         diagonal: ``"right"``, ``"left"``, ``"crossed"``... as in dolfinx.
 
     Returns:
@@ -79,8 +105,15 @@ def box_mesh(
         for ax, (lo, hi) in ((0, (x0, x1)), (1, (y0, y1))):
             key = "xy"[ax]
             if key in grading:
-                focus, ratio = grading[key]
-                x[:, ax] = graded_map(lo, hi, focus, ratio)(x[:, ax])
+                g = grading[key]
+                if isinstance(g[0], str):
+                    if g[0] != "band" or len(g) != 4:
+                        raise ValueError(f"grading[{key!r}] must be (focus, ratio) or "
+                                         f"('band', lo, hi, ratio), got {g}")
+                    x[:, ax] = band_map(lo, hi, g[1], g[2], g[3])(x[:, ax])
+                else:
+                    focus, ratio = g
+                    x[:, ax] = graded_map(lo, hi, focus, ratio)(x[:, ax])
     tdim = msh.topology.dim
     fdim = tdim - 1
     msh.topology.create_connectivity(fdim, tdim)
