@@ -1,5 +1,8 @@
-"""Output for ParaView: time series of dolfinx Functions, plus a JSON run index."""
+"""Output: ParaView time series, JSON, CSV time series (crash-safe), PNG plots."""
 
 from fsi_cutfem.io.fields import FieldWriter, write_json
+from fsi_cutfem.io.plots import plot_field, plot_flow_rate, plot_sweep, plot_tip_path
+from fsi_cutfem.io.timeseries import TimeSeriesWriter, read_timeseries
 
-__all__ = ["FieldWriter", "write_json"]
+__all__ = ["FieldWriter", "write_json", "TimeSeriesWriter", "read_timeseries",
+           "plot_tip_path", "plot_flow_rate", "plot_field", "plot_sweep"]

@@ -1,0 +1,182 @@
+"""PNG figures of a run: tip path, flow rate, a P1 field with the solids, parameter sweeps.
+
+Figures are drawn on matplotlib's Agg canvas directly (``matplotlib.figure.Figure`` +
+``FigureCanvasAgg``), without pyplot: no global backend switch, no window, nothing left open,
+safe in batch jobs and under MPI (call from one rank). Every function saves a PNG, creating
+the parent folder, and returns its path.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Polygon
+from matplotlib.tri import Triangulation
+from mpl_toolkits.axes_grid1 import make_axes_locatable
+
+from fsi_cutfem.metrics.cycles import cycle_boundaries
+
+__all__ = ["plot_tip_path", "plot_flow_rate", "plot_field", "plot_sweep"]
+
+RED, BLUE, GREY = "#ff0000", "#0000ff", "#808080"
+
+
+def _save(fig: Figure, path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    FigureCanvasAgg(fig)
+    fig.savefig(path, format="png", dpi=fig.dpi)
+    return path
+
+
+def plot_tip_path(tip_xy, fx, path, base=None, title=None) -> Path:
+    """Tip path, red where the horizontal forcing component ``fx > 0`` and blue where
+    ``fx < 0`` (thesis figure 5.5: red while the rotating force points to the right).
+
+    Args:
+        tip_xy: tip positions ``(m, 2)`` in time order.
+        fx: horizontal force component at the same samples ``(m,)``; segment i is coloured
+            by the sign of ``fx[i] + fx[i+1]`` (grey where it is 0).
+        path: PNG file.
+        base: optional anchor point ``(x, y)`` of the cilium, drawn as a black square.
+        title: optional title.
+    """
+    P = np.asarray(tip_xy, dtype=float)
+    f = np.asarray(fx, dtype=float)
+    if P.ndim != 2 or P.shape[1] != 2 or f.shape != (P.shape[0],):
+        raise ValueError(f"need tip_xy (m, 2) and fx (m,), got {P.shape} and {f.shape}")
+    fig = Figure(figsize=(5.0, 5.0), dpi=100)
+    ax = fig.add_subplot()
+    s = np.sign(f[:-1] + f[1:])
+    if P.shape[0] >= 2:
+        colors = np.where(s > 0, RED, np.where(s < 0, BLUE, GREY))
+        ax.add_collection(LineCollection(np.stack([P[:-1], P[1:]], axis=1), colors=colors,
+                                         linewidths=2.0))
+    ax.plot(P[:1, 0], P[:1, 1], "o", color="k", ms=4, mfc="none")  # start of the record
+    pts = P
+    if base is not None:
+        b = np.asarray(base, dtype=float).reshape(2)
+        ax.plot([b[0]], [b[1]], "s", color="k", ms=7)
+        pts = np.vstack([P, b])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    pad = 0.05 * max(float(np.max(hi - lo)), 1e-12)
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal", adjustable="box")
+    handles = []  # legend entries only for the colours drawn
+    if np.any(s > 0):
+        handles.append(Line2D([], [], color=RED, lw=2, label="$f_x > 0$"))
+    if np.any(s < 0):
+        handles.append(Line2D([], [], color=BLUE, lw=2, label="$f_x < 0$"))
+    if base is not None:
+        handles.append(Line2D([], [], color="k", marker="s", ls="none", label="base"))
+    if handles:
+        ax.legend(handles=handles, loc="best", fontsize=8)
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_flow_rate(t, Q_by_name: dict, path, period=None, t0: float = 0.0) -> Path:
+    """Flow rate ``Q(t)`` curves, one per entry of ``Q_by_name``.
+
+    A value is either an array on the common times ``t`` or a pair ``(t_i, Q_i)`` with its
+    own times. With ``period`` the complete-cycle boundaries ``t0 + kT`` are drawn as
+    vertical dotted lines (the cycles over which ``q = int Q dt`` is taken, section 5.1.2).
+    """
+    t = np.asarray(t, dtype=float)
+    fig = Figure(figsize=(7.0, 3.8), dpi=100)
+    ax = fig.add_subplot()
+    tmax = t[-1] if t.size else None
+    for name, val in Q_by_name.items():
+        if isinstance(val, tuple) and len(val) == 2:
+            ti, qi = (np.asarray(v, dtype=float) for v in val)
+        else:
+            ti, qi = t, np.asarray(val, dtype=float)
+        if ti.shape != qi.shape:
+            raise ValueError(f"{name}: times {ti.shape} and values {qi.shape} differ")
+        ax.plot(ti, qi, lw=1.2, label=str(name))
+        if ti.size:
+            tmax = ti[-1] if tmax is None else max(tmax, ti[-1])
+    ax.axhline(0.0, color="k", lw=0.5)
+    if period is not None and tmax is not None:
+        for tb in cycle_boundaries(tmax, period, t0):
+            ax.axvline(tb, color="k", ls=":", lw=0.8)
+    ax.set_xlabel("t")
+    ax.set_ylabel("Q")
+    if Q_by_name:
+        ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_field(points, triangles, values, path, solid_polygons=(), label="|u|") -> Path:
+    """A P1 field on a triangulation, with the solid regions filled grey on top.
+
+    Args:
+        points: vertex coordinates ``(n, 2)`` (a third column is ignored).
+        triangles: vertex indices ``(c, 3)``.
+        values: one value per vertex (P1, Gouraud shading) or per triangle (flat).
+        solid_polygons: iterable of ``(m, 2)`` polygons (e.g. the cilia outlines) drawn
+            filled grey above the field.
+        label: colour-bar label.
+    """
+    X = np.asarray(points, dtype=float)[:, :2]
+    tri = Triangulation(X[:, 0], X[:, 1], np.asarray(triangles, dtype=np.int64))
+    v = np.asarray(values, dtype=float).ravel()
+    fig = Figure(figsize=(7.0, 5.0), dpi=100)
+    ax = fig.add_subplot()
+    if v.size == X.shape[0]:
+        im = ax.tripcolor(tri, v, shading="gouraud", cmap="viridis")
+    elif v.size == tri.triangles.shape[0]:
+        im = ax.tripcolor(tri, facecolors=v, shading="flat", cmap="viridis")
+    else:
+        raise ValueError(f"values: {v.size} entries for {X.shape[0]} vertices and "
+                         f"{tri.triangles.shape[0]} triangles")
+    for poly in solid_polygons:
+        ax.add_patch(Polygon(np.asarray(poly, dtype=float)[:, :2], closed=True,
+                             facecolor="0.6", edgecolor="0.3", lw=0.5, zorder=3))
+    ax.set_xlim(X[:, 0].min(), X[:, 0].max())
+    ax.set_ylim(X[:, 1].min(), X[:, 1].max())
+    ax.set_aspect("equal")
+    cax = make_axes_locatable(ax).append_axes("right", size="3%", pad=0.1)
+    fig.colorbar(im, cax=cax, label=label)
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_sweep(values, metrics: dict, path, xlabel: str, logx: bool = True) -> Path:
+    """Metrics of a parameter sweep (e.g. flow per cycle and flow rate versus
+    ``R4 = omega t3``, figures 5.7 and 5.8): one subplot per metric, sharing the x axis.
+
+    ``metrics`` maps a name to one value per entry of ``values``; None marks a missing
+    value (a run without a complete cycle) and is left out.
+    """
+    x = np.asarray(values, dtype=float)
+    names = list(metrics)
+    if not names:
+        raise ValueError("plot_sweep needs at least one metric")
+    fig = Figure(figsize=(6.0, 2.4 * len(names) + 0.6), dpi=100)
+    axes = fig.subplots(len(names), 1, sharex=True, squeeze=False)[:, 0]
+    for ax, name in zip(axes, names):
+        y = np.array([np.nan if v is None else float(v) for v in metrics[name]])
+        if y.shape != x.shape:
+            raise ValueError(f"metric {name!r}: {y.size} values for {x.size} sweep points")
+        ax.plot(x, y, "o-", ms=4, lw=1.2)
+        ax.set_ylabel(str(name))
+        ax.grid(True, which="both", lw=0.3)
+        if logx:
+            ax.set_xscale("log")
+    axes[-1].set_xlabel(xlabel)
+    fig.tight_layout()
+    return _save(fig, path)
