@@ -1,0 +1,1264 @@
+"""Scene files: one TOML file describes one simulation; everything is checked before computing.
+
+The schema is the data table :data:`SCHEMA` (tables of :class:`Field` rows). The validator,
+the override parser and :data:`SCHEMA_DOC` (the human-readable key reference) are all driven
+by it; the cross-checks between keys (geometry, mesh resolution, time steps) are listed in
+:data:`CROSS_CHECKS` and implemented in ``_cross_*`` below.
+
+:func:`load_scene` returns a new plain nested dict (JSON-serialisable) with every default
+filled in and the derived values added (``actuation.omega``/``R4``/``period``, ``time.end``,
+``time.dt_min``/``dt_max``, ``output.*`` intervals). The returned dict is itself a valid
+input: derived keys are accepted on input when they agree with what they are derived from
+(``actuation.period``, ``actuation.R4`` with ``omega``, ``time.end`` with ``cycles``; relative
+tolerance 1e-12), so ``load_scene(load_scene(path)) == load_scene(path)``.
+
+All problems are collected and raised together as one :class:`SceneError` (one per line).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import re
+import textwrap
+import tomllib
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fsi_cutfem.actuation import PROGRAM_TYPES, force_program
+from fsi_cutfem.geometry.background import band_map, graded_map
+
+__all__ = ["SceneError", "Field", "Table", "SCHEMA", "SCHEMA_DOC", "CROSS_CHECKS",
+           "load_scene", "validate_scene", "apply_overrides", "RESOLUTION_FACTOR"]
+
+#: a fluid cell must be smaller than thickness / RESOLUTION_FACTOR along the cilium
+RESOLUTION_FACTOR = 1.5
+#: relative tolerance for derived keys given on input (round trip)
+_REL = 1e-12
+
+
+# ---------------------------------------------------------------------------------------------
+# errors
+
+class SceneError(ValueError):
+    """Invalid scene. ``problems`` = [(key, message), ...] (all of them), ``key`` = the first key.
+
+    Keys are dotted paths with list indices in brackets, e.g. ``"cilium[1].thickness"``; file
+    errors (missing file, TOML syntax) have the key ``"<file>"``.
+    """
+
+    def __init__(self, problems: list[tuple[str, str]], source: str | None = None):
+        self.problems = list(problems)
+        self.key = self.problems[0][0] if self.problems else ""
+        self.source = source
+        where = f"scene {source}" if source else "scene"
+        n = len(self.problems)
+        head = f"invalid {where} ({n} problem{'s' if n != 1 else ''}):"
+        super().__init__("\n".join([head] + [f"  {k}: {m}" for k, m in self.problems]))
+
+
+class _Problems:
+    def __init__(self):
+        self.items: list[tuple[str, str]] = []
+
+    def add(self, key: str, msg: str) -> None:
+        self.items.append((key, msg))
+
+    def keys(self) -> set[str]:
+        return {k for k, _ in self.items}
+
+
+# ---------------------------------------------------------------------------------------------
+# the schema table
+
+_REQUIRED = object()  # marker: no default, the key must be given
+_OPTIONAL = object()  # marker: no default, absent when not given
+
+
+@dataclass(frozen=True)
+class Derived:
+    """A default computed from other (already validated) values; ``doc`` is shown in SCHEMA_DOC.
+
+    ``func(scene, item)`` gets the partially built output scene and, for array tables, the
+    item's dict; it returns the value or ``None`` when a dependency is missing (an error was
+    already reported for it). Derived defaults are evaluated in increasing ``stage``.
+    """
+
+    doc: str
+    func: Callable[[dict, dict], Any]
+    stage: int = 1
+
+
+@dataclass(frozen=True)
+class Field:
+    """One key of a table.
+
+    Attributes:
+        name: key name.
+        type: ``"float"``, ``"int"``, ``"bool"``, ``"str"``, ``"choice"``, ``"float_list"``,
+            ``"int_list"``, ``"str_list"``.
+        unit: SI unit shown in messages and docs ("" = dimensionless).
+        doc: one-line meaning.
+        default: a constant, a :class:`Derived`, ``_REQUIRED`` or ``_OPTIONAL``.
+        range: interval text like ``"(0, inf)"``, ``"[2, 10]"``; for lists, one interval for
+            every item or a tuple with one interval per position.
+        choices: allowed strings (``choice`` and ``str_list``).
+        unsupported: ``{value: reason}``: recognised values that are rejected with the reason.
+        length: required list length (lists), ``None`` = any.
+        note: extra range text for the docs (constraints checked by the cross-checks).
+        items: names of the list positions (fixed-length lists), used in docs and messages.
+    """
+
+    name: str
+    type: str
+    unit: str = ""
+    doc: str = ""
+    default: Any = _REQUIRED
+    range: str | tuple[str, ...] | None = None
+    choices: tuple[str, ...] = ()
+    unsupported: Mapping[Any, str] = field(default_factory=dict)
+    length: int | None = None
+    note: str = ""
+    items: tuple[str, ...] = ()
+
+    @property
+    def required(self) -> bool:
+        return self.default is _REQUIRED
+
+
+@dataclass(frozen=True)
+class Table:
+    """A TOML table (``[name]``) or array of tables (``[[name]]`` when ``array``)."""
+
+    name: str
+    doc: str
+    fields: tuple[Field, ...]
+    required: bool = True
+    array: bool = False
+    min_items: int = 1
+    max_items: int = 1
+    free_form: bool = False  # keys beyond ``fields`` are checked by a custom validator
+
+    def field(self, name: str) -> Field | None:
+        for f in self.fields:
+            if f.name == name:
+                return f
+        return None
+
+
+_NOT_IMPL_FLUID = "fluid.model {v!r} is not implemented yet; available: newtonian"
+
+
+def _period(s: dict):
+    return s.get("actuation", {}).get("period")
+
+
+def _time_end(s: dict):
+    return s.get("time", {}).get("end")
+
+
+def _default_field_interval(s, _):
+    p, e = _period(s), _time_end(s)
+    return p / 20 if p else (e / 20 if e else None)
+
+
+def _default_dt_max(s, _):
+    p, e = _period(s), _time_end(s)
+    base = p / 100 if p else (e / 50 if e else None)
+    fi = s.get("output", {}).get("field_interval")
+    if base is None or fi is None:
+        return None
+    return min(base, fi)
+
+
+def _default_checkpoint(s, _):
+    fi = s.get("output", {}).get("field_interval")
+    return None if fi is None else fi * 5
+
+
+def _default_sections(s, _):
+    w = s.get("domain", {}).get("width")
+    return None if w is None else [w / 4]
+
+
+def _default_tip_radius(_, item):
+    t = item.get("thickness")
+    return None if t is None else t / 2
+
+
+SCHEMA: tuple[Table, ...] = (
+    Table("scene", "identification of the run", required=False, fields=(
+        Field("name", "str", doc="run name (used in the default output folder)",
+              default=Derived("the file stem, or \"scene\" for a dict", lambda s, _: None, 0)),
+        Field("description", "str", doc="free text", default=""),
+    )),
+    Table("domain", "the fluid box [0, width] x [0, height]; the cilia stand on the floor y = 0",
+          fields=(
+        Field("kind", "choice", doc="\"channel\": left/right periodic, no-slip top and bottom "
+              "(transport); \"box\": closed, no-slip on all walls (mixing)",
+              choices=("channel", "box")),
+        Field("width", "float", "m", "box width", range="(0, inf)"),
+        Field("height", "float", "m", "box height", range="(0, inf)"),
+    )),
+    Table("mesh", "background (fluid) mesh: nx x ny squares, each split into two triangles",
+          fields=(
+        Field("n", "int_list", doc="[nx, ny] cells per direction before grading",
+              range="[2, inf)", length=2),
+        Field("grading_x", "float_list", "m, -", "[focus_x, ratio]: cells near focus_x are "
+              "ratio times smaller (fsi_cutfem.geometry.background.graded_map)",
+              default=_OPTIONAL, range=("(-inf, inf)", "[1, inf)"), length=2,
+              note="focus_x in [0, width]", items=("focus_x", "ratio")),
+        Field("grading_y", "float_list", "m, -", "[focus_y, ratio], as grading_x in y",
+              default=_OPTIONAL, range=("(-inf, inf)", "[1, inf)"), length=2,
+              note="focus_y in [0, height]", items=("focus_y", "ratio")),
+        Field("band_x", "float_list", "m, m, -", "[lo, hi, ratio]: cells ratio times smaller "
+              "on lo <= x <= hi, with linear ramps (fsi_cutfem.geometry.background.band_map); "
+              "instead of grading_x", default=_OPTIONAL,
+              range=("(-inf, inf)", "(-inf, inf)", "[1, inf)"), length=3,
+              note="0 <= lo < hi <= width", items=("lo", "hi", "ratio")),
+        Field("band_y", "float_list", "m, m, -", "[lo, hi, ratio], as band_x in y (e.g. the "
+              "layer the cilium sweeps: [0, 1.2 L, ratio])", default=_OPTIONAL,
+              range=("(-inf, inf)", "(-inf, inf)", "[1, inf)"), length=3,
+              note="0 <= lo < hi <= height", items=("lo", "hi", "ratio")),
+        Field("quadrature_degree", "int", doc="quadrature degree of the cut-cell rules",
+              default=4, range="[2, 10]"),
+    )),
+    Table("fluid", "the fluid (inertialess Stokes)", fields=(
+        Field("model", "choice", doc="rheology", default="newtonian", choices=("newtonian",),
+              unsupported={m: _NOT_IMPL_FLUID for m in ("carreau", "oldroyd_b", "giesekus")}),
+        Field("viscosity", "float", "Pa s", "dynamic viscosity eta", range="(0, inf)"),
+        Field("kappa", "float", "Pa s", "Gerstenberger-Wall interface parameter",
+              default=Derived("= viscosity", lambda s, _: s.get("fluid", {}).get("viscosity")),
+              range="(0, inf)"),
+        Field("inertia", "bool", doc="Navier-Stokes inertia", default=False,
+              unsupported={True: "not implemented: inertialess Stokes only"}),
+    )),
+    Table("cilium", "the cilia ([[cilium]] array of tables, 1 to 8 entries), each standing "
+          "on the floor y = 0", array=True, min_items=1, max_items=8, fields=(
+        Field("x", "float", "m", "x of the base centre on the floor",
+              note="base [x - thickness/2, x + thickness/2] strictly inside (0, width)"),
+        Field("length", "float", "m", "length L (base to tip)", range="(0, inf)",
+              note="< domain.height"),
+        Field("thickness", "float", "m", "thickness T_c", range="(0, inf)"),
+        Field("tip_radius", "float", "m", "radius of the rounded tip corners",
+              default=Derived("thickness/2", _default_tip_radius), range="(0, inf)",
+              note="<= thickness/2"),
+        Field("model", "choice", doc="hyperelastic law", default="neo_hookean",
+              choices=("neo_hookean", "mooney_rivlin")),
+        Field("modulus", "float", "Pa", "shear modulus G_sI", range="(0, inf)"),
+        Field("modulus_II", "float", "Pa", "second Mooney-Rivlin modulus G_sII", default=0.0,
+              range="[0, inf)", note="= 0 for neo_hookean, > 0 for mooney_rivlin"),
+        Field("cells_across", "int", doc="solid mesh size h = thickness / cells_across",
+              default=3, range="[2, inf)"),
+        Field("rigid", "bool", doc="rigid body instead of an elastic solid", default=False,
+              unsupported={True: "rigid cilia are not implemented yet"}),
+    )),
+    Table("actuation", "force program passed to fsi_cutfem.actuation.force_program (keys of "
+          "the chosen type as documented there); extra keys below", required=False,
+          free_form=True, fields=(
+        Field("type", "choice", doc="program type", default="none",
+              choices=("none", "constant", "step", "rotating", "two_stroke", "electrostatic",
+                       "sum")),
+        Field("R4", "float", "-", "rotating only: R4 = omega t3 with t3 = viscosity / modulus "
+              "of cilium[0]; give exactly one of omega, R4 (the other is derived)",
+              default=Derived("derived from omega for type rotating", lambda s, _: None),
+              range="(0, inf)"),
+        Field("period", "float", "s", "derived: 1/omega (rotating, omega > 0), dt1 + dt2 "
+              "(two_stroke); absent otherwise; accepted on input only if it matches",
+              default=Derived("derived", lambda s, _: None), range="(0, inf)"),
+    )),
+    Table("time", "time stepping; exactly one of cycles, end", fields=(
+        Field("cycles", "float", "-", "number of actuation periods (needs a period)",
+              default=_OPTIONAL, range="(0, inf)"),
+        Field("end", "float", "s", "end time",
+              default=Derived("cycles * period", lambda s, _: None),
+              range="(0, inf)", note=">= dt"),
+        Field("dt", "float", "s", "fixed step, or the first step when adaptive",
+              range="(0, inf)", note="<= output.field_interval, <= checkpoint_interval"),
+        Field("adaptive", "bool", doc="adapt the step to the motion", default=True),
+        Field("tolerance", "float", "-", "max tip/interface displacement per step as a "
+              "fraction of the smallest cilium thickness (adaptive only)", default=0.05,
+              range="(0, inf)"),
+        Field("dt_min", "float", "s", "smallest step",
+              default=Derived("dt * 1e-3", lambda s, _: s["time"]["dt"] * 1e-3
+                              if "dt" in s.get("time", {}) else None, 3),
+              range="(0, inf)", note="<= dt"),
+        Field("dt_max", "float", "s", "largest step",
+              default=Derived("min(period/100 if a period exists else end/50, "
+                              "output.field_interval)", _default_dt_max, 3),
+              range="(0, inf)", note=">= dt, <= output.field_interval"),
+        Field("max_newton", "int", doc="Newton iterations per step", default=12,
+              range="[1, 100]"),
+        Field("newton_rtol", "float", "-", "Newton relative tolerance", default=1e-6,
+              range="(0, 1)"),
+    )),
+    Table("output", "files written by the run", required=False, fields=(
+        Field("dir", "str", doc="output folder",
+              default=Derived("\"output/<scene.name>\"",
+                              lambda s, _: f"output/{s['scene']['name']}"
+                              if "name" in s.get("scene", {}) else None, 2)),
+        Field("field_interval", "float", "s", "ParaView output interval",
+              default=Derived("period/20 if a period exists else end/20",
+                              _default_field_interval, 2), range="(0, inf)"),
+        Field("fields", "str_list", doc="fields written",
+              default=["u", "p", "vorticity", "shear_rate"],
+              choices=("u", "p", "vorticity", "shear_rate")),
+        Field("format", "choice", doc="ParaView file format", default="vtk",
+              choices=("vtk", "xdmf", "vtx")),
+        Field("checkpoint_interval", "float", "s", "checkpoint interval",
+              default=Derived("field_interval * 5", _default_checkpoint, 3), range="(0, inf)"),
+        Field("plots", "bool", doc="write matplotlib plots", default=True),
+    )),
+    Table("metrics", "measurements", required=False, fields=(
+        Field("sections", "float_list", "m", "x positions where the flow rate is measured "
+              "(the right boundary is always measured)",
+              default=Derived("[width/4]", _default_sections), range="(-inf, inf)",
+              note="each strictly inside (0, width)"),
+        Field("periodicity_tolerance", "float", "-", "cycle-to-cycle change of the tip path "
+              "relative to the cilium length below which the motion counts as periodic",
+              default=1e-2, range="(0, inf)"),
+    )),
+)
+
+_TABLES = {t.name: t for t in SCHEMA}
+
+#: (name, description) of the checks between keys, shown in SCHEMA_DOC
+CROSS_CHECKS: tuple[tuple[str, str], ...] = (
+    ("cilium inside the box", "each base [x - thickness/2, x + thickness/2] strictly inside "
+     "(0, width); length < height; 0 < tip_radius <= thickness/2"),
+    ("cilia apart", "the gap between two bases (and, for a periodic channel, across the "
+     "left/right boundary) >= the larger of their thicknesses"),
+    ("solid law", "neo_hookean needs modulus_II = 0, mooney_rivlin needs modulus_II > 0"),
+    ("mesh resolves the cilia", "largest fluid cell over the base in x and over y in "
+     f"[0, length] < thickness / {RESOLUTION_FACTOR}; the message gives an n (or grading "
+     "ratio) that would be enough"),
+    ("grading focus", "grading_x focus in [0, width], grading_y focus in [0, height]"),
+    ("actuation", "valid force program; R4 only for rotating, exactly one of omega/R4 "
+     "(both only if consistent); period only if it matches"),
+    ("end time", "exactly one of cycles/end (both only if end = cycles * period); cycles "
+     "needs a periodic actuation; end >= dt"),
+    ("time steps", "dt <= output.field_interval, dt <= output.checkpoint_interval, "
+     "dt_min <= dt <= dt_max, a given dt_max <= output.field_interval"),
+    ("sections", "metrics.sections strictly inside (0, width)"),
+)
+
+
+# ---------------------------------------------------------------------------------------------
+# intervals and single-value checks
+
+def _parse_interval(text: str) -> tuple[float, bool, float, bool]:
+    m = re.fullmatch(r"\s*([\[(])\s*([^,]+),\s*([^\])]+)\s*([\])])\s*", text)
+    if not m:
+        raise ValueError(f"bad interval {text!r}")
+    return float(m[2]), m[1] == "(", float(m[3]), m[4] == ")"
+
+
+def _interval_text(text: str) -> str:
+    lo, lo_open, hi, hi_open = _parse_interval(text)
+    fmt = (lambda v: repr(int(v)) if float(v).is_integer() else repr(v))
+    if math.isinf(hi) and math.isinf(lo):
+        return "any finite value"
+    if math.isinf(hi):
+        return f"{'>' if lo_open else '>='} {fmt(lo)}"
+    if math.isinf(lo):
+        return f"{'<' if hi_open else '<='} {fmt(hi)}"
+    return f"in {'(' if lo_open else '['}{fmt(lo)}, {fmt(hi)}{')' if hi_open else ']'}"
+
+
+def _in_interval(v: float, text: str) -> bool:
+    lo, lo_open, hi, hi_open = _parse_interval(text)
+    ok_lo = v > lo if lo_open else v >= lo
+    ok_hi = v < hi if hi_open else v <= hi
+    return ok_lo and ok_hi
+
+
+def _is_number(v) -> bool:
+    return not isinstance(v, (bool, np.bool_)) and isinstance(v, (int, float, np.integer,
+                                                                  np.floating))
+
+
+def _is_int(v) -> bool:
+    return not isinstance(v, (bool, np.bool_)) and isinstance(v, (int, np.integer))
+
+
+class _Bad(Exception):
+    pass
+
+
+def _check_number(v, key: str, f: Field, kind: str, rng: str | None, probs: _Problems):
+    """Return the converted number or raise _Bad (after reporting)."""
+    unit = f" ({f.unit})" if f.unit and f.unit != "-" else ""
+    if kind == "int":
+        if not _is_int(v):
+            probs.add(key, f"must be an integer{unit}, got {v!r}"
+                      + (f" ({type(v).__name__})" if not isinstance(v, str) else " (a string)"))
+            raise _Bad
+        v = int(v)
+    else:
+        if not _is_number(v):
+            what = "a string" if isinstance(v, str) else type(v).__name__
+            probs.add(key, f"must be a number{unit}, got {v!r} ({what})")
+            raise _Bad
+        v = float(v)
+        if not math.isfinite(v):
+            probs.add(key, f"must be finite{unit}, got {v}")
+            raise _Bad
+    if rng is not None and not _in_interval(v, rng):
+        probs.add(key, f"must be {_interval_text(rng)}{unit}, got {v!r}")
+        raise _Bad
+    return v
+
+
+def _check_value(v, key: str, f: Field, probs: _Problems):
+    """Type/range check of one given value; returns the plain converted value or raises _Bad."""
+    t = f.type
+    if t in ("float", "int"):
+        return _check_number(v, key, f, t, f.range, probs)
+    if t == "bool":
+        if not isinstance(v, (bool, np.bool_)):
+            probs.add(key, f"must be true or false, got {v!r} ({type(v).__name__})")
+            raise _Bad
+        v = bool(v)
+        if v in f.unsupported:
+            probs.add(key, f"{f.unsupported[v]} (got {str(v).lower()}; allowed: "
+                      f"{str(not v).lower()})")
+            raise _Bad
+        return v
+    if t in ("str", "choice"):
+        if not isinstance(v, str):
+            probs.add(key, f"must be a string, got {v!r} ({type(v).__name__})")
+            raise _Bad
+        if t == "str":
+            return v
+        if v in f.unsupported:
+            probs.add(key, f.unsupported[v].format(v=v))
+            raise _Bad
+        if v not in f.choices:
+            probs.add(key, f"must be one of {', '.join(map(repr, f.choices))}, got {v!r}")
+            raise _Bad
+        return v
+    # lists
+    if not isinstance(v, (list, tuple)):
+        probs.add(key, f"must be a list {_list_type_text(f)}, got {v!r} ({type(v).__name__})")
+        raise _Bad
+    if f.length is not None and len(v) != f.length:
+        probs.add(key, f"must be a list {_list_type_text(f)} of length {f.length}, got {v!r} "
+                  f"(length {len(v)})")
+        raise _Bad
+    out, bad = [], False
+    for i, item in enumerate(v):
+        ikey = f"{key}[{i}]"
+        try:
+            if t == "str_list":
+                if not isinstance(item, str) or item not in f.choices:
+                    probs.add(ikey, f"must be one of {', '.join(map(repr, f.choices))}, "
+                              f"got {item!r}")
+                    raise _Bad
+                if item in out:
+                    probs.add(ikey, f"duplicate entry {item!r}")
+                    raise _Bad
+                out.append(item)
+            else:
+                kind = "int" if t == "int_list" else "float"
+                if isinstance(f.range, tuple):  # per-position range, name and unit
+                    name = f.items[i] if i < len(f.items) else f"item {i}"
+                    units = [u.strip() for u in f.unit.split(",")]
+                    unit = units[i] if i < len(units) else ""
+                    fi = Field(f"{f.name}[{i}]", kind, unit)
+                    sub = _Problems()
+                    try:
+                        out.append(_check_number(item, ikey, fi, kind, f.range[i], sub))
+                    finally:
+                        for k, m in sub.items:
+                            probs.add(k, f"{name} {m}")
+                else:
+                    out.append(_check_number(item, ikey, f, kind, f.range, probs))
+        except _Bad:
+            bad = True
+    if bad:
+        raise _Bad
+    return out
+
+
+def _tuple_range_text(f: Field) -> str:
+    """'ratio >= 1' for per-position ranges (unbounded positions are left out)."""
+    names = f.items or tuple(f"item {i}" for i in range(len(f.range)))
+    return ", ".join(f"{n} {_interval_text(r)}" for n, r in zip(names, f.range)
+                     if not all(math.isinf(x) for x in _parse_interval(r)[::2]))
+
+
+def _list_type_text(f: Field) -> str:
+    if f.type == "str_list":
+        return f"of strings from {{{', '.join(map(repr, f.choices))}}}"
+    item = "integers" if f.type == "int_list" else "numbers"
+    if isinstance(f.range, tuple):
+        return f"of {item} [{', '.join(f.items)}] with {_tuple_range_text(f)}"
+    return f"of {item}" + (f" {_interval_text(f.range)}" if f.range else "")
+
+
+# ---------------------------------------------------------------------------------------------
+# generic table validation
+
+def _plain(v):
+    """A JSON-serialisable deep copy (numpy scalars/arrays to Python, tuples to lists)."""
+    if isinstance(v, Mapping):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return [_plain(x) for x in v]
+    if isinstance(v, (np.bool_,)):
+        return bool(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.floating):
+        return float(v)
+    return v
+
+
+def _validate_table_entries(table: Table, given: dict, key0: str, probs: _Problems) -> dict:
+    """Check unknown/missing keys and the values of one table (one item for arrays)."""
+    out = {}
+    allowed = [f.name for f in table.fields]
+    if not table.free_form:
+        for k in given:
+            if k not in allowed:
+                probs.add(f"{key0}.{k}", f"unknown key {k!r} in [{table.name}]; allowed keys: "
+                          f"{', '.join(allowed)}")
+    for f in table.fields:
+        key = f"{key0}.{f.name}"
+        if f.name in given:
+            try:
+                out[f.name] = _check_value(given[f.name], key, f, probs)
+            except _Bad:
+                pass
+        elif f.required:
+            probs.add(key, f"missing required key {f.name!r} ({_field_type_text(f)}"
+                      f"{', ' + f.unit if f.unit and f.unit != '-' else ''})")
+        elif f.default is _OPTIONAL or isinstance(f.default, Derived):
+            pass
+        else:
+            out[f.name] = copy.deepcopy(f.default)
+    return out
+
+
+def _fill_derived(scene: dict, stage: int) -> None:
+    for table in SCHEMA:
+        if table.name not in scene or table.free_form:
+            continue
+        items = scene[table.name] if table.array else [scene[table.name]]
+        for item in items:
+            if not isinstance(item, dict):
+                continue
+            for f in table.fields:
+                if isinstance(f.default, Derived) and f.default.stage == stage \
+                        and f.name not in item:
+                    v = f.default.func(scene, item)
+                    if isinstance(v, float):
+                        v = _tidy(v)
+                    elif isinstance(v, list):
+                        v = [_tidy(x) if isinstance(x, float) else x for x in v]
+                    if v is not None:
+                        item[f.name] = v
+
+
+# ---------------------------------------------------------------------------------------------
+# validation entry point
+
+def validate_scene(d: Mapping, *, source: str | Path | None = None) -> dict:
+    """Validate a parsed scene dict and return a new dict with defaults and derived values.
+
+    Args:
+        d: the scene as parsed from TOML (or a previous result of this function).
+        source: file the dict came from (default for ``scene.name`` and error messages).
+
+    Raises:
+        SceneError: listing every problem found.
+    """
+    probs = _Problems()
+    scene = _validate(d, source, probs)
+    if probs.items:
+        raise SceneError(probs.items, None if source is None else str(source))
+    return scene
+
+
+def _validate(d, source, probs: _Problems) -> dict:
+    if not isinstance(d, Mapping):
+        probs.add("<file>", f"a scene must be a table (dict), got {type(d).__name__}")
+        return {}
+    d = _plain(d)
+    names = [t.name for t in SCHEMA]
+    for k in d:
+        if k not in _TABLES:
+            what = f"table [{k}]" if isinstance(d[k], dict) else f"top-level key {k!r}"
+            probs.add(k, f"unknown {what}; allowed tables: {', '.join(names)}")
+    scene: dict = {}
+    bad_tables = set()
+    for table in SCHEMA:
+        if table.name not in d:
+            if table.required:
+                what = f"[[{table.name}]]" if table.array else f"[{table.name}]"
+                probs.add(table.name, f"missing required table {what}")
+                bad_tables.add(table.name)
+                continue
+            given = [] if table.array else {}
+        else:
+            given = d[table.name]
+        if table.array:
+            if not isinstance(given, list) or not all(isinstance(x, dict) for x in given):
+                probs.add(table.name, f"must be an array of tables ([[{table.name}]] in TOML), "
+                          f"got {given!r}")
+                bad_tables.add(table.name)
+                continue
+            if not table.min_items <= len(given) <= table.max_items:
+                probs.add(table.name, f"must have {table.min_items} to {table.max_items} "
+                          f"[[{table.name}]] entries, got {len(given)}")
+                bad_tables.add(table.name)
+                if not given:
+                    continue
+            scene[table.name] = [_validate_table_entries(table, g, f"{table.name}[{i}]", probs)
+                                 for i, g in enumerate(given)]
+        else:
+            if not isinstance(given, dict):
+                probs.add(table.name, f"must be a table [{table.name}], got {given!r}")
+                bad_tables.add(table.name)
+                continue
+            if table.free_form:
+                scene[table.name] = dict(given)  # checked by _cross_actuation
+            else:
+                scene[table.name] = _validate_table_entries(table, given, table.name, probs)
+
+    # derived defaults and cross-checks, in dependency order
+    sc = scene.setdefault("scene", {})
+    if "name" not in sc and not any(k == "scene.name" for k in probs.keys()):
+        sc["name"] = Path(source).stem if source is not None else "scene"
+    _fill_derived(scene, 1)
+    _cross_cilia(scene, probs)
+    _cross_mesh(scene, probs)
+    _cross_actuation(scene, probs, "actuation" in bad_tables)
+    _cross_end(scene, probs)
+    _fill_derived(scene, 2)
+    _fill_derived(scene, 3)
+    _cross_time(scene, probs, d.get("time", {}) if isinstance(d.get("time"), dict) else {})
+    _cross_sections(scene, probs)
+    return {t.name: _ordered(t, scene[t.name]) for t in SCHEMA if t.name in scene}
+
+
+def _ordered(table: Table, v):
+    """Keys in schema order (derived ones included), other keys (force programs) after."""
+    if table.array:
+        return [_ordered(Table(table.name, "", table.fields), x) for x in v]
+    if table.free_form:
+        return v
+    names = [f.name for f in table.fields if f.name in v]
+    return {k: v[k] for k in names + [k for k in v if k not in names]}
+
+
+def _get(scene: dict, table: str, key: str):
+    t = scene.get(table)
+    return t.get(key) if isinstance(t, dict) else None
+
+
+def _close(a: float, b: float) -> bool:
+    return abs(a - b) <= _REL * max(abs(a), abs(b))
+
+
+def _tidy(v: float) -> float:
+    """The shortest decimal (<= 12 digits) within 2 ulp of v, else v: 3e-4 * 1e4 -> 3.0."""
+    for digits in range(1, 13):
+        w = float(f"{v:.{digits}g}")
+        if abs(w - v) <= 2 * math.ulp(v):
+            return w
+    return v
+
+
+# ---------------------------------------------------------------------------------------------
+# cross-checks
+
+def _cross_cilia(scene: dict, probs: _Problems) -> None:
+    cilia = scene.get("cilium", [])
+    width, height = _get(scene, "domain", "width"), _get(scene, "domain", "height")
+    kind = _get(scene, "domain", "kind")
+    for i, c in enumerate(cilia):
+        k = f"cilium[{i}]"
+        x, L, T = c.get("x"), c.get("length"), c.get("thickness")
+        if T is not None and "tip_radius" in c and c["tip_radius"] > T / 2:
+            probs.add(f"{k}.tip_radius", f"must be in (0, thickness/2] = (0, {T / 2!r}] m, "
+                      f"got {c['tip_radius']!r}")
+            del c["tip_radius"]
+        if x is not None and T is not None and width is not None:
+            a, b = x - T / 2, x + T / 2
+            if not (0 < a and b < width):
+                probs.add(f"{k}.x", f"cilium outside the box: base [x - thickness/2, "
+                          f"x + thickness/2] = [{a!r}, {b!r}] m must lie strictly inside "
+                          f"(0, domain.width) = (0, {width!r}) m; got x = {x!r}")
+        if L is not None and height is not None and not L < height:
+            probs.add(f"{k}.length", f"cilium taller than the {kind or 'domain'}: length must "
+                      f"be < domain.height = {height!r} m (the tip must stay inside), "
+                      f"got {L!r}")
+        model, g2 = c.get("model"), c.get("modulus_II")
+        if model == "neo_hookean" and g2 is not None and g2 != 0:
+            probs.add(f"{k}.modulus_II", f"model 'neo_hookean' requires modulus_II = 0 (use "
+                      f"model = 'mooney_rivlin' for G_sII > 0), got {g2!r}")
+        if model == "mooney_rivlin" and g2 is not None and not g2 > 0:
+            probs.add(f"{k}.modulus_II", f"model 'mooney_rivlin' requires modulus_II > 0 Pa "
+                      f"(G_sII; use 'neo_hookean' for 0), got {g2!r}")
+    # separation of the bases (sorted by x); periodic channel: also across the boundary
+    ok = [(c["x"] - c["thickness"] / 2, c["x"] + c["thickness"] / 2, c["thickness"], i)
+          for i, c in enumerate(cilia) if "x" in c and "thickness" in c]
+    ok.sort()
+    pairs = [(ok[j], ok[j + 1], ok[j + 1][0] - ok[j][1], "") for j in range(len(ok) - 1)]
+    if kind == "channel" and width is not None and ok and len(ok) == len(cilia):
+        gap = ok[0][0] + (width - ok[-1][1])
+        if len(ok) > 1 or gap < ok[0][2]:
+            pairs.append((ok[-1], ok[0], gap, " across the periodic left/right boundary"))
+    for (a0, a1, ta, ia), (b0, b1, tb, ib), gap, how in pairs:
+        need = max(ta, tb)
+        if not gap >= need:
+            what = "overlap" if gap <= 0 else "are too close"
+            first, second = sorted((ia, ib)) if not how else (ia, ib)
+            probs.add(f"cilium[{max(ia, ib)}].x",
+                      f"overlapping cilia: cilium[{first}] and cilium[{second}] {what}{how}: "
+                      f"gap between the bases = {gap:.6g} m must be >= the larger thickness "
+                      f"{need!r} m")
+
+
+def _nodes(length: float, n: int, grading) -> np.ndarray:
+    t = np.linspace(0.0, length, n + 1)
+    if grading is None or grading[-1] == 1.0:
+        return t
+    if len(grading) == 3:
+        return band_map(0.0, length, grading[0], grading[1], grading[2])(t)
+    return graded_map(0.0, length, grading[0], grading[1])(t)
+
+
+def _max_cell(nodes: np.ndarray, lo: float, hi: float) -> float:
+    """Largest cell [nodes[i], nodes[i+1]] that overlaps [lo, hi]."""
+    a, b = nodes[:-1], nodes[1:]
+    sel = (b > lo) & (a < hi)
+    return float(np.max((b - a)[sel])) if np.any(sel) else float(np.max(b - a))
+
+
+def _resolution_ok(length, n, grading, intervals) -> bool:
+    """intervals = [(lo, hi, target)]: the largest cell over each interval < target."""
+    nodes = _nodes(length, n, grading)
+    return all(_max_cell(nodes, lo, hi) < tgt for lo, hi, tgt in intervals)
+
+
+def _needed_n(length, n, grading, intervals) -> int | None:
+    if _resolution_ok(length, n, grading, intervals):
+        return n
+    nodes = _nodes(length, n, grading)
+    worst = max(_max_cell(nodes, lo, hi) / tgt for lo, hi, tgt in intervals)
+    m = max(n + 1, int(math.floor(n * worst)))
+    while not _resolution_ok(length, m, grading, intervals):
+        m += 1
+        if m > 100 * n + 10000:
+            return None
+    while m - 1 > n and _resolution_ok(length, m - 1, grading, intervals):
+        m -= 1
+    return m
+
+
+def _needed_ratio(length, n, focus, intervals) -> float | None:
+    for r in np.round(np.geomspace(1.0, 100.0, 121), 2):
+        if _resolution_ok(length, n, (focus, float(r)), intervals):
+            return float(r)
+    return None
+
+
+def _cross_mesh(scene: dict, probs: _Problems) -> None:
+    width, height = _get(scene, "domain", "width"), _get(scene, "domain", "height")
+    mesh = scene.get("mesh", {})
+    gx, gy = mesh.get("grading_x"), mesh.get("grading_y")
+    grading_bad = False
+    for ax, size, axis in (("x", width, "width"), ("y", height, "height")):
+        b = mesh.get(f"band_{ax}")
+        if b is None:
+            continue
+        if mesh.get(f"grading_{ax}") is not None:
+            probs.add(f"mesh.band_{ax}", f"give either mesh.grading_{ax} or mesh.band_{ax}, "
+                      "not both")
+            grading_bad = True
+        elif size is not None and not 0 <= b[0] < b[1] <= size:
+            probs.add(f"mesh.band_{ax}", f"need 0 <= lo < hi <= domain.{axis} = {size!r} m, "
+                      f"got {b!r}")
+            grading_bad = True
+        elif ax == "x":
+            gx = b
+        else:
+            gy = b
+    for key, g, size, axis in (("grading_x", gx, width, "width"),
+                               ("grading_y", gy, height, "height")):
+        if g is not None and size is not None and not 0 <= g[0] <= size:
+            probs.add(f"mesh.{key}", f"focus must lie in [0, domain.{axis}] = [0, {size!r}] m, "
+                      f"got {g[0]!r}")
+            grading_bad = True
+    n = mesh.get("n")
+    cilia = [(i, c) for i, c in enumerate(scene.get("cilium", []))
+             if all(k in c for k in ("x", "length", "thickness"))]
+    if n is None or width is None or height is None or not cilia or grading_bad \
+            or any(k.startswith(("mesh.grading_x", "mesh.grading_y", "mesh.band_"))
+                   for k in probs.keys()):
+        return  # (a grading with errors is absent: do not judge the uniform mesh instead)
+    nx, ny = n
+    # the cilium bends: check the cells of the whole region its axis can reach
+    ix = [(max(c["x"] - c["length"], 0.0), min(c["x"] + c["length"], width),
+           c["thickness"] / RESOLUTION_FACTOR) for _, c in cilia]
+    iy = [(0.0, min(c["length"], height), c["thickness"] / RESOLUTION_FACTOR) for _, c in cilia]
+    nodes_x, nodes_y = _nodes(width, nx, gx), _nodes(height, ny, gy)
+    bad = []
+    for (i, c), (ax, bx, tgt), (ay, by, _) in zip(cilia, ix, iy):
+        hx, hy = _max_cell(nodes_x, ax, bx), _max_cell(nodes_y, ay, by)
+        if not max(hx, hy) < tgt:
+            bad.append(f"cilium[{i}] (thickness {c['thickness']!r} m): max(hx, hy) = "
+                       f"{max(hx, hy):.4g} m (hx = {hx:.4g} m over x in [{ax:.4g}, {bx:.4g}] (base "
+                       f"+- length), hy = {hy:.4g} m "
+                       f"over y in [0, {by!r}]) must be < thickness/{RESOLUTION_FACTOR} = "
+                       f"{tgt:.4g} m")
+    if not bad:
+        return
+    mx = _needed_n(width, nx, gx, ix)
+    my = _needed_n(height, ny, gy, iy)
+    hint = []
+    if mx is not None and my is not None:
+        hint.append(f"n = [{mx}, {my}] would be enough with the current grading")
+    for name, size, nn, m, g, ints, default_focus in (
+            ("grading_x", width, nx, mx, gx, ix, cilia[0][1]["x"]),
+            ("grading_y", height, ny, my, gy, iy, 0.0)):
+        if m is not None and m == nn:
+            continue  # this direction is fine
+        if g is not None and len(g) == 3:
+            continue  # band gradings: the n hint above applies
+        focus = g[0] if g is not None else default_focus
+        r = _needed_ratio(size, nn, focus, ints)
+        if r is not None:
+            hint.append(f"or {name} = [{focus!r}, {r!r}] with n{name[-1]} = {nn}")
+        else:
+            hint.append(f"no {name} ratio <= 100 at focus {focus!r} is enough with "
+                        f"n{name[-1]} = {nn}")
+    probs.add("mesh.n", "the fluid mesh does not resolve the cilium (a fluid cell must be "
+              f"thinner than the cilium): {'; '.join(bad)}; got n = [{nx}, {ny}]"
+              f"{', grading_x = ' + repr(gx) if gx else ''}"
+              f"{', grading_y = ' + repr(gy) if gy else ''}; {'; '.join(hint)}")
+
+
+_KEY_RE = re.compile(r"key '([^']+)'")
+
+
+def _program_error(exc: ValueError, prefix: str, kind, probs: _Problems) -> None:
+    msg = str(exc)
+    m = _KEY_RE.search(msg)
+    if kind == "rotating" and "unknown key" in msg:
+        msg += " (and 'R4' instead of 'omega')"
+    probs.add(f"{prefix}.{m[1]}" if m else prefix, msg)
+
+
+def _cross_actuation(scene: dict, probs: _Problems, table_bad: bool) -> None:
+    """Validate the force program; on success replace scene["actuation"] by its filled spec
+    (plus R4/period), on failure remove it (so nothing is derived from unchecked input)."""
+    spec = dict(scene.pop("actuation", None) or {"type": "none"})
+    if table_bad:
+        return
+    spec.setdefault("type", "none")
+    kind = spec.get("type")
+    if not isinstance(kind, str) or kind not in PROGRAM_TYPES:
+        try:
+            force_program({"type": kind})
+        except ValueError as exc:  # the type is wrong: nothing else can be judged
+            _program_error(exc, "actuation", None, probs)
+        return
+    ok = True
+    tab = _TABLES["actuation"]
+    vals = {}
+    for name in ("R4", "period"):
+        if name in spec:
+            raw = spec.pop(name)
+            try:
+                vals[name] = _check_value(raw, f"actuation.{name}", tab.field(name), probs)
+            except _Bad:
+                ok = False
+    R4, period_in = vals.get("R4"), vals.get("period")
+    c0 = (scene.get("cilium") or [{}])[0]
+    G, eta = c0.get("modulus"), _get(scene, "fluid", "viscosity")
+    known = G is not None and eta is not None
+    if "R4" in vals and kind != "rotating":
+        probs.add("actuation.R4", f"R4 is only allowed for type 'rotating', got type {kind!r}")
+        ok = False
+    elif kind == "rotating":
+        has_w = "omega" in spec
+        if not has_w and R4 is None:
+            if ok:  # (an invalid R4 was reported already)
+                probs.add("actuation.omega", "type 'rotating' needs exactly one of 'omega' (Hz, "
+                          ">= 0) or 'R4' (> 0; omega = R4 * cilium[0].modulus / viscosity)")
+            ok = False
+            spec["omega"] = 1.0  # placeholder: still check the other keys
+        elif not has_w:
+            spec["omega"] = _tidy(R4 * G / eta) if known else 1.0
+            ok = ok and known
+        elif R4 is not None and known and _is_number(spec["omega"]) \
+                and not _close(float(spec["omega"]), R4 * G / eta):
+            probs.add("actuation.R4", f"give exactly one of omega and R4: R4 = {R4!r} means "
+                      f"omega = R4 * cilium[0].modulus / viscosity = {R4 * G / eta!r} Hz, but "
+                      f"omega = {spec['omega']!r} is given")
+            ok = False
+    # build the program (a sum term by term, so that the key names the term)
+    terms = spec.get("terms") if kind == "sum" else None
+    if isinstance(terms, list) and terms:
+        bad_term = False
+        for j, term in enumerate(terms):
+            try:
+                force_program(term)
+            except ValueError as exc:
+                _program_error(exc, f"actuation.terms[{j}]", None, probs)
+                bad_term = True
+        if bad_term:
+            return
+    try:
+        prog = force_program(spec)
+    except ValueError as exc:
+        _program_error(exc, "actuation", kind, probs)
+        return
+    if not ok:
+        return
+    out = _strip_none(_plain(prog.spec))
+    period = None
+    if kind == "rotating":
+        if R4 is not None:
+            out["R4"] = R4
+        elif known and out["omega"] > 0:
+            out["R4"] = _tidy(out["omega"] * eta / G)
+        if out["omega"] > 0:
+            period = _tidy(1.0 / out["omega"])
+    elif kind == "two_stroke":
+        period = _tidy(out["dt1"] + out["dt2"])
+    if period_in is not None:
+        if period is None:
+            probs.add("actuation.period", f"period is derived and type {kind!r} "
+                      f"{'with omega = 0 ' if kind == 'rotating' else ''}has none; remove it "
+                      f"(got {period_in!r})")
+            return
+        if not _close(period_in, period):
+            probs.add("actuation.period", f"period is derived ({period!r} s) and must match "
+                      f"when given, got {period_in!r}")
+            return
+        period = period_in
+    if period is not None:
+        out["period"] = period
+    scene["actuation"] = out
+
+
+def _strip_none(v):
+    if isinstance(v, dict):
+        return {k: _strip_none(x) for k, x in v.items() if x is not None}
+    if isinstance(v, list):
+        return [_strip_none(x) for x in v]
+    return v
+
+
+def _cross_end(scene: dict, probs: _Problems) -> None:
+    tm = scene.get("time")
+    if not isinstance(tm, dict):
+        return
+    period = _period(scene) if isinstance(scene.get("actuation"), dict) else None
+    act_ok = "type" in scene.get("actuation", {})  # a validated program
+    cyc, end = tm.get("cycles"), tm.get("end")
+    if cyc is not None:
+        if period is None:
+            if act_ok:
+                kind = scene["actuation"]["type"]
+                probs.add("time.cycles", f"cycles needs a periodic actuation (rotating with "
+                          f"omega > 0 or two_stroke), got actuation type {kind!r}; give "
+                          f"time.end (s) instead")
+            tm.pop("end", None)
+            return
+        e = cyc * period
+        if end is not None and not _close(end, e):
+            probs.add("time.end", f"give exactly one of time.cycles and time.end: cycles = "
+                      f"{cyc!r} means end = cycles * period = {e!r} s, but end = {end!r} "
+                      f"is given")
+            return
+        tm["end"] = end if end is not None else _tidy(e)
+    elif end is None and not any(k in probs.keys() for k in ("time.end", "time.cycles",
+                                                            "time")):
+        probs.add("time.end", "missing end time: give exactly one of time.cycles (periods, "
+                  "> 0) or time.end (s, > 0)")
+
+
+def _cross_time(scene: dict, probs: _Problems, given: dict) -> None:
+    tm, out = scene.get("time"), scene.get("output", {})
+    if not isinstance(tm, dict):
+        return
+    dt, end = tm.get("dt"), tm.get("end")
+    fi, ci = out.get("field_interval"), out.get("checkpoint_interval")
+    dmin, dmax = tm.get("dt_min"), tm.get("dt_max")
+    if dt is None:
+        return
+    if end is not None and end < dt:
+        key = "time.cycles" if "cycles" in tm and "end" not in given else "time.end"
+        probs.add(key, f"end time {end!r} s is smaller than the step time.dt = {dt!r} s; "
+                  f"allowed: end >= dt")
+    big = False
+    if fi is not None and dt > fi:
+        probs.add("time.dt", f"time step larger than the output interval: dt = {dt!r} s must "
+                  f"be <= output.field_interval = {fi!r} s")
+        big = True
+    if ci is not None and dt > ci:
+        probs.add("time.dt", f"time step larger than the checkpoint interval: dt = {dt!r} s "
+                  f"must be <= output.checkpoint_interval = {ci!r} s")
+        big = True
+    if "dt_max" in given and dmax is not None and fi is not None and dmax > fi:
+        probs.add("time.dt_max", f"must be <= output.field_interval = {fi!r} s, got {dmax!r}")
+        big = True
+    if dmin is not None and dt < dmin:
+        probs.add("time.dt_min", f"must be <= time.dt = {dt!r} s, got {dmin!r}")
+    if not big and dmax is not None and dt > dmax:
+        if "dt_max" in given:
+            probs.add("time.dt_max", f"must be >= time.dt = {dt!r} s, got {dmax!r}")
+        else:
+            probs.add("time.dt", f"must be <= time.dt_max = {dmax!r} s (default: "
+                      f"{_TABLES['time'].field('dt_max').default.doc}); reduce dt or set "
+                      f"time.dt_max, got {dt!r}")
+
+
+def _cross_sections(scene: dict, probs: _Problems) -> None:
+    width = _get(scene, "domain", "width")
+    secs = _get(scene, "metrics", "sections")
+    if width is None or secs is None:
+        return
+    kind = _get(scene, "domain", "kind")
+    for i, s in enumerate(secs):
+        if not 0 < s < width:
+            probs.add(f"metrics.sections[{i}]", f"flow-rate section must lie strictly inside "
+                      f"(0, domain.width) = (0, {width!r}) m"
+                      f"{' (the periodic boundary is always measured)' * (kind == 'channel')}"
+                      f", got {s!r}")
+
+
+# ---------------------------------------------------------------------------------------------
+# overrides and loading
+
+def _key_text(parts: list[str]) -> str:
+    out = ""
+    for p in parts:
+        out += f"[{p}]" if p.isdigit() else (f".{p}" if out else p)
+    return out
+
+
+def _parse_value(text: str):
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+# setting one key of a group removes the others (they would contradict it)
+_EXCLUSIVE = {("time", "cycles"): [("time", "end")], ("time", "end"): [("time", "cycles")],
+              ("actuation", "R4"): [("actuation", "omega"), ("actuation", "period")],
+              ("actuation", "omega"): [("actuation", "R4"), ("actuation", "period")],
+              ("actuation", "type"): [("actuation", "period")],
+              ("actuation", "dt1"): [("actuation", "period")],
+              ("actuation", "dt2"): [("actuation", "period")]}
+
+
+def apply_overrides(d: dict, overrides: Iterable[str], probs: _Problems | None = None) -> dict:
+    """Apply ``"dotted.key=value"`` overrides (CLI ``--set``) to a copy of the parsed dict.
+
+    Values are TOML values (a bare string if they do not parse); list entries are addressed by
+    index (``cilium.0.modulus=1e5``). Setting ``time.cycles`` removes ``time.end`` and vice
+    versa; setting ``actuation.R4`` removes ``omega`` (and vice versa) and a stale ``period``.
+
+    Raises:
+        SceneError: for keys not in the schema (when ``probs`` is None).
+    """
+    own = probs is None
+    probs = _Problems() if own else probs
+    d = copy.deepcopy(dict(d))
+    for ov in overrides:
+        if "=" not in ov:
+            probs.add(ov, f"--set override must look like 'dotted.key=value', got {ov!r}")
+            continue
+        path, text = ov.split("=", 1)
+        parts = [p.strip() for p in path.strip().split(".")]
+        key = _key_text(parts)
+        err = _override_key_error(d, parts)
+        if err:
+            probs.add(key, f"--set {ov!r}: {err}")
+            continue
+        node = d
+        for p in parts[:-1]:
+            if isinstance(node, list):
+                node = node[int(p)]
+            else:
+                node = node.setdefault(p, {})
+        last = parts[-1]
+        if isinstance(node, list):
+            node[int(last)] = _parse_value(text.strip())
+        else:
+            node[last] = _parse_value(text.strip())
+            if len(parts) == 2:
+                for tab, k in _EXCLUSIVE.get((parts[0], last), []):
+                    if tab == parts[0]:
+                        node.pop(k, None)
+    if own and probs.items:
+        raise SceneError(probs.items)
+    return d
+
+
+def _override_key_error(d: dict, parts: list[str]) -> str | None:
+    if not parts or any(p == "" for p in parts):
+        return "empty key"
+    table = _TABLES.get(parts[0])
+    if table is None:
+        return f"unknown table {parts[0]!r}; allowed tables: {', '.join(_TABLES)}"
+    rest = parts[1:]
+    node = d.get(parts[0])
+    if table.array:
+        if not rest or not rest[0].isdigit():
+            return (f"entries of [[{table.name}]] are addressed by index, e.g. "
+                    f"{table.name}.0.{table.fields[0].name}=...")
+        i = int(rest[0])
+        n = len(node) if isinstance(node, list) else 0
+        if i >= n:
+            return f"index {i} out of range: the scene has {n} [[{table.name}]] entries"
+        node, rest = node[i], rest[1:]
+    if not rest:
+        return "a whole table cannot be overridden; name a key inside it"
+    if table.free_form:
+        # any key of a force program; force_program reports unknown ones
+        node = node if isinstance(node, dict) else {}
+        return _walk_existing(node, rest)
+    f = table.field(rest[0])
+    if f is None:
+        return (f"unknown key {rest[0]!r} in [{table.name}]; allowed keys: "
+                f"{', '.join(x.name for x in table.fields)}")
+    if len(rest) > 1:
+        if not isinstance(node, dict):
+            return f"{rest[0]!r} is not set, so it has no entries"
+        return _walk_existing({rest[0]: node.get(rest[0])}, rest)
+    return None
+
+
+def _walk_existing(node, rest: list[str]) -> str | None:
+    """Indices into lists (and keys below the first level) must exist."""
+    for j, p in enumerate(rest[:-1]):
+        nxt = rest[j + 1]
+        node = node[int(p)] if isinstance(node, list) else node.get(p)
+        if isinstance(node, list):
+            if not nxt.isdigit() or int(nxt) >= len(node):
+                return f"{nxt!r} is not an index of {p!r} (length {len(node)})"
+        elif not isinstance(node, dict):
+            return f"{p!r} is not a table or list"
+    return None
+
+
+def load_scene(source: str | Path | Mapping, overrides: Iterable[str] = ()) -> dict:
+    """Read, override and validate a scene.
+
+    Args:
+        source: path to a TOML file (``.json`` is read as JSON, e.g. a run's ``scene.json``)
+            or an already parsed dict.
+        overrides: ``"dotted.key=value"`` strings (CLI ``--set``), see :func:`apply_overrides`.
+
+    Returns:
+        A new nested dict with every default filled in and derived values added.
+
+    Raises:
+        SceneError: missing file, TOML syntax error, or any validation problem (all listed).
+    """
+    name = None
+    if isinstance(source, Mapping):
+        d = dict(source)
+    else:
+        path = Path(source)
+        name = path
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise SceneError([("<file>", f"scene file {str(path)!r} not found")], str(path)) \
+                from None
+        except OSError as exc:
+            raise SceneError([("<file>", f"cannot read scene file {str(path)!r}: {exc}")],
+                             str(path)) from None
+        try:
+            d = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise SceneError([("<file>", f"TOML syntax error in {path.name!r}: {exc}")],
+                             str(path)) from None
+        except json.JSONDecodeError as exc:
+            raise SceneError([("<file>", f"JSON syntax error in {path.name!r}: {exc}")],
+                             str(path)) from None
+    probs = _Problems()
+    overrides = list(overrides)
+    if overrides and isinstance(d, Mapping):
+        d = apply_overrides(d, overrides, probs)
+    scene = _validate(d, name, probs)
+    if probs.items:
+        raise SceneError(probs.items, None if name is None else str(name))
+    return scene
+
+
+# ---------------------------------------------------------------------------------------------
+# documentation
+
+def _field_type_text(f: Field) -> str:
+    if f.type == "choice":
+        return " | ".join(f'"{c}"' for c in f.choices)
+    if f.type in ("float_list", "int_list", "str_list"):
+        base = {"float_list": "float", "int_list": "int", "str_list": "string"}[f.type]
+        if f.length:
+            return "[" + ", ".join([base] * f.length) + "]"
+        return f"list of {base}"
+    return {"str": "string"}.get(f.type, f.type)
+
+
+def _schema_doc() -> str:
+    lines = ["Scene file keys (SI units; numbers must be finite; booleans are not numbers;",
+             "integers are accepted where floats are expected). Unknown keys are errors.", ""]
+    for t in SCHEMA:
+        head = f"[[{t.name}]]" if t.array else f"[{t.name}]"
+        req = "required" if t.required else "optional"
+        lines += textwrap.wrap(f"{head}  ({req}) {t.doc}", 96, subsequent_indent="    ")
+        for f in t.fields:
+            typ = _field_type_text(f)
+            unit = f", {f.unit}" if f.unit and f.unit != "-" else ""
+            rng = []
+            if f.range is not None and f.range != "(-inf, inf)":
+                if isinstance(f.range, tuple):
+                    rng.append(_tuple_range_text(f))
+                else:
+                    rng.append(("each " if f.type.endswith("_list") else "")
+                               + _interval_text(f.range))
+            if f.note:
+                rng.append(f.note)
+            if f.type == "str_list":
+                rng.append("subset of " + ", ".join(f'"{c}"' for c in f.choices))
+            if f.unsupported:
+                vals = ", ".join(json.dumps(v) for v in f.unsupported)
+                rng.append(f"{vals}: recognised, not implemented")
+            if f.default is _REQUIRED:
+                dflt = "required"
+            elif f.default is _OPTIONAL:
+                dflt = "optional, no default"
+            elif isinstance(f.default, Derived):
+                dflt = f"default: {f.default.doc}"
+            else:
+                dflt = f"default: {json.dumps(f.default)}"
+            rtxt = f"; {'; '.join(rng)}" if rng else ""
+            lines += textwrap.wrap(f"{f.name} ({typ}{unit}){rtxt}; {dflt}", 96,
+                                   initial_indent="  ", subsequent_indent="      ")
+            lines += textwrap.wrap(f.doc, 96, initial_indent="      ",
+                                   subsequent_indent="      ")
+        lines.append("")
+    lines.append("Cross-checks:")
+    for name, desc in CROSS_CHECKS:
+        lines += textwrap.wrap(f"- {name}: {desc}", 96, initial_indent="  ",
+                               subsequent_indent="    ")
+    return "\n".join(lines) + "\n"
+
+
+#: human-readable reference of every key, generated from :data:`SCHEMA`
+SCHEMA_DOC: str = _schema_doc()
