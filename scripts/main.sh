@@ -1,9 +1,15 @@
 #!/usr/bin/env bash
-# The main job. Creates .venv if missing, then runs the default scene.
-# (Until the cilia scenes exist this is the quickstart demo: it builds a gmsh cilium mesh and
-# the background fluid mesh and writes ParaView files to output/quickstart/.)
+# The main job: creates .venv if missing, then runs the default scene (one cilium, rotating
+# force at R4 = 3e-4, two cycles, periodic channel) on FSI_NP ranks (default 2) and prints
+# where the results are and the net flow per cycle. Extra arguments go to 'fsi-cutfem run'
+# (e.g. --set time.cycles=1 --out output/short).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$root/scripts/bootstrap.sh"
 cd "$root"
-exec .venv/bin/python demos/quickstart.py "$@"
+np="${FSI_NP:-2}"
+if [ "$np" -gt 1 ]; then
+  exec .venv/bin/mpiexec -n "$np" .venv/bin/fsi-cutfem run scenes/default.toml --out output/default "$@"
+else
+  exec .venv/bin/fsi-cutfem run scenes/default.toml --out output/default "$@"
+fi

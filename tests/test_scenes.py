@@ -17,7 +17,7 @@ SCENES = sorted((ROOT / "scenes").glob("*.toml"))
 # a valid minimal scene (the default scene's physics, written as a dict)
 BASE = {
     "domain": {"kind": "channel", "width": 1.0, "height": 1.0},
-    "mesh": {"n": [40, 92], "grading_x": [0.5, 4.0], "grading_y": [0.0, 3.0]},
+    "mesh": {"n": [76, 58], "band_y": [0.0, 0.6, 3.0]},
     "fluid": {"viscosity": 1.0},
     "cilium": [{"x": 0.5, "length": 0.5, "thickness": 0.02, "modulus": 1e4}],
     "actuation": {"type": "rotating", "f0": 8e3, "R4": 3e-4},
@@ -25,7 +25,7 @@ BASE = {
 }
 
 TWO_CILIA = {**BASE, "domain": {"kind": "box", "width": 1.5, "height": 1.0},
-             "mesh": {"n": [70, 92], "grading_x": [0.5, 2.0], "grading_y": [0.0, 3.0]},
+             "mesh": {"n": [114, 58], "band_y": [0.0, 0.6, 3.0]},
              "cilium": [{"x": 0.5, "length": 0.5, "thickness": 0.02, "modulus": 1e4},
                         {"x": 1.0, "length": 0.5, "thickness": 0.04, "modulus": 1e4}]}
 
@@ -122,7 +122,7 @@ BAD = [
     ("cycles-end-inconsistent", _edit(_set(["time", "end"], 0.5)), "time.end",
      "give exactly one of time.cycles and time.end"),
     # 6. mesh resolution
-    ("mesh-too-coarse", ["mesh.n=[40, 40]"], "mesh.n", "n = [40, 92] would be enough"),
+    ("mesh-too-coarse", ["mesh.n=[40, 40]"], "mesh.n", "n = [76, 58] would be enough"),
     ("grading-focus-outside", ["mesh.grading_x=[2.0, 4.0]"], "mesh.grading_x",
      "focus must lie in [0, domain.width]"),
     # 7. solid law and tip radius
@@ -268,7 +268,7 @@ def test_overrides():
                                "scene.name=sweep_a", "output.fields=['u', 'p']"])
     assert s["cilium"][1]["modulus"] == 1e5 and s["cilium"][0]["modulus"] == 1e4
     assert s["actuation"]["R4"] == 1e-3 and s["actuation"]["omega"] == 10.0
-    assert s["mesh"]["n"] == [70, 100]
+    assert s["mesh"]["n"] == [114, 100]
     assert s["scene"]["name"] == "sweep_a" and s["output"]["dir"] == "output/sweep_a"
     assert s["output"]["fields"] == ["u", "p"]
     # end replaces cycles (and vice versa); omega replaces R4
@@ -288,7 +288,7 @@ def test_overrides():
 
 def test_resolution_hint_is_enough():
     with pytest.raises(SceneError) as info:
-        load_scene(TWO_CILIA, ["mesh.n=[40, 60]"])
+        load_scene(TWO_CILIA, ["mesh.n=[40, 40]"])
     m = re.search(r"n = \[(\d+), (\d+)\] would be enough", str(info.value))
     assert m, str(info.value)
     nx, ny = int(m[1]), int(m[2])

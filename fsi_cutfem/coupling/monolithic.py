@@ -46,7 +46,7 @@ import dolfinx.fem.petsc as fpetsc
 from fsi_cutfem.coupling.weak_dirichlet import GWLocal, velocity_cell_dofs, pressure_cell_dofs
 from fsi_cutfem.cut import SolidBoundary
 from fsi_cutfem.fluid.stokes import CutStokes
-from fsi_cutfem.solvers.linear import block_values, nest_to_aij, solve_direct
+from fsi_cutfem.solvers.linear import DirectSolver, block_values, nest_to_aij
 from fsi_cutfem.logging import get_logger
 
 _log = get_logger(__name__)
@@ -69,6 +69,7 @@ class StepReport:
     residuals: list = field(default_factory=list)
     timings: dict = field(default_factory=dict)
     max_move: float = 0.0  # largest solid node displacement in the step [m]
+    factorizations: int = 0
 
 
 _P2 = basix.create_element(basix.ElementFamily.P, basix.CellType.triangle, 2,
@@ -104,13 +105,18 @@ class MonolithicFSI:
             interior vertex away from the solid: a pin on a periodic side is one-sided.
         predictor: start each step's Newton iteration from the linear extrapolation of the
             last two time levels (default True).
+        chord, chord_ratio: reuse the LU factors of the step's first iteration as long as the
+            fluid residual drops by at least ``chord_ratio`` per iteration. Off by default:
+            measured on a 2k-cell channel (15 steps of 2e-3 s), it cut the factorisations from
+            70 to 38 but raised the iterations from 66 to 93, for the same wall time (21.5 vs
+            21.8 s) and the same tip position; worth it only where factorising dominates.
     """
 
     def __init__(self, fluid_mesh, solid, eta: float, dt: float, kappa: float | None = None,
                  dirichlet=None, pressure_bcs=None, degree: int = 4, rtol: float = 1e-6,
                  max_iterations: int = 25, ghost_penalty="default",
                  max_split_cells: int = 2, periodic=None, pressure_point=None,
-                 predictor: bool = True):
+                 predictor: bool = True, chord: bool = False, chord_ratio: float = 0.2):
         if solid.mesh.comm.size != 1:
             raise ValueError("the solid must live on MPI.COMM_SELF (it is replicated on every "
                              "rank and owned by rank 0 in the monolithic system)")
@@ -148,6 +154,7 @@ class MonolithicFSI:
             self._sbc[bc.dof_indices()[0]] = True
         self.d_n = np.zeros(self.ns)  # solid state at the previous time (W-vector)
         self.predictor = bool(predictor)
+        self.chord, self.chord_ratio = bool(chord), float(chord_ratio)
         self._rate = None  # (fluid, solid) rate of the last step for the predictor
 
     # ------------------------------------------------------------------------ geometry
@@ -339,6 +346,8 @@ class MonolithicFSI:
             self.fluid.w.x.array[:] += dt * self._rate[0]
         ref = None
         split = 0
+        lu, kept = None, []
+        rep.factorizations = 0
         for it in range(self.max_iterations + 1):
             t0 = time.perf_counter()
             if it > 0 or (self.predictor and self._rate is not None):
@@ -362,6 +371,7 @@ class MonolithicFSI:
             if not all(np.isfinite(rn)):
                 for m in [J, r, *extra]:
                     m.destroy()
+                self._release(lu, kept)
                 raise FSINewtonError(f"non-finite residual at t = {t_new}: reduce dt or check "
                                      "the loads")
             # converged: each block below rtol x its reference, or at its round-off floor
@@ -375,19 +385,44 @@ class MonolithicFSI:
             if it == self.max_iterations:
                 for m in [J, r, *extra]:
                     m.destroy()
+                self._release(lu, kept)
                 raise FSINewtonError(
                     f"Newton did not converge in {self.max_iterations} iterations at t = "
                     f"{t_new} (residuals fluid/solid {rn}); reduce dt, or increase "
                     "max_iterations")
-            dx = J.createVecRight()
+            # chord Newton: keep the factorisation of the step's first iteration while the
+            # residual contracts fast (the Jacobian is a frozen-geometry approximation anyway);
+            # refactorise on the current iterate when the contraction is slower than
+            # chord_ratio
+            ratio = (rep.residuals[-1][0] / max(rep.residuals[-2][0], 1e-300)
+                     if len(rep.residuals) > 1 else 1.0)
+            if lu is None or not self.chord or ratio > self.chord_ratio:
+                if lu is not None:
+                    lu.destroy()
+                    for m in kept:
+                        m.destroy()
+                lu = DirectSolver(J, "mumps", tim2 := {})
+                kept = [J, *extra]
+                rep.factorizations += 1
+                tim["factor"] += tim2["factor"]
+                fresh = True
+            else:
+                fresh = False
+            dx = lu.A.createVecRight()
             r.scale(-1.0)
-            solve_direct(J, r, dx, "mumps", tim2 := {})
-            tim["factor"] += tim2["factor"]
-            tim["solve"] += tim2["solve"]
+            lu.solve(r, dx)
+            tim["solve"] += lu.timings["solve"]
             store(dx)
-            for m in [J, r, dx, *extra]:
-                m.destroy()
+            dx.destroy()
+            r.destroy()
+            if not fresh:
+                for m in [J, *extra]:
+                    m.destroy()
             rep.iterations = it + 1
+        if lu is not None:
+            lu.destroy()
+            for m in kept:
+                m.destroy()
         if split and self.comm.rank == 0:
             _log.warning("t = %.6g: %d cut cell(s) near a tip hold fluid on both sides of the "
                          "solid; their shared dofs smear the jump across the tip locally",
@@ -401,6 +436,13 @@ class MonolithicFSI:
         self.t = t_new
         rep.timings = tim
         return rep
+
+    @staticmethod
+    def _release(lu, kept):
+        if lu is not None:
+            lu.destroy()
+            for m in kept:
+                m.destroy()
 
     # ------------------------------------------------------------------------ state
     def get_state(self) -> dict:

@@ -842,8 +842,9 @@ def _cross_mesh(scene: dict, probs: _Problems) -> None:
                         f"n{name[-1]} = {nn}")
     probs.add("mesh.n", "the fluid mesh does not resolve the cilium (a fluid cell must be "
               f"thinner than the cilium): {'; '.join(bad)}; got n = [{nx}, {ny}]"
-              f"{', grading_x = ' + repr(gx) if gx else ''}"
-              f"{', grading_y = ' + repr(gy) if gy else ''}; {'; '.join(hint)}")
+              f"{(', band_x = ' if len(gx) == 3 else ', grading_x = ') + repr(gx) if gx else ''}"
+              f"{(', band_y = ' if len(gy) == 3 else ', grading_y = ') + repr(gy) if gy else ''}"
+              f"; {'; '.join(hint)}")
 
 
 _KEY_RE = re.compile(r"key '([^']+)'")

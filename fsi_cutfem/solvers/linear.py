@@ -7,67 +7,101 @@ import time
 import numpy as np
 from petsc4py import PETSc
 
-__all__ = ["solve_direct", "nest_to_aij", "block_values"]
+__all__ = ["DirectSolver", "solve_direct", "nest_to_aij", "block_values"]
+
+
+class DirectSolver:
+    """A factorised (MUMPS LU) or preconditioned (GMRES + ILU) operator, reusable for several
+    right-hand sides (chord Newton); every solve is checked (finite, residual <= 1e-6).
+
+    Args:
+        A: the operator (kept referenced; do not destroy it before :meth:`destroy`).
+        solver: ``mumps`` or ``iterative``.
+        timings: optional dict; ``factor`` (s) is set here, ``solve`` and ``residual`` by
+            :meth:`solve`.
+    """
+
+    def __init__(self, A: PETSc.Mat, solver: str = "mumps", timings: dict | None = None):
+        self.A, self.solver = A, solver
+        ksp = PETSc.KSP().create(A.getComm())
+        ksp.setOperators(A)
+        if solver == "mumps":
+            ksp.setType("preonly")
+            pc = ksp.getPC()
+            pc.setType("lu")
+            pc.setFactorSolverType("mumps")
+            pc.setFactorSetUpSolverType()
+            F = pc.getFactorMatrix()
+            F.setMumpsIcntl(14, 80)  # working-space headroom for pivoting
+            # petsc4py defers the destruction of garbage-collected objects on parallel
+            # communicators to PETSc.garbage_cleanup(): drop this reference explicitly, or
+            # every parallel solve leaks its MUMPS factor (measured: ~14 MB per solve at
+            # 10k dofs)
+            F.destroy()
+            pc.destroy()
+        elif solver == "iterative":
+            ksp.setType("gmres")
+            ksp.getPC().setType("bjacobi" if A.getComm().getSize() > 1 else "ilu")
+            ksp.setTolerances(rtol=1e-12, atol=1e-30, max_it=5000)
+            ksp.setGMRESRestart(300)
+        else:
+            ksp.destroy()
+            raise ValueError(f"solver must be 'mumps' or 'iterative', got {solver!r}")
+        t0 = time.perf_counter()
+        ksp.setUp()
+        self.ksp = ksp
+        self.timings = timings if timings is not None else {}
+        self.timings["factor"] = time.perf_counter() - t0
+
+    def solve(self, b: PETSc.Vec, x: PETSc.Vec) -> int:
+        """Solve A x = b; returns the KSP reason.
+
+        Raises:
+            RuntimeError: when the solver fails or the residual check fails;
+            FloatingPointError: when the solution is not finite.
+        """
+        t1 = time.perf_counter()
+        self.ksp.solve(b, x)
+        self.timings["solve"] = time.perf_counter() - t1
+        reason = self.ksp.getConvergedReason()
+        if reason < 0:
+            raise RuntimeError(f"linear solver ({self.solver}) failed with PETSc reason "
+                               f"{reason}; for ill-conditioned cut systems use solver='mumps'")
+        arr = x.getArray(readonly=True)
+        if not np.all(np.isfinite(arr)):
+            raise FloatingPointError("linear solve produced non-finite values (singular "
+                                     "system? check boundary conditions and the pressure "
+                                     "constraint)")
+        r = b.duplicate()
+        self.A.mult(x, r)
+        r.axpy(-1.0, b)
+        rel = r.norm() / max(b.norm(), 1e-300)
+        r.destroy()
+        self.timings["residual"] = rel
+        if rel > 1e-6:
+            raise RuntimeError(f"linear solve inaccurate: relative residual {rel:.2e} (singular "
+                               "or badly conditioned system: check constraints; for tiny cut "
+                               "cells enable the ghost penalty)")
+        return reason
+
+    def destroy(self) -> None:
+        self.ksp.destroy()
+        PETSc.garbage_cleanup(self.A.getComm())  # collective; see the note on F above
 
 
 def solve_direct(A: PETSc.Mat, b: PETSc.Vec, x: PETSc.Vec, solver: str = "mumps",
                  timings: dict | None = None) -> int:
-    """Solve A x = b with MUMPS LU (``mumps``) or GMRES + ILU (``iterative``); returns reason.
+    """Solve A x = b once with :class:`DirectSolver` (MUMPS LU or GMRES + ILU); returns reason.
 
     Raises:
-        RuntimeError: when the solver fails or the solution is not finite.
+        RuntimeError: when the solver fails or the solution is inaccurate;
+        FloatingPointError: when the solution is not finite.
     """
-    ksp = PETSc.KSP().create(A.getComm())
-    ksp.setOperators(A)
-    if solver == "mumps":
-        ksp.setType("preonly")
-        pc = ksp.getPC()
-        pc.setType("lu")
-        pc.setFactorSolverType("mumps")
-        pc.setFactorSetUpSolverType()
-        F = pc.getFactorMatrix()
-        F.setMumpsIcntl(14, 80)  # working-space headroom for pivoting
-        # petsc4py defers the destruction of garbage-collected objects on parallel
-        # communicators to PETSc.garbage_cleanup(): drop this reference explicitly, or every
-        # parallel solve leaks its MUMPS factor (measured: ~14 MB per solve at 10k dofs)
-        F.destroy()
-    elif solver == "iterative":
-        ksp.setType("gmres")
-        ksp.getPC().setType("bjacobi" if A.getComm().getSize() > 1 else "ilu")
-        ksp.setTolerances(rtol=1e-12, atol=1e-30, max_it=5000)
-        ksp.setGMRESRestart(300)
-    else:
-        raise ValueError(f"solver must be 'mumps' or 'iterative', got {solver!r}")
-    t0 = time.perf_counter()
-    ksp.setUp()
-    t1 = time.perf_counter()
-    ksp.solve(b, x)
-    t2 = time.perf_counter()
-    reason = ksp.getConvergedReason()
-    ksp.destroy()
-    if timings is not None:
-        timings["factor"] = t1 - t0
-        timings["solve"] = t2 - t1
-    if reason < 0:
-        raise RuntimeError(f"linear solver ({solver}) failed with PETSc reason {reason}; "
-                           "for ill-conditioned cut systems use solver='mumps'")
-    arr = x.getArray(readonly=True)
-    if not np.all(np.isfinite(arr)):
-        raise FloatingPointError("linear solve produced non-finite values (singular system? "
-                                 "check boundary conditions and the pressure constraint)")
-    r = b.duplicate()
-    A.mult(x, r)
-    r.axpy(-1.0, b)
-    rel = r.norm() / max(b.norm(), 1e-300)
-    r.destroy()
-    PETSc.garbage_cleanup(A.getComm())  # collective; see the note on F above
-    if timings is not None:
-        timings["residual"] = rel
-    if rel > 1e-6:
-        raise RuntimeError(f"linear solve inaccurate: relative residual {rel:.2e} (singular or "
-                           "badly conditioned system: check constraints; for tiny cut cells "
-                           "enable the ghost penalty)")
-    return reason
+    ds = DirectSolver(A, solver, timings)
+    try:
+        return ds.solve(b, x)
+    finally:
+        ds.destroy()
 
 
 def nest_to_aij(blocks: list[list], parts: list[np.ndarray], comm):

@@ -1,0 +1,562 @@
+"""Run a validated scene: build only what it needs, step in time, record, checkpoint, resume.
+
+One run writes everything into one folder ``DIR``:
+
+* ``scene.json``      the fully validated scene (defaults filled in; ``resume`` rebuilds from it)
+* ``timeseries.csv``  one row per accepted step (t, dt, Newton iterations, tip position and
+                      velocity, forcing, flow rates Q through the left/right boundaries and
+                      the sections, phase timings), flushed and fsync'ed every step
+* ``summary.json``    cycles, q per cycle, mean flow rate, periodicity, swept area, efficiency,
+                      wall time, dofs, status (``finished``, ``interrupted``, ``failed: ...``)
+* ``fluid.pvd``       ParaView index of the fluid frames (u, p, vorticity, shear rate and the
+                      cell fluid fraction: threshold ``fluid_fraction > 0`` hides the solid)
+* ``solid.pvd``       ParaView index of the solid frames (displacement d on the reference
+                      mesh: *Warp By Vector* shows the deformed cilium; solid pressure)
+* ``frames/``         the VTK pieces; ``checkpoint/`` the last checkpoint; ``run.log``;
+* ``tip_path.png``, ``flow_rate.png``, ``field.png`` (if ``output.plots``).
+
+Physics built (only what the scene asks for): inertialess Stokes on the cut background mesh,
+incompressible neo-Hookean / Mooney-Rivlin cilium, monolithic coupling
+(:class:`fsi_cutfem.coupling.monolithic.MonolithicFSI`); a ``channel`` is periodic in x with
+no-slip top and bottom and the pressure pinned at the top-wall vertex nearest x = W/2; a
+``box`` has no-slip walls and the same pressure pin.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import resource
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import ufl
+from mpi4py import MPI
+
+import dolfinx.fem as fem
+import dolfinx.io
+from fsi_cutfem.coupling.monolithic import FSINewtonError, MonolithicFSI, ThinSolidError
+from fsi_cutfem.geometry import BOTTOM, LEFT, RIGHT, TOP, box_mesh, rounded_cilium
+from fsi_cutfem.io.fields import write_json
+from fsi_cutfem.logging import get_logger
+from fsi_cutfem.metrics import flow_rate_vertical
+from fsi_cutfem.solid import SolidProblem
+from fsi_cutfem.timestepping import StepController, StepTooSmallError
+
+_log = get_logger(__name__)
+
+__all__ = ["Simulation", "RunInterrupted"]
+
+COLUMNS_BASE = ["step", "t", "dt", "newton", "tip_x", "tip_y", "tip_u", "tip_v", "fx", "fy",
+                "max_move", "split_cells", "Q_left", "Q_right"]
+PHASES = ["cut", "assemble", "factor", "solve"]
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Raised after a checkpoint when a run is stopped (Ctrl-C / SIGTERM / stop_after)."""
+
+
+def _zero(x):
+    return np.zeros((2, x.shape[1]))
+
+
+class _Frames:
+    """ParaView time series written frame by frame, indexed by a ``.pvd`` that is rewritten
+    (atomically) after every frame, so a crash leaves a valid index and a resume can drop the
+    frames after the checkpoint."""
+
+    def __init__(self, comm, out: Path, name: str, fields, existing: list | None = None):
+        self.comm, self.out, self.name, self.fields = comm, out, name, fields
+        self.entries = list(existing or [])  # (t, relative file)
+        self._out_fns = None
+
+    def _outputs(self):
+        if self._out_fns is None:
+            msh = self.fields[0].function_space.mesh
+            fns = []
+            for f in self.fields:
+                el = f.function_space.ufl_element()
+                deg = max(el.embedded_superdegree, 1)
+                shape = f.function_space.value_shape
+                fam = "DG" if el.discontinuous else "Lagrange"
+                V = fem.functionspace(msh, (fam, deg, shape) if shape else (fam, deg))
+                fns.append(fem.Function(V, name=f.name))
+            # one VTK file needs one output space: use the highest degree, DG if any is DG
+            deg = max(g.function_space.ufl_element().embedded_superdegree for g in fns)
+            disc = any(g.function_space.ufl_element().discontinuous for g in fns)
+            fam = "DG" if disc else "Lagrange"
+            outs = []
+            for f in self.fields:
+                shape = f.function_space.value_shape
+                V = fem.functionspace(msh, (fam, deg, shape) if shape else (fam, deg))
+                outs.append(fem.Function(V, name=f.name))
+            self._out_fns = outs
+        return self._out_fns
+
+    def write(self, t: float):
+        outs = self._outputs()
+        for f, g in zip(self.fields, outs):
+            g.interpolate(f)
+        k = len(self.entries)
+        stem = f"{self.name}_{k:05d}"
+        path = self.out / "frames" / f"{stem}.pvd"
+        with dolfinx.io.VTKFile(self.comm, path, "w") as vf:
+            vf.write_function(outs, t)
+        piece = f"frames/{stem}000000.pvtu" if self.comm.size > 1 else f"frames/{stem}_p0_000000.vtu"
+        self.entries.append((float(t), piece))
+        self._index()
+
+    def truncate(self, t: float):
+        self.entries = [e for e in self.entries if e[0] <= t * (1 + 1e-12) + 1e-300]
+        self._index()
+
+    def _index(self):
+        if self.comm.rank != 0:
+            return
+        lines = ['<?xml version="1.0"?>', '<VTKFile type="Collection" version="1.0">',
+                 "  <Collection>"]
+        lines += [f'    <DataSet timestep="{t!r}" part="0" file="{f}" />' for t, f in self.entries]
+        lines += ["  </Collection>", "</VTKFile>", ""]
+        tmp = self.out / f".{self.name}.pvd.tmp"
+        tmp.write_text("\n".join(lines))
+        os.replace(tmp, self.out / f"{self.name}.pvd")
+
+
+class Simulation:
+    """A scene (validated dict, see :mod:`fsi_cutfem.scenes.schema`) ready to run.
+
+    Args:
+        scene: the dict returned by ``load_scene``.
+        out: output folder (default ``scene['output']['dir']``).
+        comm: communicator of the fluid mesh.
+        stop_after: stop (as if interrupted, with a checkpoint) after this many steps of this
+            invocation (tests of resume; None = run to the end).
+        progress: print a progress line (rank 0).
+    """
+
+    def __init__(self, scene: dict, out: str | Path | None = None, comm=MPI.COMM_WORLD,
+                 stop_after: int | None = None, progress: bool = True):
+        self.scene = scene
+        self.comm = comm
+        self.out = Path(out if out is not None else scene["output"]["dir"])
+        self.stop_after = stop_after
+        self.progress = progress
+        t0 = time.perf_counter()
+        self._build()
+        self.setup_time = time.perf_counter() - t0
+
+    # ------------------------------------------------------------------------------ build
+    def _build(self):
+        sc, comm = self.scene, self.comm
+        dom, mesh, fl = sc["domain"], sc["mesh"], sc["fluid"]
+        cil = sc["cilium"]
+        if len(cil) != 1:
+            raise NotImplementedError(
+                f"this version couples one cilium per scene, the scene has {len(cil)} "
+                "(two-cilia mixing scenes need the multi-solid coupling)")
+        c = cil[0]
+        W, H = float(dom["width"]), float(dom["height"])
+        grading = {}
+        for ax in "xy":
+            if mesh.get(f"grading_{ax}") is not None:
+                grading[ax] = tuple(mesh[f"grading_{ax}"])
+            if mesh.get(f"band_{ax}") is not None:
+                grading[ax] = ("band", *mesh[f"band_{ax}"])
+        self.msh, self.ft = box_mesh((0.0, 0.0), (W, H), tuple(mesh["n"]), comm=comm,
+                                     grading=grading or None)
+        self.cilium = c
+        T, L = float(c["thickness"]), float(c["length"])
+        self.solid_mesh = rounded_cilium(L, T, tip_radius=c.get("tip_radius"),
+                                         base=(float(c["x"]), 0.0),
+                                         h=T / int(c["cells_across"]), comm=MPI.COMM_SELF)
+        act = {k: v for k, v in sc["actuation"].items() if k not in ("R4", "period")}
+        G2 = float(c.get("modulus_II", 0.0)) if c["model"] == "mooney_rivlin" else 0.0
+        self.sp = SolidProblem(self.solid_mesh, G_I=float(c["modulus"]), G_II=G2, force=act)
+        periodic = dom["kind"] == "channel"
+        walls = {BOTTOM: _zero, TOP: _zero}
+        if not periodic:
+            walls.update({LEFT: _zero, RIGHT: _zero})
+        # pressure pin: the top-wall vertex nearest x = W/2 (away from the solid and the
+        # periodic sides; the pressure level does not act on the incompressible, clamped solid)
+        x = self.msh.geometry.x
+        top = np.flatnonzero(np.isclose(x[:, 1], H))
+        cand = x[top[np.argmin(np.abs(x[top, 0] - 0.5 * W))]] if top.size else np.array([np.inf] * 3)
+        best = comm.allreduce((float(abs(cand[0] - 0.5 * W)), float(cand[0])), MPI.MIN)
+        tm = sc["time"]
+        self.fsi = MonolithicFSI(
+            self.msh, self.sp, eta=float(fl["viscosity"]), dt=float(tm["dt"]),
+            kappa=fl.get("kappa"), dirichlet=(self.ft, walls),
+            periodic=self.ft if periodic else None, pressure_point=((best[1], H), 0.0),
+            degree=int(mesh["quadrature_degree"]), rtol=float(tm["newton_rtol"]),
+            max_iterations=int(tm["max_newton"]))
+        self.period = sc["actuation"].get("period")
+        self.t_end = float(tm["end"])
+        self.ctrl = StepController(
+            dt=float(tm["dt"]), adaptive=bool(tm["adaptive"]), tolerance=float(tm["tolerance"]),
+            length_scale=T, dt_min=float(tm["dt_min"]), dt_max=float(tm["dt_max"]))
+        # metric points and sections
+        self.X_tip = np.array([float(c["x"]), L - 0.25 * T])  # on the axis, inside the tip
+        self.sections = [float(s) for s in sc["metrics"]["sections"]]
+        xv = np.unique(np.round(x[:, 0], 12))
+        xv = np.unique(np.concatenate(comm.allgather(xv)))
+        self._sec_eval = []  # sections on a vertex line are moved by 1e-9 W (see flow_rate_vertical)
+        for s in self.sections:
+            self._sec_eval.append(s + 1e-9 * W if np.min(np.abs(xv - s)) < 1e-12 * W else s)
+        ds = ufl.Measure("ds", domain=self.msh, subdomain_data=self.ft)
+        u = ufl.split(self.fsi.fluid.w)[0]
+        self._q_forms = {"Q_left": fem.form(u[0] * ds(LEFT)), "Q_right": fem.form(u[0] * ds(RIGHT))}
+        self.columns = (COLUMNS_BASE + [f"Q_x{i}" for i in range(len(self.sections))]
+                        + [f"t_{p}" for p in PHASES] + ["wall", "rss_mb"])
+        # output fields
+        self._fields_setup()
+        imap = self.fsi.fluid.W.dofmap.index_map
+        self.dofs = {"fluid": int(imap.size_global), "solid": int(self.fsi.ns),
+                     "total": int(imap.size_global + self.fsi.ns)}
+        if self.fsi.periodic is not None:
+            self.dofs["fluid_reduced"] = int(self.fsi.periodic.size_global)
+
+    def _fields_setup(self):
+        msh = self.msh
+        w = self.fsi.fluid.w
+        wanted = self.scene["output"]["fields"]
+        self._fluid_fields, self._exprs = [], []
+        Vu, self._u_map = w.function_space.sub(0).collapse()
+        Vp, self._p_map = w.function_space.sub(1).collapse()
+        self._u = fem.Function(Vu, name="u")
+        self._p = fem.Function(Vp, name="p")
+        if "u" in wanted:
+            self._fluid_fields.append(self._u)
+        if "p" in wanted:
+            self._fluid_fields.append(self._p)
+        u = self._u
+        DG1 = fem.functionspace(msh, ("DG", 1))
+        if "vorticity" in wanted:
+            f = fem.Function(DG1, name="vorticity")
+            self._exprs.append((f, fem.Expression(u[1].dx(0) - u[0].dx(1),
+                                                  DG1.element.interpolation_points)))
+            self._fluid_fields.append(f)
+        if "shear_rate" in wanted:
+            f = fem.Function(DG1, name="shear_rate")
+            D = ufl.sym(ufl.grad(u))
+            self._exprs.append((f, fem.Expression(ufl.sqrt(2 * ufl.inner(D, D) + 1e-300),
+                                                  DG1.element.interpolation_points)))
+            self._fluid_fields.append(f)
+        DG0 = fem.functionspace(msh, ("DG", 0))
+        self._ff = fem.Function(DG0, name="fluid_fraction")
+        self._fluid_fields.append(self._ff)
+        Vd, self._d_map = self.sp.W.sub(0).collapse()
+        Vps, self._ps_map = self.sp.W.sub(1).collapse()
+        self._d = fem.Function(Vd, name="displacement")
+        self._ps = fem.Function(Vps, name="solid_pressure_scaled")
+        self._solid_fields = [self._d, self._ps]
+
+    # ------------------------------------------------------------------------------ records
+    def _flow(self):
+        q = {k: self.comm.allreduce(fem.assemble_scalar(f), MPI.SUM)
+             for k, f in self._q_forms.items()}
+        u = self.fsi.fluid.w.sub(0).collapse()
+        for i, s in enumerate(self._sec_eval):
+            q[f"Q_x{i}"] = flow_rate_vertical(u, s)
+        return q
+
+    def _row(self, step, dt, rep, wall, tip_prev):
+        tip_d = self.fsi.tip_displacement(self.X_tip)
+        tip = self.X_tip + tip_d
+        vel = (tip - tip_prev) / dt if (dt > 0 and tip_prev is not None) else np.zeros(2)
+        f = self.sp.program.uniform(self.fsi.t)
+        row = {"step": step, "t": self.fsi.t, "dt": dt,
+               "newton": rep.iterations if rep else 0, "tip_x": tip[0], "tip_y": tip[1],
+               "tip_u": vel[0], "tip_v": vel[1], "fx": f[0], "fy": f[1],
+               "max_move": rep.max_move if rep else 0.0,
+               "split_cells": self.fsi.split_cells, **self._flow()}
+        for p in PHASES:
+            row[f"t_{p}"] = rep.timings.get(p, 0.0) if rep else 0.0
+        row["wall"] = wall
+        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # peak, MB (Linux)
+        row["rss_mb"] = self.comm.allreduce(rss, MPI.MAX)
+        return row, tip
+
+    def _write_frame(self):
+        w = self.fsi.fluid.w
+        self._u.x.array[:] = w.x.array[self._u_map]
+        self._p.x.array[:] = w.x.array[self._p_map]
+        for f, e in self._exprs:
+            f.interpolate(e)
+        cc = self.fsi.fluid.ci.cell_class
+        nc = self._ff.x.array.size
+        frac = np.ones(nc)
+        frac[np.asarray(cc)[:nc] == 2] = 0.0
+        cut = self.fsi.fluid.ci.cut
+        cells = cut.volume.cells
+        if cells.size:
+            frac[cells] = np.asarray(cut.fluid_fraction)[: cells.size]
+        self._ff.x.array[:] = frac
+        self._ff.x.scatter_forward()
+        self._fframes.write(self.fsi.t)
+        if self.comm.rank == 0:
+            ws = self.sp.w.x.array
+            self._d.x.array[:] = ws[self._d_map]
+            self._ps.x.array[:] = ws[self._ps_map]
+            self._sframes.write(self.fsi.t)
+
+    # ------------------------------------------------------------------------------ checkpoint
+    def _checkpoint(self, step, tip_prev, next_out, next_ckpt):
+        ck = self.out / "checkpoint"
+        if self.comm.rank == 0:
+            ck.mkdir(parents=True, exist_ok=True)
+        self.comm.barrier()
+        st = self.fsi.get_state()
+        arrays = {k: v for k, v in st.items() if isinstance(v, np.ndarray)}
+        tmp = ck / f".state_r{self.comm.rank}.npz"
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, ck / f"state_r{self.comm.rank}.npz")
+        self.comm.barrier()
+        meta = {"t": st["t"], "dt": st["dt"], "step": step, "ranks": self.comm.size,
+                "has_rate": st["rate_fluid"] is not None, "controller": self.ctrl.state(),
+                "tip_prev": None if tip_prev is None else list(map(float, tip_prev)),
+                "next_out": next_out, "next_ckpt": next_ckpt,
+                "fluid_frames": self._fframes.entries,
+                "solid_frames": self._sframes.entries if self.comm.rank == 0 else [],
+                "wall_before": self._wall_before + (time.perf_counter() - self._t_start)}
+        if self.comm.rank == 0:
+            tmp = ck / ".meta.json.tmp"
+            tmp.write_text(json.dumps(meta, indent=1))
+            os.replace(tmp, ck / "meta.json")
+        self.comm.barrier()
+
+    def _load_checkpoint(self):
+        ck = self.out / "checkpoint"
+        meta_p = ck / "meta.json"
+        if not meta_p.exists():
+            raise FileNotFoundError(f"no checkpoint in {ck}: the run stopped before its first "
+                                    "checkpoint; start it again with 'fsi-cutfem run'")
+        meta = json.loads(meta_p.read_text())
+        if meta["ranks"] != self.comm.size:
+            raise ValueError(f"the checkpoint was written by {meta['ranks']} MPI ranks; resume "
+                             f"with 'mpiexec -n {meta['ranks']}' (got {self.comm.size})")
+        data = np.load(ck / f"state_r{self.comm.rank}.npz")
+        st = {"t": meta["t"], "dt": meta["dt"], "fluid": data["fluid"], "solid": data["solid"],
+              "rate_fluid": data["rate_fluid"] if meta["has_rate"] else None,
+              "rate_solid": data["rate_solid"] if meta["has_rate"] else None}
+        self.fsi.set_state(st)
+        self.ctrl.load(meta["controller"])
+        return meta
+
+    # ------------------------------------------------------------------------------ run
+    def _setup_logfile(self):
+        if self.comm.rank != 0:
+            return
+        h = logging.FileHandler(self.out / "run.log")
+        h.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+        logging.getLogger("fsi_cutfem").addHandler(h)
+        self._log_handler = h
+
+    def run(self, resume: bool = False) -> dict:
+        """Run (or resume) to the end time; returns the summary dict (also on failure)."""
+        from fsi_cutfem.io.timeseries import TimeSeriesWriter
+        comm = self.comm
+        if comm.rank == 0:
+            self.out.mkdir(parents=True, exist_ok=True)
+        comm.barrier()
+        self._setup_logfile()
+        if comm.rank == 0 and not resume:
+            (self.out / "scene.json").write_text(json.dumps(self.scene, indent=2) + "\n")
+        self._t_start = time.perf_counter()
+        self._wall_before = 0.0
+        out_cfg = self.scene["output"]
+        dt_out, dt_ck = float(out_cfg["field_interval"]), float(out_cfg["checkpoint_interval"])
+        if resume:
+            meta = self._load_checkpoint()
+            step, tip_prev = meta["step"], (None if meta["tip_prev"] is None
+                                            else np.array(meta["tip_prev"]))
+            next_out, next_ckpt = meta["next_out"], meta["next_ckpt"]
+            self._wall_before = meta["wall_before"]
+            ffr = comm.bcast(meta["fluid_frames"] if comm.rank == 0 else None, root=0)
+            self._fframes = _Frames(comm, self.out, "fluid", self._fluid_fields, ffr)
+            self._sframes = _Frames(MPI.COMM_SELF, self.out, "solid", self._solid_fields,
+                                    meta["solid_frames"])
+            self.ts = TimeSeriesWriter(self.out / "timeseries.csv", self.columns, comm=comm,
+                                       resume_from=self.fsi.t)
+            _log.info("resumed %s at t = %.6g s (step %d)", self.out, self.fsi.t, step)
+        else:
+            step, tip_prev = 0, None
+            self._fframes = _Frames(comm, self.out, "fluid", self._fluid_fields)
+            self._sframes = _Frames(MPI.COMM_SELF, self.out, "solid", self._solid_fields)
+            self.ts = TimeSeriesWriter(self.out / "timeseries.csv", self.columns, comm=comm)
+            row, tip_prev = self._row(0, 0.0, None, 0.0, None)
+            self.ts.append(row)
+            self._write_frame()
+            next_out, next_ckpt = dt_out, dt_ck
+        status = "finished"
+        self._stop_requested = False
+        old = {}
+        if threading_main():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                old[sig] = signal.signal(sig, self._request_stop)
+        steps_here = 0
+        try:
+            while self.fsi.t < self.t_end * (1 - 1e-12):
+                t = self.fsi.t
+                stop_at = min(next_out, self.t_end)
+                dt = self.ctrl.propose(t, stop_at)
+                state = self.fsi.get_state()
+                w0 = time.perf_counter()
+                try:
+                    rep = self.fsi.step(t + dt)
+                except (FSINewtonError, ThinSolidError) as e:
+                    self.fsi.set_state(state)
+                    _log.warning("step t = %.6g -> %.6g rejected (%s)", t, t + dt, e)
+                    try:
+                        self.ctrl.failed(dt)
+                    except StepTooSmallError as e2:
+                        raise StepTooSmallError(f"{e2}; last error: {e}") from e
+                    continue
+                if not self.ctrl.accept(rep.max_move, rep.iterations, dt):
+                    self.fsi.set_state(state)
+                    _log.debug("step t = %.6g rejected: moved %.3g > %.3g", t, rep.max_move,
+                               self.ctrl.target)
+                    continue
+                step += 1
+                steps_here += 1
+                row, tip_prev = self._row(step, dt, rep, time.perf_counter() - w0, tip_prev)
+                if not all(np.isfinite([row[k] for k in ("tip_x", "tip_y", "Q_right")])):
+                    raise FloatingPointError(f"non-finite tip position or flow rate at t = "
+                                             f"{self.fsi.t}: reduce time.dt / time.tolerance")
+                self.ts.append(row)
+                self._progress(step, row)
+                if self.fsi.t >= next_out * (1 - 1e-12) or self.fsi.t >= self.t_end * (1 - 1e-12):
+                    self._write_frame()
+                    next_out += dt_out
+                if self.fsi.t >= next_ckpt * (1 - 1e-12):
+                    next_ckpt += dt_ck
+                    self._checkpoint(step, tip_prev, next_out, next_ckpt)
+                if self._stop_requested or (self.stop_after is not None
+                                            and steps_here >= self.stop_after):
+                    raise RunInterrupted()
+        except (KeyboardInterrupt, RunInterrupted):
+            self._checkpoint(step, tip_prev, next_out, next_ckpt)
+            status = "interrupted"
+            _log.warning("run interrupted at t = %.6g s; checkpoint written: continue with "
+                         "'fsi-cutfem resume %s'", self.fsi.t, self.out)
+        except Exception as e:  # keep what was computed; say what happened
+            status = f"failed: {type(e).__name__}: {e}"
+            _log.error("run failed at t = %.6g s: %s (results up to here are kept in %s; "
+                       "the last checkpoint is in %s/checkpoint)", self.fsi.t, e, self.out,
+                       self.out)
+            summary = self.summarize(status)
+            self._finish(old)
+            raise
+        finally:
+            if self.progress and comm.rank == 0:
+                sys.stderr.write("\n")
+        summary = self.summarize(status)
+        self._finish(old)
+        return summary
+
+    def _finish(self, old):
+        for sig, h in old.items():
+            signal.signal(sig, h)
+        h = getattr(self, "_log_handler", None)
+        if h is not None:
+            logging.getLogger("fsi_cutfem").removeHandler(h)
+            h.close()
+
+    def _request_stop(self, signum, frame):
+        self._stop_requested = True
+        if self.comm.rank == 0:
+            sys.stderr.write("\nstop requested: finishing the current step and writing a "
+                             "checkpoint...\n")
+
+    def _progress(self, step, row):
+        if not self.progress or self.comm.rank != 0:
+            return
+        el = self._wall_before + time.perf_counter() - self._t_start
+        frac = min(self.fsi.t / self.t_end, 1.0)
+        eta = el * (1 - frac) / frac if frac > 0 else float("nan")
+        n = 24
+        bar = "#" * int(frac * n) + "-" * (n - int(frac * n))
+        msg = (f"\r[{bar}] t = {self.fsi.t:.4g}/{self.t_end:.4g} s  step {step}  dt {row['dt']:.2e}"
+               f"  newton {row['newton']}  elapsed {el:.0f} s  ETA {eta:.0f} s ")
+        sys.stderr.write(msg)
+        if not sys.stderr.isatty():
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    # ------------------------------------------------------------------------------ summary
+    def summarize(self, status: str) -> dict:
+        from fsi_cutfem.io.timeseries import read_timeseries
+        from fsi_cutfem.metrics.cycles import cycle_summary
+        self.comm.barrier()
+        summary = None
+        if self.comm.rank == 0:
+            ts = read_timeseries(self.out / "timeseries.csv")
+            t = ts["t"]
+            tip = np.stack([ts["tip_x"], ts["tip_y"]], axis=1)
+            L = float(self.cilium["length"])
+            tol = float(self.scene["metrics"]["periodicity_tolerance"])
+            if self.period:
+                cs = cycle_summary(t, ts["Q_right"], tip, self.period, L, tol)
+            else:
+                cs = {"cycles": 0, "q_per_cycle": [], "mean_flow_rate": None,
+                      "periodic_after_cycle": None, "swept_area": None}
+            Qr = ts["Q_right"]
+            scale = max(float(np.max(np.abs(Qr))), 1e-300)
+            flux = {f"Q_x{i}": float(np.max(np.abs(ts[f"Q_x{i}"] - Qr)) / scale)
+                    for i in range(len(self.sections))}
+            flux["Q_left"] = float(np.max(np.abs(ts["Q_left"] - Qr)) / scale)
+            phases = {p: float(np.sum(ts[f"t_{p}"])) for p in PHASES}
+            summary = {
+                "scene": self.scene["scene"]["name"], "status": status,
+                "t_end_reached": float(t[-1]), "steps": int(ts["step"][-1]),
+                "rejected_steps": self.ctrl.rejected,
+                **cs,
+                "period": self.period,
+                "wall_time_s": self._wall_before + time.perf_counter() - self._t_start,
+                "setup_time_s": self.setup_time,
+                "phase_time_s": phases,
+                "newton_iterations_mean": float(np.mean(ts["newton"][1:])) if t.size > 1 else None,
+                "dofs": self.dofs["total"], "dofs_detail": self.dofs,
+                "ranks": self.comm.size,
+                "flux_mismatch_rel": flux,
+                "max_split_cells": int(np.max(ts["split_cells"])),
+                "tip_final": [float(ts["tip_x"][-1]), float(ts["tip_y"][-1])],
+                "sections": self.sections,
+                "files": {"timeseries": "timeseries.csv", "fluid": "fluid.pvd",
+                          "solid": "solid.pvd", "scene": "scene.json", "log": "run.log"},
+            }
+            if self.scene["output"]["plots"]:
+                summary["files"].update(self._plots(ts))
+        summary = self.comm.bcast(summary, root=0)
+        write_json(self.out / "summary.json", summary, self.comm)
+        return summary
+
+    def _plots(self, ts) -> dict:
+        from fsi_cutfem.io import plots
+        files = {}
+        try:
+            tip = np.stack([ts["tip_x"], ts["tip_y"]], axis=1)
+            plots.plot_tip_path(tip, ts["fx"], self.out / "tip_path.png",
+                                base=(float(self.cilium["x"]), 0.0),
+                                title=f"{self.scene['scene']['name']}: tip path")
+            files["tip_path"] = "tip_path.png"
+            Q = {"right boundary": ts["Q_right"]}
+            for i, s in enumerate(self.sections):
+                Q[f"x = {s:g}"] = ts[f"Q_x{i}"]
+            plots.plot_flow_rate(ts["t"], Q, self.out / "flow_rate.png", period=self.period)
+            files["flow_rate"] = "flow_rate.png"
+        except Exception as e:  # plots are a convenience: never lose a run over them
+            _log.warning("plotting failed: %s", e)
+        return files
+
+
+def threading_main() -> bool:
+    import threading
+    return threading.current_thread() is threading.main_thread()

@@ -1,0 +1,117 @@
+"""Scene runs end to end: outputs, flux consistency, resume, CLI, 2 ranks = serial."""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from fsi_cutfem.io import read_timeseries
+from fsi_cutfem.scenes.runner import Simulation
+from fsi_cutfem.scenes.schema import load_scene
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# A small, fast channel scene: a thick short cilium (T = 0.05, L = 0.3) in a periodic unit
+# channel on a 32 x 32 mesh (h = 0.031 < T / 1.5), rotating force; a few adaptive steps.
+SMALL = {
+    "scene": {"name": "small"},
+    "domain": {"kind": "channel", "width": 1.0, "height": 1.0},
+    "mesh": {"n": [32, 32]},
+    "fluid": {"viscosity": 1.0},
+    "cilium": [{"x": 0.5, "length": 0.3, "thickness": 0.05, "modulus": 1e4,
+                "cells_across": 2}],
+    "actuation": {"type": "rotating", "f0": 4e3, "omega": 3.0},
+    "time": {"end": 0.012, "dt": 1e-3, "adaptive": True, "tolerance": 0.5, "dt_max": 4e-3},
+    "output": {"field_interval": 0.004, "checkpoint_interval": 0.004, "plots": False},
+    "metrics": {"sections": [0.25]},
+}
+
+
+def _scene(**over):
+    sc = json.loads(json.dumps(SMALL))
+    for k, v in over.items():
+        a, b = k.split("__")
+        sc[a][b] = v
+    return load_scene(sc)
+
+
+def test_small_run_outputs(tmp_path_shared):
+    out = Path(tmp_path_shared) / "run"
+    s = Simulation(_scene(), out=out, progress=False).run()
+    assert s["status"] == "finished"
+    assert math.isclose(s["t_end_reached"], 0.012, rel_tol=1e-12)
+    ts = read_timeseries(out / "timeseries.csv")
+    # the periodic constraint makes the left and right boundary fluxes the same numbers
+    # (same dofs): round-off only
+    scale = np.max(np.abs(ts["Q_right"]))
+    assert scale > 0
+    assert np.max(np.abs(ts["Q_left"] - ts["Q_right"])) <= 1e-10 * scale
+    # the cilium moves in the force direction (+x first) and stays attached
+    assert ts["tip_x"][-1] > 0.5 + 0.01
+    for f in ("summary.json", "fluid.pvd", "solid.pvd", "scene.json", "run.log"):
+        assert (out / f).exists(), f
+    pvd = (out / "fluid.pvd").read_text()
+    assert pvd.count("<DataSet") == 4  # t = 0, 0.004, 0.008, 0.012
+    for line in pvd.splitlines():
+        if "file=" in line:
+            assert (out / line.split('file="')[1].split('"')[0]).exists()
+
+
+def test_resume_reproduces_uninterrupted(tmp_path_shared):
+    """An interrupted run resumed from its checkpoint gives the uninterrupted numbers to 1e-10."""
+    full = Path(tmp_path_shared) / "full"
+    part = Path(tmp_path_shared) / "part"
+    Simulation(_scene(), out=full, progress=False).run()
+    s1 = Simulation(_scene(), out=part, progress=False, stop_after=3).run()
+    assert s1["status"] == "interrupted"
+    sc = load_scene(json.loads((part / "scene.json").read_text()))
+    s2 = Simulation(sc, out=part, progress=False).run(resume=True)
+    assert s2["status"] == "finished"
+    a = read_timeseries(full / "timeseries.csv")
+    b = read_timeseries(part / "timeseries.csv")
+    assert a["t"].size == b["t"].size
+    for k in ("t", "tip_x", "tip_y", "Q_right", "Q_x0"):
+        scale = max(np.max(np.abs(a[k])), 1e-300)
+        assert np.max(np.abs(a[k] - b[k])) <= 1e-10 * scale, k
+    assert (part / "fluid.pvd").read_text().count("<DataSet") == 4
+
+
+def _clean_env():
+    import os
+    return {k: v for k, v in os.environ.items()
+            if not k.startswith(("PMI", "MPI", "HYDRA", "OMPI"))}
+
+
+def test_cli_bad_scene_exit_code(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text((ROOT / "scenes" / "default.toml").read_text().replace(
+        "viscosity = 1.0", "viscosity = -1.0"))
+    exe = Path(sys.executable).parent / "fsi-cutfem"
+    r = subprocess.run([str(exe), "run", str(bad), "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True, env=_clean_env(), timeout=300)
+    assert r.returncode == 2
+    assert "fluid.viscosity" in r.stderr
+    assert not (tmp_path / "o").exists()  # nothing computed, nothing written
+
+
+@pytest.mark.mpi
+def test_two_ranks_equal_serial(comm, tmp_path_shared):
+    """The same scene on COMM_WORLD and on COMM_SELF: identical tip path and flow rates."""
+    outp = Path(tmp_path_shared) / "par"
+    Simulation(_scene(), out=outp, comm=comm, progress=False).run()
+    outs = Path(tmp_path_shared) / "ser"
+    if comm.rank == 0:
+        Simulation(_scene(), out=outs, comm=MPI.COMM_SELF, progress=False).run()
+    comm.barrier()
+    a = read_timeseries(outp / "timeseries.csv")
+    b = read_timeseries(outs / "timeseries.csv")
+    # Newton stops at rtol 1e-6 on both; the iterates differ by round-off of the parallel
+    # sums only, far below the stopping tolerance, so the paths agree to ~1e-10
+    for k in ("tip_x", "tip_y", "Q_right"):
+        scale = max(np.max(np.abs(b[k])), 1e-300)
+        assert np.max(np.abs(a[k] - b[k])) <= 1e-8 * scale, k
