@@ -115,3 +115,32 @@ def test_two_ranks_equal_serial(comm, tmp_path_shared):
     for k in ("tip_x", "tip_y", "Q_right"):
         scale = max(np.max(np.abs(b[k])), 1e-300)
         assert np.max(np.abs(a[k] - b[k])) <= 1e-8 * scale, k
+
+
+def test_cli_sweep_and_info(tmp_path):
+    """sweep: one folder per case, a combined sweep.json/csv; info: sizes of the scene."""
+    sc = json.loads(json.dumps(SMALL))
+    sc["time"].update({"end": 0.004, "dt_max": 0.002})
+    sc["output"].update({"field_interval": 0.002, "checkpoint_interval": 0.004})
+    path = tmp_path / "small.json"
+    path.write_text(json.dumps(sc))
+    exe = str(Path(sys.executable).parent / "fsi-cutfem")
+    r = subprocess.run([exe, "sweep", str(path), "--param", "actuation.f0=2000,4000",
+                        "--out", str(tmp_path / "sw")], capture_output=True, text=True,
+                       env=_clean_env(), timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    sw = json.loads((tmp_path / "sw" / "sweep.json").read_text())
+    assert [c["value"] for c in sw["cases"]] == [2000, 4000]
+    tips = [c["summary"]["tip_final"][0] - 0.5 for c in sw["cases"]]
+    # inertialess start-up: the tip displacement is nearly linear in the force (small motion
+    # here: 0.013 and 0.025 = 4 and 8 % of L, measured ratio 1.99); doubling f0 doubles it
+    # within 5 % (geometric nonlinearity at 8 % deflection is ~1 %)
+    assert all(c["summary"]["status"] == "finished" for c in sw["cases"])
+    assert abs(tips[1] / tips[0] - 2.0) < 0.1
+    assert (tmp_path / "sw" / "sweep.csv").exists()
+    r = subprocess.run([exe, "info", str(path), "--out", str(tmp_path / "info")],
+                       capture_output=True, text=True, env=_clean_env(), timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    info = json.loads(r.stdout[r.stdout.index("{"):])
+    assert info["fluid_cells"] == 2 * 32 * 32 and info["cut_cells"] > 0
+    assert info["dofs"]["total"] == info["dofs"]["fluid"] + info["dofs"]["solid"]

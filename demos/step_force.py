@@ -1,0 +1,151 @@
+"""Step-force scaling study (thesis section 5.1.1, figures 5.2-5.3).
+
+A cilium (eta = 1, L = 0.5 H, T_c = 0.02 H, f0 = 4e3) in the periodic channel is loaded at t = 0
+by a uniform body force f0 e_x (eq. 5.1), with G_s = 1e3 ... 1e8. The tip velocity is scaled by
+f0 L^2 / eta and time by eta / (f0 L) (figure 5.2) and by t3 = eta / G_s (figure 5.3). Checks:
+
+* the initial scaled tip velocity (at t = t_ref / 100, t_ref = min(t3, eta / (f0 L))) is
+  independent of G_s within 10 %;
+* for 2x changes of eta, f0 and L (L halved: the channel has H = 1; G_s = 1e4 throughout) the
+  scaled start-up curves (t f0 L / eta <= 1) collapse onto the base case within 10 %;
+* for G_s >= 1e6 the velocity decay u(t / t3) / u0 collapses within 15 %.
+
+Each case runs to 10 t_ref with adaptive steps (first step t_ref / 100) through
+:class:`fsi_cutfem.scenes.runner.Simulation` on ``scenes/step_force.toml``.
+
+Usage:
+    .venv/bin/python demos/step_force.py [--quick] [--json PATH] [--out DIR]
+    (parallel: .venv/bin/mpiexec -n 2 .venv/bin/python demos/step_force.py)
+
+JSON keys: ``cases`` (list of {name, G, eta, f0, L, t3, t_visc, t_ref, steps, wall_time_s,
+t, tip_u, u0_scaled}), ``u0_scaled_spread`` (max/min - 1 over the moduli),
+``collapse_eta_f0_L`` ({name: max relative difference of the scaled curve from the base}),
+``decay_collapse_stiff`` (max difference of u/u0 on the t/t3 axis for G >= 1e6, relative to
+u0), ``checks`` ({name: bool}), ``wall_time_s``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import fsi_cutfem  # noqa: F401
+import numpy as np
+from mpi4py import MPI
+
+from fsi_cutfem.io import read_timeseries, write_json
+from fsi_cutfem.scenes.runner import Simulation
+from fsi_cutfem.scenes.schema import load_scene
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_case(name, G, eta, f0, L, out, ncyc_ref=10.0):
+    t3 = eta / G
+    t_visc = eta / (f0 * L)
+    t_ref = min(t3, t_visc)
+    end = ncyc_ref * t_ref
+    sets = [f"cilium.0.modulus={G}", f"fluid.viscosity={eta}", f"actuation.f0={f0}",
+            f"cilium.0.length={L}", f"time.end={end}", f"time.dt={t_ref / 100}",
+            f"time.dt_min={t_ref / 1e5}", f"time.dt_max={end / 40}",
+            f"output.field_interval={end / 4}", f"output.checkpoint_interval={end / 2}",
+            "output.plots=false", "output.fields=['u']"]
+    sc = load_scene(ROOT / "scenes" / "step_force.toml", sets)
+    t0 = time.perf_counter()
+    s = Simulation(sc, out=out / name, progress=False).run()
+    ts = read_timeseries(out / name / "timeseries.csv")
+    t, u = ts["t"][1:], ts["tip_u"][1:]
+    # tip_u is the backward difference over each step: assign it to the step midpoint
+    tm = t - 0.5 * ts["dt"][1:]
+    scale = f0 * L * L / eta
+    return {"name": name, "G": G, "eta": eta, "f0": f0, "L": L, "t3": t3, "t_visc": t_visc,
+            "t_ref": t_ref, "steps": s["steps"], "status": s["status"],
+            "wall_time_s": time.perf_counter() - t0, "t": tm.tolist(), "tip_u": u.tolist(),
+            "u0_scaled": float(u[0] / scale)}
+
+
+def _interp_rel(a, b, x_of, lo, hi):
+    """max |ya - yb| over the common scaled-time window [lo, hi], relative to max |yb|."""
+    xa, ya = x_of(a)
+    xb, yb = x_of(b)
+    x = np.linspace(max(lo, xa[0], xb[0]), min(hi, xa[-1], xb[-1]), 200)
+    return float(np.max(np.abs(np.interp(x, xa, ya) - np.interp(x, xb, yb))) / np.max(np.abs(yb)))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="three moduli, no eta/f0/L variants")
+    ap.add_argument("--json", default=str(ROOT / "results" / "step_force.json"))
+    ap.add_argument("--out", default="output/step_force")
+    a = ap.parse_args(argv)
+    out = Path(a.out)
+    t0 = time.perf_counter()
+    moduli = [1e3, 1e4, 1e6] if a.quick else [1e3, 1e4, 1e5, 1e6, 1e7, 1e8]
+    base = dict(eta=1.0, f0=4e3, L=0.5)
+    cases = [run_case(f"G{G:.0e}", G, out=out, **base) for G in moduli]
+    variants = {}
+    if not a.quick:
+        for nm, over in (("eta2", {"eta": 2.0}), ("f0x2", {"f0": 8e3}), ("L_half", {"L": 0.25})):
+            p = {**base, **over}
+            variants[nm] = run_case(nm, 1e4, out=out, **p)  # one parameter changed at a time
+            cases.append(variants[nm])
+    u0 = [c["u0_scaled"] for c in cases if c["name"].startswith("G")]
+    spread = max(u0) / min(u0) - 1.0
+
+    def scaled_visc(c):
+        x = np.array(c["t"]) / c["t_visc"]
+        return x, np.array(c["tip_u"]) / (c["f0"] * c["L"] ** 2 / c["eta"])
+
+    def scaled_t3(c):
+        u = np.array(c["tip_u"])
+        return np.array(c["t"]) / c["t3"], u / u[0]
+
+    base_c = next(c for c in cases if c["name"] == "G1e+04")
+    collapse = {}
+    for nm, c in variants.items():
+        # compare on the scaled viscous time axis over the window both resolve
+        # (exact similarity needs the same G/(f0 L), T/L, H/L; the claim is for the start-up,
+        # where the force is balanced by drag alone: scaled times t f0 L / eta <= 1)
+        collapse[nm] = _interp_rel(c, base_c, scaled_visc, 0.0, 1.0)
+    stiff = [c for c in cases if c["name"].startswith("G") and c["G"] >= 1e6]
+    decay = max((_interp_rel(c, stiff[0], scaled_t3, 0.0, 10.0) for c in stiff[1:]),
+                default=None)
+    checks = {"u0_independent_of_G_10pct": spread <= 0.10}
+    if collapse:
+        checks["eta_f0_L_collapse_10pct"] = max(collapse.values()) <= 0.10
+    if decay is not None and len(stiff) > 1:
+        checks["stiff_decay_collapse_15pct"] = decay <= 0.15
+    res = {"cases": cases, "u0_scaled_spread": spread, "collapse_eta_f0_L": collapse,
+           "decay_collapse_stiff": decay, "checks": checks,
+           "wall_time_s": time.perf_counter() - t0, "ranks": MPI.COMM_WORLD.size}
+    write_json(a.json, res)
+    if MPI.COMM_WORLD.rank == 0:
+        try:
+            from matplotlib.backends.backend_agg import FigureCanvasAgg
+            from matplotlib.figure import Figure
+            fig = Figure(figsize=(11, 4))
+            FigureCanvasAgg(fig)
+            ax1, ax2 = fig.subplots(1, 2)
+            for c in cases:
+                x, y = scaled_visc(c)
+                ax1.plot(x, y, label=c["name"])
+                x, y = scaled_t3(c)
+                ax2.plot(x, y, label=c["name"])
+            ax1.set_xlabel("t f0 L / eta")
+            ax1.set_ylabel("u_tip eta / (f0 L^2)")
+            ax2.set_xlabel("t / t3")
+            ax2.set_ylabel("u_tip / u_tip(0)")
+            ax2.set_xlim(0, 10)
+            ax1.legend(fontsize=7)
+            fig.tight_layout()
+            fig.savefig(Path(a.json).with_suffix(".png"), dpi=120)
+        except Exception as e:  # noqa: BLE001
+            print("plot failed:", e)
+        print(json.dumps({k: v for k, v in res.items() if k != "cases"}, indent=1))
+    return res
+
+
+if __name__ == "__main__":
+    main()
