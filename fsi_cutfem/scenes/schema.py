@@ -225,6 +225,10 @@ SCHEMA: tuple[Table, ...] = (
               "layer the cilium sweeps: [0, 1.2 L, ratio])", default=_OPTIONAL,
               range=("(-inf, inf)", "(-inf, inf)", "[1, inf)"), length=3,
               note="0 <= lo < hi <= height", items=("lo", "hi", "ratio")),
+        Field("cells_per_thickness", "float", doc="required ratio cilium thickness / fluid "
+              "cell size wherever the cilium can reach (the resolution check); below ~1 cells "
+              "hold fluid on both sides of the cilium and the run is refused at runtime",
+              default=RESOLUTION_FACTOR, range="[1, 20]"),
         Field("quadrature_degree", "int", doc="quadrature degree of the cut-cell rules",
               default=4, range="[2, 10]"),
     )),
@@ -334,8 +338,9 @@ CROSS_CHECKS: tuple[tuple[str, str], ...] = (
     ("cilia apart", "the gap between two bases (and, for a periodic channel, across the "
      "left/right boundary) >= the larger of their thicknesses"),
     ("solid law", "neo_hookean needs modulus_II = 0, mooney_rivlin needs modulus_II > 0"),
-    ("mesh resolves the cilia", "largest fluid cell over the base in x and over y in "
-     f"[0, length] < thickness / {RESOLUTION_FACTOR}; the message gives an n (or grading "
+    ("mesh resolves the cilia", "largest fluid cell over x in [x - length, x + length] and "
+     "y in [0, length] (where the cilium can reach) < thickness / mesh.cells_per_thickness "
+     f"(default {RESOLUTION_FACTOR}); the message gives an n (or grading "
      "ratio) that would be enough"),
     ("grading focus", "grading_x focus in [0, width], grading_y focus in [0, height]"),
     ("actuation", "valid force program; R4 only for rotating, exactly one of omega/R4 "
@@ -806,9 +811,12 @@ def _cross_mesh(scene: dict, probs: _Problems) -> None:
         return  # (a grading with errors is absent: do not judge the uniform mesh instead)
     nx, ny = n
     # the cilium bends: check the cells of the whole region its axis can reach
+    rf = mesh.get("cells_per_thickness", RESOLUTION_FACTOR)
+    if not isinstance(rf, (int, float)) or isinstance(rf, bool) or not 1 <= rf <= 20:
+        return  # reported by the field check
     ix = [(max(c["x"] - c["length"], 0.0), min(c["x"] + c["length"], width),
-           c["thickness"] / RESOLUTION_FACTOR) for _, c in cilia]
-    iy = [(0.0, min(c["length"], height), c["thickness"] / RESOLUTION_FACTOR) for _, c in cilia]
+           c["thickness"] / rf) for _, c in cilia]
+    iy = [(0.0, min(c["length"], height), c["thickness"] / rf) for _, c in cilia]
     nodes_x, nodes_y = _nodes(width, nx, gx), _nodes(height, ny, gy)
     bad = []
     for (i, c), (ax, bx, tgt), (ay, by, _) in zip(cilia, ix, iy):
@@ -817,7 +825,7 @@ def _cross_mesh(scene: dict, probs: _Problems) -> None:
             bad.append(f"cilium[{i}] (thickness {c['thickness']!r} m): max(hx, hy) = "
                        f"{max(hx, hy):.4g} m (hx = {hx:.4g} m over x in [{ax:.4g}, {bx:.4g}] (base "
                        f"+- length), hy = {hy:.4g} m "
-                       f"over y in [0, {by!r}]) must be < thickness/{RESOLUTION_FACTOR} = "
+                       f"over y in [0, {by!r}]) must be < thickness/{rf} = "
                        f"{tgt:.4g} m")
     if not bad:
         return
