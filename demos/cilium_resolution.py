@@ -11,6 +11,8 @@ Usage:
         [--quick] [--json PATH] [--out DIR]
 
 ``--quick``: R4 = 1e-2 (period 0.01 s, small motion), one cycle, the coarse mesh only.
+A case folder that already holds a finished run of the same scene (up to output settings) is
+reused, not re-run (e.g. link ``output/default`` as ``DIR/mesh76x58_tol0.5``).
 
 JSON keys: ``R4``, ``cycles``, ``runs`` (list of {mesh, n, band_y, tolerance, dofs, steps,
 newton_mean, wall_time_s, q_per_cycle, q_last, status}), ``q_change_finest`` (|q(fine mesh,
@@ -39,6 +41,20 @@ MESHES = [("T/1.2", [60, 46], [0.0, 0.6, 3.0]),   # h = 0.0167 = T/1.2
           ("T/1.5", [76, 58], [0.0, 0.6, 3.0])]   # h = 0.0132 = T/1.5 (the default scene)
 
 
+def _finished(folder: Path, scene: dict):
+    """The summary of a finished run in ``folder`` whose physics and numerics equal ``scene``
+    (outputs may differ), else None: lets the study reuse e.g. the default scene's run."""
+    try:
+        old = json.loads((folder / "scene.json").read_text())
+        summ = json.loads((folder / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
+    keys = ("domain", "mesh", "fluid", "cilium", "actuation", "time")
+    if summ.get("status") == "finished" and all(old[k] == scene[k] for k in keys):
+        return summ
+    return None
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--R4", type=float, default=1e-3)
@@ -59,9 +75,10 @@ def main(argv=None):
                     "output.fields=['u', 'p']"]
             sc = load_scene(ROOT / "scenes" / "default.toml", sets)
             case = f"mesh{n[0]}x{n[1]}_tol{tol}"
-            t0 = time.perf_counter()
+            done = _finished(Path(a.out) / case, sc)
             try:
-                s = Simulation(sc, out=Path(a.out) / case, progress=False).run()
+                s = done if done else Simulation(sc, out=Path(a.out) / case,
+                                                 progress=False).run()
             except Exception as e:  # noqa: BLE001  (report and go on)
                 summ = Path(a.out) / case / "summary.json"
                 s = json.loads(summ.read_text()) if summ.exists() else {"status": str(e)}
@@ -69,7 +86,8 @@ def main(argv=None):
             runs.append({"mesh": name, "n": n, "band_y": band, "tolerance": tol,
                          "dofs": s.get("dofs"), "steps": s.get("steps"),
                          "newton_mean": s.get("newton_iterations_mean"),
-                         "wall_time_s": time.perf_counter() - t0, "q_per_cycle": q,
+                         "wall_time_s": s.get("wall_time_s"), "reused": bool(done),
+                         "ranks": s.get("ranks"), "q_per_cycle": q,
                          "q_last": q[-1] if q else None, "status": s.get("status"),
                          "phase_time_s": s.get("phase_time_s")})
             write_json(a.json, {"R4": R4, "cycles": cycles, "runs": runs,
