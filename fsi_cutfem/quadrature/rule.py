@@ -18,8 +18,11 @@ import numpy.typing as npt
 
 __all__ = ["RuntimeRule", "RuleError", "standard_rule", "capacity_for"]
 
-#: points may lie outside the reference cell by at most this distance (reference coordinates)
-POINT_TOLERANCE = 1e-12
+#: points may lie outside the reference cell by at most this distance (reference coordinates).
+#: Pull-back round-off grows like eps |x| / h: 1.06e-12 was observed for a cut rule on a graded
+#: mesh with h = 0.0167 (default-scene channel, T/1.2 mesh), so 1e-12 was too tight; a point
+#: 1e-10 outside changes polynomial basis values by ~1e-10, harmless, while real errors are O(1)
+POINT_TOLERANCE = 1e-10
 
 
 class RuleError(ValueError):
