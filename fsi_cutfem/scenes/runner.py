@@ -410,7 +410,12 @@ class Simulation:
                 w0 = time.perf_counter()
                 try:
                     rep = self.fsi.step(t + dt)
-                except (FSINewtonError, ThinSolidError) as e:
+                except ThinSolidError:
+                    # geometric, not a step-size problem: a smaller step reaches the same
+                    # configuration (measured: 21 halvings down to dt_min on the T/1.2 mesh)
+                    self.fsi.set_state(state)
+                    raise
+                except FSINewtonError as e:
                     self.fsi.set_state(state)
                     _log.warning("step t = %.6g -> %.6g rejected (%s)", t, t + dt, e)
                     try:
