@@ -156,6 +156,7 @@ class MonolithicFSI:
         self.predictor = bool(predictor)
         self.chord, self.chord_ratio = bool(chord), float(chord_ratio)
         self._rate = None  # (fluid, solid) rate of the last step for the predictor
+        self._run_ref = [0.0, 0.0]  # largest residual per block over the run (convergence)
 
     # ------------------------------------------------------------------------ geometry
     def _boundary(self) -> SolidBoundary:
@@ -376,9 +377,13 @@ class MonolithicFSI:
                                      "the loads")
             # converged: each block below rtol x its reference, or at its round-off floor
             # (the solid's absolute tolerance scales with its modulus)
+            # The reference also includes the largest residual of the run so far: a short
+            # step (e.g. after rejections) has a tiny residual of its own, and 1e-6 of it lies
+            # below the quadrature noise that re-cutting adds (~1e-6 of the run's residual
+            # scale when the interface enters new cells; measured on the step-force scene)
             floors = (1e-14 * self._scales[0], self.solid.atol)
-            if it > 0 and all(v <= max(self.rtol * max(rf, sc), fl) for v, rf, sc, fl in
-                              zip(rn, ref, self._scales, floors)):
+            if it > 0 and all(v <= max(self.rtol * max(rf, sc, rr), fl) for v, rf, sc, fl, rr
+                              in zip(rn, ref, self._scales, floors, self._run_ref)):
                 for m in [J, r, *extra]:
                     m.destroy()
                 break
@@ -423,6 +428,7 @@ class MonolithicFSI:
             lu.destroy()
             for m in kept:
                 m.destroy()
+        self._run_ref = [max(a, b) for a, b in zip(self._run_ref, ref)]
         if split and self.comm.rank == 0:
             _log.warning("t = %.6g: %d cut cell(s) near a tip hold fluid on both sides of the "
                          "solid; their shared dofs smear the jump across the tip locally",
@@ -447,7 +453,8 @@ class MonolithicFSI:
     # ------------------------------------------------------------------------ state
     def get_state(self) -> dict:
         """Copy of everything a step depends on (for step rejection and checkpoints)."""
-        return {"t": self.t, "dt": self.dt, "fluid": self.fluid.w.x.array.copy(),
+        return {"t": self.t, "dt": self.dt, "run_ref": list(self._run_ref),
+                "fluid": self.fluid.w.x.array.copy(),
                 "solid": self.solid.w.x.array.copy(),
                 "rate_fluid": None if self._rate is None else self._rate[0].copy(),
                 "rate_solid": None if self._rate is None else self._rate[1].copy()}
@@ -455,6 +462,7 @@ class MonolithicFSI:
     def set_state(self, st: dict) -> None:
         """Restore a state from :meth:`get_state` (re-cuts the fluid mesh)."""
         self.t, self.dt = float(st["t"]), float(st["dt"])
+        self._run_ref = list(st.get("run_ref", self._run_ref))
         self.fluid.w.x.array[:] = st["fluid"]
         self.solid.w.x.array[:] = st["solid"]
         self._rate = None if st["rate_fluid"] is None else (st["rate_fluid"].copy(),

@@ -318,7 +318,7 @@ class Simulation:
             os.fsync(fh.fileno())
         os.replace(tmp, ck / f"state_r{self.comm.rank}.npz")
         self.comm.barrier()
-        meta = {"t": st["t"], "dt": st["dt"], "step": step, "ranks": self.comm.size,
+        meta = {"t": st["t"], "dt": st["dt"], "run_ref": st["run_ref"], "step": step, "ranks": self.comm.size,
                 "has_rate": st["rate_fluid"] is not None, "controller": self.ctrl.state(),
                 "tip_prev": None if tip_prev is None else list(map(float, tip_prev)),
                 "next_out": next_out, "next_ckpt": next_ckpt,
@@ -342,7 +342,8 @@ class Simulation:
             raise ValueError(f"the checkpoint was written by {meta['ranks']} MPI ranks; resume "
                              f"with 'mpiexec -n {meta['ranks']}' (got {self.comm.size})")
         data = np.load(ck / f"state_r{self.comm.rank}.npz")
-        st = {"t": meta["t"], "dt": meta["dt"], "fluid": data["fluid"], "solid": data["solid"],
+        st = {"t": meta["t"], "dt": meta["dt"], "run_ref": meta["run_ref"],
+              "fluid": data["fluid"], "solid": data["solid"],
               "rate_fluid": data["rate_fluid"] if meta["has_rate"] else None,
               "rate_solid": data["rate_solid"] if meta["has_rate"] else None}
         self.fsi.set_state(st)
