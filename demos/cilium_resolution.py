@@ -41,16 +41,21 @@ MESHES = [("T/1.2", [60, 46], [0.0, 0.6, 3.0]),   # h = 0.0167 = T/1.2
 
 
 def _finished(folder: Path, scene: dict):
-    """The summary of a finished run in ``folder`` whose physics and numerics equal ``scene``
-    (outputs may differ), else None: lets the study reuse e.g. the default scene's run."""
+    """The summary of a finished (or failed) run in ``folder`` whose physics and numerics equal
+    ``scene`` (outputs may differ), else None: lets the study reuse e.g. the default run."""
     try:
         old = json.loads((folder / "scene.json").read_text())
         summ = json.loads((folder / "summary.json").read_text())
     except (OSError, ValueError):
         return None
+    try:
+        old = load_scene(old)  # re-validated: fills keys added to the schema since
+    except Exception:  # noqa: BLE001
+        return None
     keys = ("domain", "mesh", "fluid", "cilium", "actuation", "time")
-    if summ.get("status") == "finished" and all(old[k] == scene[k] for k in keys):
-        return summ
+    done = summ.get("status") == "finished" or str(summ.get("status")).startswith("failed")
+    if done and all(old[k] == scene[k] for k in keys):
+        return summ  # finished or failed: both are results of the study
     return None
 
 

@@ -19,7 +19,7 @@ Usage:
 
 JSON keys: ``cases`` (list of {name, G, eta, f0, L, t3, t_visc, t_ref, steps, wall_time_s,
 t, tip_u, u0_scaled}), ``u0_scaled_spread`` (max/min - 1 over the moduli),
-``collapse_eta_f0_L`` ({name: max relative difference of the scaled curve from the base}),
+``failed`` (names and messages of cases that failed), ``collapse_eta_f0_L`` ({name: max relative difference of the scaled curve from the base}),
 ``decay_collapse_stiff`` (max difference of u/u0 on the t/t3 axis for G >= 1e6, relative to
 u0), ``checks`` ({name: bool}), ``wall_time_s``.
 """
@@ -42,6 +42,17 @@ from fsi_cutfem.scenes.schema import load_scene
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _finished(folder: Path, scene: dict):
+    try:
+        old = json.loads((folder / "scene.json").read_text())
+        summ = json.loads((folder / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
+    keys = ("domain", "mesh", "fluid", "cilium", "actuation", "time")
+    ok = summ.get("status") == "finished" and all(old[k] == scene[k] for k in keys)
+    return summ if ok else None
+
+
 def run_case(name, G, eta, f0, L, out, ncyc_ref=10.0):
     t3 = eta / G
     t_visc = eta / (f0 * L)
@@ -54,7 +65,14 @@ def run_case(name, G, eta, f0, L, out, ncyc_ref=10.0):
             "output.plots=false", "output.fields=['u']"]
     sc = load_scene(ROOT / "scenes" / "step_force.toml", sets)
     t0 = time.perf_counter()
-    s = Simulation(sc, out=out / name, progress=False).run()
+    s = _finished(out / name, sc)  # reuse a finished run of the same scene
+    if s is None:
+        try:
+            s = Simulation(sc, out=out / name, progress=False).run()
+        except Exception as e:  # noqa: BLE001  (a failed case is reported, the study goes on)
+            return {"name": name, "G": G, "eta": eta, "f0": f0, "L": L, "t3": t3,
+                    "t_visc": t_visc, "t_ref": t_ref, "status": f"failed: {e}",
+                    "t": [], "tip_u": [], "u0_scaled": None}
     ts = read_timeseries(out / name / "timeseries.csv")
     t, u = ts["t"][1:], ts["tip_u"][1:]
     # tip_u is the backward difference over each step: assign it to the step midpoint
@@ -62,7 +80,8 @@ def run_case(name, G, eta, f0, L, out, ncyc_ref=10.0):
     scale = f0 * L * L / eta
     return {"name": name, "G": G, "eta": eta, "f0": f0, "L": L, "t3": t3, "t_visc": t_visc,
             "t_ref": t_ref, "steps": s["steps"], "status": s["status"],
-            "wall_time_s": time.perf_counter() - t0, "t": tm.tolist(), "tip_u": u.tolist(),
+            "wall_time_s": s.get("wall_time_s", time.perf_counter() - t0), "t": tm.tolist(),
+            "tip_u": u.tolist(),
             "u0_scaled": float(u[0] / scale)}
 
 
@@ -91,7 +110,8 @@ def main(argv=None):
             p = {**base, **over}
             variants[nm] = run_case(nm, 1e4, out=out, **p)  # one parameter changed at a time
             cases.append(variants[nm])
-    u0 = [c["u0_scaled"] for c in cases if c["name"].startswith("G")]
+    ok = [c for c in cases if c["status"] == "finished"]
+    u0 = [c["u0_scaled"] for c in ok if c["name"].startswith("G")]
     spread = max(u0) / min(u0) - 1.0
 
     def scaled_visc(c):
@@ -102,14 +122,16 @@ def main(argv=None):
         u = np.array(c["tip_u"])
         return np.array(c["t"]) / c["t3"], u / u[0]
 
-    base_c = next(c for c in cases if c["name"] == "G1e+04")
+    base_c = next(c for c in ok if c["name"] == "G1e+04")
     collapse = {}
     for nm, c in variants.items():
         # compare on the scaled viscous time axis over the window both resolve
+        if c["status"] != "finished":
+            continue
         # (exact similarity needs the same G/(f0 L), T/L, H/L; the claim is for the start-up,
         # where the force is balanced by drag alone: scaled times t f0 L / eta <= 1)
         collapse[nm] = _interp_rel(c, base_c, scaled_visc, 0.0, 1.0)
-    stiff = [c for c in cases if c["name"].startswith("G") and c["G"] >= 1e6]
+    stiff = [c for c in ok if c["name"].startswith("G") and c["G"] >= 1e6]
     decay = max((_interp_rel(c, stiff[0], scaled_t3, 0.0, 10.0) for c in stiff[1:]),
                 default=None)
     checks = {"u0_independent_of_G_10pct": spread <= 0.10}
@@ -117,7 +139,9 @@ def main(argv=None):
         checks["eta_f0_L_collapse_10pct"] = max(collapse.values()) <= 0.10
     if decay is not None and len(stiff) > 1:
         checks["stiff_decay_collapse_15pct"] = decay <= 0.15
-    res = {"cases": cases, "u0_scaled_spread": spread, "collapse_eta_f0_L": collapse,
+    res = {"cases": cases, "failed": {c["name"]: c["status"] for c in cases
+                                       if c["status"] != "finished"},
+           "u0_scaled_spread": spread, "collapse_eta_f0_L": collapse,
            "decay_collapse_stiff": decay, "checks": checks,
            "wall_time_s": time.perf_counter() - t0, "ranks": MPI.COMM_WORLD.size}
     write_json(a.json, res)
@@ -128,7 +152,7 @@ def main(argv=None):
             fig = Figure(figsize=(11, 4))
             FigureCanvasAgg(fig)
             ax1, ax2 = fig.subplots(1, 2)
-            for c in cases:
+            for c in ok:
                 x, y = scaled_visc(c)
                 ax1.plot(x, y, label=c["name"])
                 x, y = scaled_t3(c)

@@ -411,12 +411,10 @@ class Simulation:
                 w0 = time.perf_counter()
                 try:
                     rep = self.fsi.step(t + dt)
-                except ThinSolidError:
-                    # geometric, not a step-size problem: a smaller step reaches the same
-                    # configuration (measured: 21 halvings down to dt_min on the T/1.2 mesh)
-                    self.fsi.set_state(state)
-                    raise
-                except FSINewtonError as e:
+                except (FSINewtonError, ThinSolidError) as e:
+                    # a thin-solid failure can come from an overshooting iterate of a large
+                    # step (the default scene recovers from such steps by halving), or be
+                    # geometric (a mesh too coarse: then the halving ends at dt_min)
                     self.fsi.set_state(state)
                     _log.warning("step t = %.6g -> %.6g rejected (%s)", t, t + dt, e)
                     try:
