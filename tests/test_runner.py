@@ -110,11 +110,16 @@ def test_two_ranks_equal_serial(comm, tmp_path_shared):
     comm.barrier()
     a = read_timeseries(outp / "timeseries.csv")
     b = read_timeseries(outs / "timeseries.csv")
-    # Newton stops at rtol 1e-6 on both; the iterates differ by round-off of the parallel
-    # sums only, far below the stopping tolerance, so the paths agree to ~1e-10
+    # While both runs take the same Newton iterations they differ by round-off of the
+    # parallel sums only (measured ~1e-9 relative). When a residual lies within round-off of
+    # the stopping threshold (1e-6 of the run's residual scale) the two runs can stop one
+    # iteration apart, and the results then differ at the level of the Newton tolerance:
+    # measured 3.2e-8 relative in Q at one step. The bound is that tolerance, 1e-6; a wrong
+    # parallel assembly (a missing ghost contribution, a doubled interface point) is O(1e-2).
+    assert np.array_equal(a["step"], b["step"])
     for k in ("tip_x", "tip_y", "Q_right"):
         scale = max(np.max(np.abs(b[k])), 1e-300)
-        assert np.max(np.abs(a[k] - b[k])) <= 1e-8 * scale, k
+        assert np.max(np.abs(a[k] - b[k])) <= 1e-6 * scale, k
 
 
 def test_cli_sweep_and_info(tmp_path):
