@@ -107,9 +107,10 @@ class MonolithicFSI:
             last two time levels (default True).
         chord, chord_ratio: reuse the LU factors of the step's first iteration as long as the
             fluid residual drops by at least ``chord_ratio`` per iteration. Off by default:
-            measured on a 2k-cell channel (15 steps of 2e-3 s), it cut the factorisations from
-            70 to 38 but raised the iterations from 66 to 93, for the same wall time (21.5 vs
-            21.8 s) and the same tip position; worth it only where factorising dominates.
+            measured by benchmarks/fsi_newton_options.py (2k-cell channel, 15 steps of
+            2e-3 s) it cuts the factorisations from 53 to 38 but raises the iterations from
+            53 to 79, and the wall time from 10.5 to 11.9 s; worth it only where factorising
+            dominates. The predictor alone saves 9 of 62 iterations there.
     """
 
     def __init__(self, fluid_mesh, solid, eta: float, dt: float, kappa: float | None = None,

@@ -77,17 +77,10 @@ class _Frames:
     def _outputs(self):
         if self._out_fns is None:
             msh = self.fields[0].function_space.mesh
-            fns = []
-            for f in self.fields:
-                el = f.function_space.ufl_element()
-                deg = max(el.embedded_superdegree, 1)
-                shape = f.function_space.value_shape
-                fam = "DG" if el.discontinuous else "Lagrange"
-                V = fem.functionspace(msh, (fam, deg, shape) if shape else (fam, deg))
-                fns.append(fem.Function(V, name=f.name))
-            # one VTK file needs one output space: use the highest degree, DG if any is DG
-            deg = max(g.function_space.ufl_element().embedded_superdegree for g in fns)
-            disc = any(g.function_space.ufl_element().discontinuous for g in fns)
+            # one VTK file needs one output space: the highest degree, DG if any field is DG
+            els = [f.function_space.ufl_element() for f in self.fields]
+            deg = max(max(el.embedded_superdegree for el in els), 1)
+            disc = any(el.discontinuous for el in els)
             fam = "DG" if disc else "Lagrange"
             outs = []
             for f in self.fields:
@@ -258,7 +251,8 @@ class Simulation:
     def _flow(self):
         q = {k: self.comm.allreduce(fem.assemble_scalar(f), MPI.SUM)
              for k, f in self._q_forms.items()}
-        u = self.fsi.fluid.w.sub(0).collapse()
+        u = self._u  # the velocity output function, refreshed from w (no collapse per step)
+        u.x.array[:] = self.fsi.fluid.w.x.array[self._u_map]
         for i, s in enumerate(self._sec_eval):
             q[f"Q_x{i}"] = flow_rate_vertical(u, s)
         return q
