@@ -18,7 +18,12 @@ one per N; u_x on Gamma is the solid velocity, ~0 once the beam has settled, so
 (per N: list per step), ``step_time_s`` (per N: mean wall time per step), ``phase_time_s``
 (per N: {cut, assemble, factor, solve} summed over the run), ``dofs`` (per N),
 ``split_cells`` (per N: cells with fluid on both sides of the tip), ``flux_mismatch`` (per N:
-max over steps of |Q_left - Q_outlet| / |Q_outlet| and |Q_right - Q_outlet| / |Q_outlet|),
+max over steps of |Q_left - Q_outlet| / |Q_outlet| and |Q_right - Q_outlet| / |Q_outlet|,
+Q_left/Q_right the line fluxes at x = 0.2137 H / 0.7863 H), ``flux_conservative`` (per N,
+the same with the conservative section flux of :class:`fsi_cutfem.metrics.SectionFlux`:
+``same_side`` = max of |Q(inlet) - Q(0.2137 H)| and |Q(0.7863 H) - Q(outlet)| relative,
+which only sees the continuity residual; ``across_beam`` = max |Q(0.2137 H) - Q(outlet)|
+relative, which is the fluid flux through the weakly imposed interface, int u_h . n),
 ``mbfm`` (its dofs and wall time), ``fields_xfem`` (per N: s, ux, p, tau_xy at the
 interface points); PNG ``beam_pressure_drop_fields.png``. ``--reuse`` re-reads the XFEM runs
 from the JSON and only runs the MBFM reference and the comparison.
@@ -38,7 +43,7 @@ from fsi_cutfem.coupling.monolithic import MonolithicFSI
 from fsi_cutfem.fluid.sampling import evaluate_taylor_hood
 from fsi_cutfem.geometry import BOTTOM, LEFT, RIGHT, TOP, box_mesh, rounded_cilium
 from fsi_cutfem.io import FieldWriter, write_json
-from fsi_cutfem.metrics import flow_rate_vertical
+from fsi_cutfem.metrics import SectionFlux, flow_rate_vertical
 from fsi_cutfem.solid import SolidProblem
 
 H = 0.01
@@ -68,6 +73,8 @@ def run_xfem(N, nsteps=NSTEPS, out=None):
                         pressure_bcs=(ft, {LEFT: DP, RIGHT: 0.0}))
     setup = time.perf_counter() - t0
     iters, times, flux = [], [], []
+    sflux = SectionFlux(fsi.fluid.W, ["left", 0.2137 * H, 0.7863 * H, "right"])
+    same, across = [], []
     phases = {"cut": 0.0, "assemble": 0.0, "factor": 0.0, "solve": 0.0}
     for k in range(1, nsteps + 1):
         t0 = time.perf_counter()
@@ -79,9 +86,16 @@ def run_xfem(N, nsteps=NSTEPS, out=None):
         u = fsi.fluid.w.sub(0).collapse()
         q = [flow_rate_vertical(u, x) for x in (0.2137 * H, 0.7863 * H, H * (1 - 1e-9))]
         flux.append(max(abs(q[0] - q[2]), abs(q[1] - q[2])) / abs(q[2]))
+        Q = sflux(fsi.fluid.w)
+        if not all(sflux.valid(fsi.fluid.ci.cell_class)):
+            raise RuntimeError("the beam reaches a flux section: move the sections")
+        same.append(max(abs(Q[0] - Q[1]), abs(Q[2] - Q[3])) / abs(Q[3]))
+        across.append(abs(Q[1] - Q[3]) / abs(Q[3]))
         tip = fsi.tip_displacement([0.5 * H, L])
         _log(f"XFEM N={N} step {k}: {rep.iterations} Newton its, tip ({tip[0]:.4e}, "
-             f"{tip[1]:.4e}) m, flux mismatch {flux[-1]:.2e}, {times[-1]:.1f} s")
+             f"{tip[1]:.4e}) m, flux mismatch {flux[-1]:.2e} (line), {same[-1]:.1e} "
+             f"(conservative, same side), {across[-1]:.2e} (across the beam), "
+             f"{times[-1]:.1f} s")
     if out is not None:
         u = fsi.fluid.w.sub(0).collapse()
         u.name = "u"
@@ -96,6 +110,8 @@ def run_xfem(N, nsteps=NSTEPS, out=None):
                 step_time=float(np.mean(times)), phases=phases, setup_s=setup,
                 dofs=int(fsi.fluid.W.dofmap.index_map.size_global + fsi.ns),
                 split_cells=int(fsi.split_cells), flux_mismatch=float(max(flux)),
+                flux_conservative={"same_side": float(max(same)),
+                                   "across_beam": float(max(across))},
                 fields=interface_fields(fsi))
 
 
@@ -224,12 +240,12 @@ def main(argv=None):
 
         old = json.loads(path.read_text())
         runs = [dict(N=N, tip=tip, iterations=it, step_time=st, phases=ph, dofs=do,
-                     split_cells=sc, flux_mismatch=fm,
+                     split_cells=sc, flux_mismatch=fm, flux_conservative=fc,
                      fields={k: np.asarray(v) for k, v in f.items()})
-                for N, tip, it, st, ph, do, sc, fm, f in zip(
+                for N, tip, it, st, ph, do, sc, fm, fc, f in zip(
                     old["N"], old["tip_xfem"], old["newton_iterations"], old["step_time_s"],
                     old["phase_time_s"], old["dofs"], old["split_cells"], old["flux_mismatch"],
-                    old["fields_xfem"])]
+                    old.get("flux_conservative", [None] * len(old["N"])), old["fields_xfem"])]
         Ns, nsteps = old["N"], old["steps"]
     else:
         runs = [run_xfem(N, nsteps, out="output/beam_pressure_drop") for N in Ns]
@@ -239,7 +255,8 @@ def main(argv=None):
                 step_time_s=[r["step_time"] for r in runs],
                 phase_time_s=[r["phases"] for r in runs], dofs=[r["dofs"] for r in runs],
                 split_cells=[r["split_cells"] for r in runs],
-                flux_mismatch=[r["flux_mismatch"] for r in runs], steps=nsteps,
+                flux_mismatch=[r["flux_mismatch"] for r in runs],
+                flux_conservative=[r.get("flux_conservative") for r in runs], steps=nsteps,
                 fields_xfem=[{k: np.asarray(v).tolist() for k, v in r["fields"].items()}
                              for r in runs])
     if mb is not None:

@@ -1,8 +1,9 @@
 """Accuracy versus cost of the net flow per cycle q (thesis section 5.1.2): meshes x step tolerances.
 
 The rotating-force cilium of ``scenes/default.toml`` is run for a given R4 on two fluid meshes
-(cell size T_c / 1.2 and T_c / 1.5 wherever the cilium can reach) and two step tolerances
-(largest solid displacement per step 1.0 and 0.5 T_c); for each run the flow per cycle of the
+(cell size T_c / 1.2 and T_c / 1.5 wherever the cilium can reach) and step tolerances
+(largest solid displacement per step 1.0 and 0.5 T_c, and the default scene's 0.75 T_c on
+the default mesh); for each run the flow per cycle of the
 last complete cycle, the number of steps, Newton iterations, dofs and wall time are recorded,
 and the relative change of q between the two finest settings is reported (target <= 5 %).
 
@@ -12,12 +13,12 @@ Usage:
 
 ``--quick``: R4 = 1e-2 (period 0.01 s, small motion), one cycle, the coarse mesh only.
 A case folder that already holds a finished run of the same scene (up to output settings) is
-reused, not re-run (e.g. link ``output/default`` as ``DIR/mesh76x58_tol0.5``).
+reused, not re-run (e.g. link ``output/default`` as ``DIR/mesh76x58_tol0.75``).
 
 JSON keys: ``R4``, ``cycles``, ``runs`` (list of {mesh, n, band_y, tolerance, dofs, steps,
 newton_mean, wall_time_s, q_per_cycle, q_last, status}), ``q_change_finest`` (|q(fine mesh,
-tol 0.5) - q(fine mesh, tol 1.0)| / |q(fine, 0.5)| and the same between the meshes at tol
-0.5), ``ranks``.
+tol 0.5) - q(fine mesh, tol 1.0 or 0.75)| / |q(fine, 0.5)| and the same between the meshes
+at tol 0.5), ``ranks``.
 """
 
 from __future__ import annotations
@@ -69,9 +70,11 @@ def main(argv=None):
     a = ap.parse_args(argv)
     R4, cycles = (1e-2, 1.0) if a.quick else (a.R4, a.cycles)
     meshes = MESHES[:1] if a.quick else MESHES
-    tols = [1.0] if a.quick else [1.0, 0.5]
     runs = []
     for name, n, band in meshes:
+        # the default scene's tolerance 0.75 on the default mesh only (T/1.2 fails at both
+        # 1.0 and 0.5: cells with fluid on both sides of the thin cilium)
+        tols = [1.0] if a.quick else ([1.0, 0.75, 0.5] if name == "T/1.5" else [1.0, 0.5])
         for tol in tols:
             sets = [f"actuation.R4={R4}", f"time.cycles={cycles}", f"mesh.n={n}",
                     f"mesh.cells_per_thickness={1.19 if name == 'T/1.2' else 1.5}",
@@ -103,8 +106,11 @@ def main(argv=None):
     change = {}
     if not a.quick:
         f5, f10, c5 = q_of("T/1.5", 0.5), q_of("T/1.5", 1.0), q_of("T/1.2", 0.5)
+        f75 = q_of("T/1.5", 0.75)
         if f5 and f10:
             change["time_step_1.0_vs_0.5"] = abs(f5 - f10) / abs(f5)
+        if f5 and f75:
+            change["time_step_0.75_vs_0.5"] = abs(f5 - f75) / abs(f5)
         if f5 and c5:
             change["mesh_T/1.2_vs_T/1.5"] = abs(f5 - c5) / abs(f5)
     res = {"R4": R4, "cycles": cycles, "runs": runs, "q_change_finest": change,

@@ -11,7 +11,7 @@ from mpi4py import MPI
 
 from fsi_cutfem.coupling.monolithic import MonolithicFSI, ThinSolidError
 from fsi_cutfem.geometry import BOTTOM, LEFT, RIGHT, TOP, box_mesh, rounded_cilium
-from fsi_cutfem.metrics import flow_rate_vertical
+from fsi_cutfem.metrics import SectionFlux, flow_rate_vertical
 from fsi_cutfem.solid import SolidProblem
 
 
@@ -98,12 +98,24 @@ def test_flux_conservation(stepped):
     u = fsi.fluid.w.sub(0).collapse()
     q = [flow_rate_vertical(u, x) for x in (0.2137, 0.8113, 1.0 - 1e-9)]
     assert q[0] > 0
-    # right of the beam to the outlet: no solid in between, Taylor-Hood conserves the flux
-    # up to the weak divergence constraint (observed ~1e-8 relative)
-    assert abs(q[1] - q[2]) < 1e-6 * abs(q[2])
-    # across the beam: the weak interface condition and the backward-Euler solid velocity
-    # make the exchange with the moving solid approximate; measured and reported by the demo
-    assert abs(q[0] - q[2]) < 2e-2 * abs(q[2])
+    # right of the beam to the outlet: no solid in between; the line integrals differ by
+    # the pointwise divergence of the Taylor-Hood velocity (measured 6e-7 relative)
+    assert abs(q[1] - q[2]) < 1e-5 * abs(q[2])
+    # the conservative section flux removes it: the weight between two sections is a
+    # pressure test function, so the difference is the continuity residual (Newton
+    # tolerance; measured 1e-15)
+    sf = SectionFlux(fsi.fluid.W, ["left", 0.2137, 0.8113, "right"])
+    assert sf.valid(fsi.fluid.ci.cell_class) == [True] * 4
+    Q = sf(fsi.fluid.w)
+    assert abs(Q[0] - Q[1]) < 1e-10 * abs(Q[3])
+    assert abs(Q[2] - Q[3]) < 1e-10 * abs(Q[3])
+    # it converges to the line flux (measured difference 3e-6 at the outlet, this mesh)
+    assert abs(Q[3] - q[2]) < 1e-4 * abs(q[2])
+    # across the beam the difference is exactly the fluid flux through the weakly imposed
+    # interface, int_Gamma u_h . n (the solid's area is conserved only approximately by
+    # the weak kinematic condition and the backward-Euler solid velocity): measured 0.8%
+    # at N = 24; issue 6 reports it
+    assert 1e-4 * abs(Q[3]) < abs(Q[1] - Q[2]) < 2e-2 * abs(Q[3])
 
 
 @pytest.mark.parametrize("G, eta", [(1e3, 1e-3), (1e8, 1e-3), (1e3, 1e1), (1e8, 1e1)])

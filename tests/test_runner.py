@@ -51,6 +51,13 @@ def test_small_run_outputs(tmp_path_shared):
     scale = np.max(np.abs(ts["Q_right"]))
     assert scale > 0
     assert np.max(np.abs(ts["Q_left"] - ts["Q_right"])) <= 1e-10 * scale
+    # the section x = H/4 (no solid between it and the periodic boundary) carries the same
+    # conservative flux to the Newton tolerance (continuity residual; measured ~1e-14)
+    assert np.max(np.abs(ts["Q_x0"] - ts["Q_right"])) <= 1e-9 * scale
+    assert np.all(ts["Q_x0_free"] == 1.0)  # the short run keeps the solid off x < H/4
+    s = json.loads((out / "summary.json").read_text())
+    assert s["flux_mismatch_rel"]["Q_x0"] <= 1e-9
+    assert s["flux_steps_solid_between"]["Q_x0"] == 0
     # the cilium moves in the force direction (+x first) and stays attached
     assert ts["tip_x"][-1] > 0.5 + 0.01
     for f in ("summary.json", "fluid.pvd", "solid.pvd", "scene.json", "run.log"):

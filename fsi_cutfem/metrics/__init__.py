@@ -21,11 +21,12 @@ from fsi_cutfem.metrics.cycles import (
     shoelace_area,
     swept_area,
 )
-from fsi_cutfem.metrics.flow import flow_rate_vertical, sample_velocity
+from fsi_cutfem.metrics.flow import SectionFlux, flow_rate_vertical, sample_velocity
 
 __all__ = [
     "sample_velocity",
     "flow_rate_vertical",
+    "SectionFlux",
     "cycle_boundaries",
     "integrate",
     "flow_per_cycle",

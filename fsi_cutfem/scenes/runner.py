@@ -5,7 +5,11 @@ One run writes everything into one folder ``DIR``:
 * ``scene.json``      the fully validated scene (defaults filled in; ``resume`` rebuilds from it)
 * ``timeseries.csv``  one row per accepted step (t, dt, Newton iterations, tip position and
                       velocity, forcing, flow rates Q through the left/right boundaries and
-                      the sections, phase timings), flushed and fsync'ed every step
+                      the sections, phase timings), flushed and fsync'ed every step. The
+                      Q columns are the discretely conservative section flux
+                      (:class:`fsi_cutfem.metrics.SectionFlux`; nan while the solid covers a
+                      section); ``*_line`` columns are line integrals of u_x (they differ by
+                      the pointwise divergence of the Taylor-Hood velocity)
 * ``summary.json``    cycles, q per cycle, mean flow rate, periodicity, swept area, efficiency,
                       wall time, dofs, status (``finished``, ``interrupted``, ``failed: ...``)
 * ``fluid.pvd``       ParaView index of the fluid frames (u, p, vorticity, shear rate and the
@@ -43,7 +47,7 @@ from fsi_cutfem.coupling.monolithic import FSINewtonError, MonolithicFSI, ThinSo
 from fsi_cutfem.geometry import BOTTOM, LEFT, RIGHT, TOP, box_mesh, rounded_cilium
 from fsi_cutfem.io.fields import write_json
 from fsi_cutfem.logging import get_logger
-from fsi_cutfem.metrics import flow_rate_vertical
+from fsi_cutfem.metrics import SectionFlux, flow_rate_vertical
 from fsi_cutfem.solid import SolidProblem
 from fsi_cutfem.timestepping import StepController, StepTooSmallError
 
@@ -52,7 +56,7 @@ _log = get_logger(__name__)
 __all__ = ["Simulation", "RunInterrupted"]
 
 COLUMNS_BASE = ["step", "t", "dt", "newton", "tip_x", "tip_y", "tip_u", "tip_v", "fx", "fy",
-                "max_move", "split_cells", "Q_left", "Q_right"]
+                "max_move", "split_cells", "Q_left", "Q_right", "Q_right_line"]
 PHASES = ["cut", "assemble", "factor", "solve"]
 
 
@@ -199,10 +203,18 @@ class Simulation:
         self._sec_eval = []  # sections on a vertex line are moved by 1e-9 W (see flow_rate_vertical)
         for s in self.sections:
             self._sec_eval.append(s + 1e-9 * W if np.min(np.abs(xv - s)) < 1e-12 * W else s)
+        # Q_left, Q_right, Q_x{i}: the discretely conservative section flux (SectionFlux);
+        # Q_right_line, Q_x{i}_line: line integrals of u_x, which differ from it by the
+        # pointwise divergence of the Taylor-Hood velocity (a diagnostic of resolution)
+        self._sflux = SectionFlux(self.fsi.fluid.W, ["left", "right", *self.sections],
+                                  pinned_point=(best[1], H))
+        self._sflux_warned = set()
         ds = ufl.Measure("ds", domain=self.msh, subdomain_data=self.ft)
         u = ufl.split(self.fsi.fluid.w)[0]
-        self._q_forms = {"Q_left": fem.form(u[0] * ds(LEFT)), "Q_right": fem.form(u[0] * ds(RIGHT))}
+        self._q_line_right = fem.form(u[0] * ds(RIGHT))
         self.columns = (COLUMNS_BASE + [f"Q_x{i}" for i in range(len(self.sections))]
+                        + [f"Q_x{i}_line" for i in range(len(self.sections))]
+                        + [f"Q_x{i}_free" for i in range(len(self.sections))]
                         + [f"t_{p}" for p in PHASES] + ["wall", "rss_mb"])
         # output fields
         self._fields_setup()
@@ -249,12 +261,28 @@ class Simulation:
 
     # ------------------------------------------------------------------------------ records
     def _flow(self):
-        q = {k: self.comm.allreduce(fem.assemble_scalar(f), MPI.SUM)
-             for k, f in self._q_forms.items()}
+        names = ["Q_left", "Q_right"] + [f"Q_x{i}" for i in range(len(self.sections))]
+        vals = self._sflux(self.fsi.fluid.w)
+        ok = self._sflux.valid(self.fsi.fluid.ci.cell_class)
+        q = {}
+        for k, v, good in zip(names, vals, ok):
+            q[k] = float(v) if good else float("nan")
+            if not good and k not in self._sflux_warned and self.comm.rank == 0:
+                self._sflux_warned.add(k)
+                _log.warning("t = %.6g: the solid crosses the cells of flux section %s; its "
+                             "flow rate is recorded as nan while it does", self.fsi.t, k)
+        # Q_x{i}_free = 1 when no solid lies between section i and the left or the right
+        # boundary: then Q_x{i} must equal Q_left (Q_right) to the Newton tolerance; while
+        # the solid crosses the cells on both sides the fluid flux legitimately differs
+        cc = self.fsi.fluid.ci.cell_class
+        for i in range(len(self.sections)):
+            q[f"Q_x{i}_free"] = float(self._sflux.conserved(0, 2 + i, cc)
+                                      or self._sflux.conserved(2 + i, 1, cc))
+        q["Q_right_line"] = self.comm.allreduce(fem.assemble_scalar(self._q_line_right), MPI.SUM)
         u = self._u  # the velocity output function, refreshed from w (no collapse per step)
         u.x.array[:] = self.fsi.fluid.w.x.array[self._u_map]
         for i, s in enumerate(self._sec_eval):
-            q[f"Q_x{i}"] = flow_rate_vertical(u, s)
+            q[f"Q_x{i}_line"] = flow_rate_vertical(u, s)
         return q
 
     def _row(self, step, dt, rep, wall, tip_prev):
@@ -506,9 +534,19 @@ class Simulation:
                       "periodic_after_cycle": None, "swept_area": None}
             Qr = ts["Q_right"]
             scale = max(float(np.max(np.abs(Qr))), 1e-300)
-            flux = {f"Q_x{i}": float(np.max(np.abs(ts[f"Q_x{i}"] - Qr)) / scale)
-                    for i in range(len(self.sections))}
-            flux["Q_left"] = float(np.max(np.abs(ts["Q_left"] - Qr)) / scale)
+            def mismatch(a, b):  # largest |a - b| / max |Q_right| over the steps where both exist
+                d = np.abs(a - b)
+                d = d[np.isfinite(d)]
+                return float(np.max(d) / scale) if d.size else None
+            # sections: over the steps with no solid between them and a boundary (the others
+            # are counted in flux_steps_solid_between)
+            flux = {f"Q_x{i}": mismatch(np.where(ts[f"Q_x{i}_free"] > 0.5, ts[f"Q_x{i}"], np.nan),
+                                        Qr) for i in range(len(self.sections))}
+            flux["Q_left"] = mismatch(ts["Q_left"], Qr)
+            between = {f"Q_x{i}": int(np.sum(ts[f"Q_x{i}_free"] < 0.5))
+                       for i in range(len(self.sections))}
+            flux_line = {f"Q_x{i}_line": mismatch(ts[f"Q_x{i}_line"], ts["Q_right_line"])
+                         for i in range(len(self.sections))}
             phases = {p: float(np.sum(ts[f"t_{p}"])) for p in PHASES}
             summary = {
                 "scene": self.scene["scene"]["name"], "status": status,
@@ -523,6 +561,8 @@ class Simulation:
                 "dofs": self.dofs["total"], "dofs_detail": self.dofs,
                 "ranks": self.comm.size,
                 "flux_mismatch_rel": flux,
+                "flux_mismatch_line_rel": flux_line,
+                "flux_steps_solid_between": between,
                 "max_split_cells": int(np.max(ts["split_cells"])),
                 "tip_final": [float(ts["tip_x"][-1]), float(ts["tip_y"][-1])],
                 "sections": self.sections,

@@ -19,9 +19,16 @@ class DirectSolver:
         solver: ``mumps`` or ``iterative``.
         timings: optional dict; ``factor`` (s) is set here, ``solve`` and ``residual`` by
             :meth:`solve`.
+        ordering: MUMPS fill-reducing ordering (ICNTL(7)): ``amf`` (default), ``amd``,
+            ``scotch``, ``pord``, ``metis`` or ``auto`` (MUMPS chooses).
     """
 
-    def __init__(self, A: PETSc.Mat, solver: str = "mumps", timings: dict | None = None):
+    ORDERINGS = {"amd": 0, "amf": 2, "scotch": 3, "pord": 4, "metis": 5, "auto": 7}
+
+    def __init__(self, A: PETSc.Mat, solver: str = "mumps", timings: dict | None = None,
+                 ordering: str = "amf"):
+        if ordering not in self.ORDERINGS:
+            raise ValueError(f"ordering must be one of {sorted(self.ORDERINGS)}, got {ordering!r}")
         self.A, self.solver = A, solver
         ksp = PETSc.KSP().create(A.getComm())
         ksp.setOperators(A)
@@ -33,6 +40,11 @@ class DirectSolver:
             pc.setFactorSetUpSolverType()
             F = pc.getFactorMatrix()
             F.setMumpsIcntl(14, 80)  # working-space headroom for pivoting
+            # fill-reducing ordering, default approximate minimum fill (AMF): on the default
+            # cilium scene's monolithic matrix (43.8k dofs, 1.4M nonzeros) analysis plus
+            # factorisation is ~35% faster than with MUMPS's automatic choice (METIS), at
+            # the same residual (benchmarks/mumps_ordering.py -> results/mumps_ordering.json)
+            F.setMumpsIcntl(7, self.ORDERINGS[ordering])
             # petsc4py defers the destruction of garbage-collected objects on parallel
             # communicators to PETSc.garbage_cleanup(): drop this reference explicitly, or
             # every parallel solve leaks its MUMPS factor (measured: ~14 MB per solve at
