@@ -43,7 +43,7 @@ class DirectSolver:
             # fill-reducing ordering, default approximate minimum fill (AMF): on the default
             # cilium scene's monolithic matrix (43.8k dofs, 1.4M nonzeros) analysis plus
             # factorisation is ~35% faster than with MUMPS's automatic choice (METIS), at
-            # the same residual (benchmarks/mumps_ordering.py -> results/mumps_ordering.json)
+            # the same residual (benchmarks/mumps_ordering.py -> results/mumps_ordering_np2.json)
             F.setMumpsIcntl(7, self.ORDERINGS[ordering])
             # petsc4py defers the destruction of garbage-collected objects on parallel
             # communicators to PETSc.garbage_cleanup(): drop this reference explicitly, or
