@@ -10,8 +10,8 @@ import numpy as np
 from mpi4py import MPI
 
 import dolfinx.fem as fem
-import dolfinx.la as la
 import dolfinx.geometry as dg
+import dolfinx.la as la
 
 __all__ = ["sample_velocity", "flow_rate_vertical", "SectionFlux"]
 
