@@ -26,6 +26,10 @@ def main(argv=None):
     ap.add_argument("b")
     ap.add_argument("--json", default=None)
     o = ap.parse_args(argv)
+    for d in (o.a, o.b):
+        missing = [f for f in ("summary.json", "timeseries.csv") if not (Path(d) / f).exists()]
+        if missing:
+            ap.error(f"{d} is not a run folder (missing {', '.join(missing)})")
     sa, sb = (json.loads((Path(d) / "summary.json").read_text()) for d in (o.a, o.b))
     ta, tb = (read_timeseries(Path(d) / "timeseries.csv") for d in (o.a, o.b))
     n = min(ta["t"].size, tb["t"].size)

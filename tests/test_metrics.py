@@ -65,6 +65,19 @@ def test_section_flux_polynomial(comm):
     cc = (mid.x.array[:nc] > 0.5).astype(np.int32)
     assert [sf.conserved(0, 1, cc), sf.conserved(1, 3, cc), sf.conserved(0, 3, cc)] == \
         [True, False, False]
+    # one layer around the region counts too (the pressure ghost penalty on a cut cell's
+    # facets reaches the pressure tests of its neighbours): a cut cell just right of the
+    # ramp of x = 0.7371 breaks Q_left = Q(0.7371), one two columns further does not
+    ramp_x = fem.Function(fem.functionspace(msh, ("DG", 0)))
+    ramp_x.interpolate(lambda x: x[0])
+    xr = comm.allreduce(float(np.max(ramp_x.x.array[sf.ramp_cells(1)], initial=-1.0)), MPI.MAX)
+    hx = 2.0 / 14
+    for dx, expect in ((0.5 * hx, False), (2.5 * hx, True)):
+        near = fem.Function(fem.functionspace(msh, ("DG", 0)))
+        near.interpolate(lambda x: np.abs(x[0] - (xr + dx)) < 0.25 * hx)
+        assert sf.conserved(0, 1, (near.x.array[:nc] > 0.5).astype(np.int32)) is expect, dx
+    with pytest.raises(ValueError, match="'left', 'right' or an abscissa"):
+        SectionFlux(W, ["Left"])
     # a pinned pressure vertex (its continuity equation is dropped) counts as non-fluid
     sp = SectionFlux(W, ["left", 0.7371], pinned_point=(0.0 + 2.0 / 14 * 2, 1.0))
     assert not sp.conserved(0, 1, np.zeros(nc, np.int32))

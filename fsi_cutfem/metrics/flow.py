@@ -123,7 +123,7 @@ class SectionFlux:
         self._nown = imap.size_local * W.dofmap.index_map_bs
         nown_c = msh.topology.index_map(2).size_local
         cdofs = V1.dofmap.list[:nown_c]
-        self.names, self._g, self._ramp, self._psi = [], [], [], []
+        self._g, self._ramp, self._psi = [], [], []
         self._regions = {}
         self._V1, self._cdofs = V1, cdofs
         self._pin_cells = np.zeros(0, np.int32)
@@ -138,7 +138,11 @@ class SectionFlux:
             elif s == "right":
                 step = lambda x: (x[0] >= x_max - tol).astype(float)  # noqa: E731
             else:
-                a = float(s)
+                try:
+                    a = float(s)
+                except (TypeError, ValueError):
+                    raise ValueError(f"a section is 'left', 'right' or an abscissa, got {s!r}") \
+                        from None
                 if not (x_min < a <= x_max):
                     raise ValueError(f"section x = {a} is outside the mesh [{x_min}, {x_max}]")
                 step = lambda x, a=a: (x[0] >= a - tol).astype(float)  # noqa: E731
@@ -149,7 +153,6 @@ class SectionFlux:
             vals = psi.x.array[cdofs]
             self._psi.append(psi.x.array.copy())
             self._ramp.append(np.flatnonzero(np.ptp(vals, axis=1) > 0.5).astype(np.int32))
-            self.names.append(s)
 
     def ramp_cells(self, i: int) -> np.ndarray:
         """Owned cells (local indices) on which section i's weight varies."""

@@ -340,7 +340,8 @@ class Simulation:
             os.fsync(fh.fileno())
         os.replace(tmp, ck / f"state_r{self.comm.rank}.npz")
         self.comm.barrier()
-        meta = {"t": st["t"], "dt": st["dt"], "run_ref": st["run_ref"], "step": step, "ranks": self.comm.size,
+        meta = {"t": st["t"], "dt": st["dt"], "run_ref": st["run_ref"], "step": step,
+                "ranks": self.comm.size,
                 "has_rate": st["rate_fluid"] is not None, "controller": self.ctrl.state(),
                 "tip_prev": None if tip_prev is None else list(map(float, tip_prev)),
                 "next_out": next_out, "next_ckpt": next_ckpt,
