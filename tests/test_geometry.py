@@ -9,7 +9,7 @@ from mpi4py import MPI
 
 import dolfinx.fem as fem
 import dolfinx.mesh
-from fsi_cutfem.geometry import (BOTTOM, CLAMPED, LEFT, RIGHT, TOP, WET, box_mesh,
+from fsi_cutfem.geometry import (BOTTOM, CLAMPED, LEFT, RIGHT, SOLID, TOP, WET, box_mesh, cilia,
                                  curled_cilium, disk, rounded_cilium)
 
 
@@ -52,6 +52,35 @@ def test_rounded_cilium_area_perimeter(comm, order):
     if comm.size > 1:  # parallel equals serial
         ref = _integrals(rounded_cilium(L, T, base=(0.5, 0.0), order=order, comm=MPI.COMM_SELF))
         assert np.allclose([area, perim, clamped], ref, rtol=1e-12, atol=0)
+
+
+def test_cilia_components_and_tags():
+    """Two cilia in one mesh: each tagged part has its own exact area; one spec = rounded_cilium."""
+    specs = [dict(length=0.5, thickness=0.04, base=(0.5, 0.0), tip_radius=0.0),
+             dict(length=0.3, thickness=0.06, base=(1.0, 0.0), tip_radius=0.0, h=0.03)]
+    sm = cilia(specs, comm=MPI.COMM_SELF)
+    assert sm.kind == "cilia"
+    m = sm.mesh
+    dx = ufl.Measure("dx", domain=m, subdomain_data=sm.cell_tags)
+    one = fem.Constant(m, 1.0)
+    # sharp tips: straight P2 cells, so the areas are exact to round-off
+    for i, sp in enumerate(specs):
+        area = fem.assemble_scalar(fem.form(one * dx(SOLID + i)))
+        assert area == pytest.approx(sp["length"] * sp["thickness"], rel=1e-12)
+    area, perim, clamped = _integrals(sm)
+    assert area == pytest.approx(sm.exact_area, rel=1e-12)
+    assert perim == pytest.approx(sm.exact_perimeter, rel=1e-12)
+    assert clamped == pytest.approx(0.04 + 0.06, rel=1e-12)  # both bases
+    _check_tags_cover_boundary(sm)
+    one_spec = cilia(specs[:1], comm=MPI.COMM_SELF)
+    ref = rounded_cilium(0.5, 0.04, base=(0.5, 0.0), tip_radius=0.0, comm=MPI.COMM_SELF)
+    assert np.array_equal(one_spec.mesh.geometry.x, ref.mesh.geometry.x)
+    with pytest.raises(ValueError, match="overlap"):
+        cilia([specs[0], dict(length=0.5, thickness=0.04, base=(0.52, 0.0))], comm=MPI.COMM_SELF)
+    with pytest.raises(ValueError, match="unknown keys"):
+        cilia([dict(length=0.5, thickness=0.04, x=0.5)], comm=MPI.COMM_SELF)
+    with pytest.raises(ValueError, match="at least one"):
+        cilia([], comm=MPI.COMM_SELF)
 
 
 def test_p2_exact_where_straight():

@@ -32,6 +32,15 @@ SMALL = {
 }
 
 
+# Two cilia in a closed box (mixing geometry, small): the left one soft (G = 1e4 Pa), the right
+# one 100x stiffer; sections left of the first cilium (x = 0.25) and between them (x = 0.75).
+TWO = json.loads(json.dumps(SMALL))
+TWO["domain"] = {"kind": "box", "width": 1.5, "height": 1.0}
+TWO["mesh"] = {"n": [48, 32]}
+TWO["cilium"] = [dict(SMALL["cilium"][0]), dict(SMALL["cilium"][0], x=1.0, modulus=1e6)]
+TWO["metrics"] = {"sections": [0.25, 0.75]}
+
+
 def _scene(**over):
     sc = json.loads(json.dumps(SMALL))
     for k, v in over.items():
@@ -106,14 +115,42 @@ def test_cli_bad_scene_exit_code(tmp_path):
     assert not (tmp_path / "o").exists()  # nothing computed, nothing written
 
 
+def test_two_cilia_in_a_box(tmp_path_shared):
+    """Two cilia, their own moduli, one monolithic system in a closed box."""
+    out = Path(tmp_path_shared) / "two"
+    s = Simulation(load_scene(TWO), out=out, progress=False).run()
+    assert s["status"] == "finished"
+    ts = read_timeseries(out / "timeseries.csv")
+    assert len(s["tips_final"]) == 2
+    # the stiff cilium (t3 = eta / G = 1e-6 s << dt) is at its quasi-static deflection after
+    # the first steps, while the soft one (t3 = 1e-4 s) still creeps: measured last-step tip
+    # moves 7e-6 vs 1.2e-2 m. A solver that gave both cilia one modulus moves them alike.
+    soft = abs(ts["tip_x"][-1] - ts["tip_x"][-2])
+    stiff = abs(ts["tip1_x"][-1] - ts["tip1_x"][-2])
+    assert soft > 1e-3 and stiff < 1e-2 * soft
+    assert 0 < ts["tip1_x"][-1] - 1.0 < 0.25 * (ts["tip_x"][-1] - 0.5)  # 0.005 vs 0.033
+    # closed box: the conservative flux through the no-slip side walls vanishes, and so does
+    # the flux through x = 0.25 (no solid between it and the left wall), to the Newton
+    # tolerance; the scale is the flux between the cilia (measured ratios 2e-15 and 2e-13)
+    scale = np.max(np.abs(ts["Q_x1"]))
+    assert scale > 1e-3
+    for k in ("Q_left", "Q_right"):
+        assert np.max(np.abs(ts[k])) <= 1e-12 * scale, k
+    assert np.all(ts["Q_x0_free"] == 1.0)
+    assert np.max(np.abs(ts["Q_x0"])) <= 1e-9 * scale
+    assert s["flux_mismatch_rel"]["Q_x0"] <= 1e-9
+
+
 @pytest.mark.mpi
-def test_two_ranks_equal_serial(comm, tmp_path_shared):
+@pytest.mark.parametrize("two", [False, True], ids=["one_cilium", "two_cilia"])
+def test_two_ranks_equal_serial(comm, tmp_path_shared, two):
     """The same scene on COMM_WORLD and on COMM_SELF: identical tip path and flow rates."""
+    sc = (lambda: load_scene(TWO)) if two else _scene
     outp = Path(tmp_path_shared) / "par"
-    Simulation(_scene(), out=outp, comm=comm, progress=False).run()
+    Simulation(sc(), out=outp, comm=comm, progress=False).run()
     outs = Path(tmp_path_shared) / "ser"
     if comm.rank == 0:
-        Simulation(_scene(), out=outs, comm=MPI.COMM_SELF, progress=False).run()
+        Simulation(sc(), out=outs, comm=MPI.COMM_SELF, progress=False).run()
     comm.barrier()
     a = read_timeseries(outp / "timeseries.csv")
     b = read_timeseries(outs / "timeseries.csv")
@@ -124,9 +161,17 @@ def test_two_ranks_equal_serial(comm, tmp_path_shared):
     # measured 3.2e-8 relative in Q at one step. The bound is that tolerance, 1e-6; a wrong
     # parallel assembly (a missing ghost contribution, a doubled interface point) is O(1e-2).
     assert np.array_equal(a["step"], b["step"])
-    for k in ("tip_x", "tip_y", "Q_right"):
+    keys = ("tip_x", "tip_y", "Q_right") if not two else ("tip_x", "tip_y", "tip1_x", "tip1_y")
+    for k in keys:
         scale = max(np.max(np.abs(b[k])), 1e-300)
         assert np.max(np.abs(a[k] - b[k])) <= 1e-6 * scale, k
+    if two:
+        # the flux between the cilia passes the pressure pin (x = 0.75 on the lid), which
+        # absorbs the interface leak; it carries the continuity residual left by Newton,
+        # so it agrees only to a multiple of the tolerance: measured 2.8e-5 at one step
+        # (1e-10 at the others, same Newton counts)
+        scale = np.max(np.abs(b["Q_x1"]))
+        assert np.max(np.abs(a["Q_x1"] - b["Q_x1"])) <= 1e-4 * scale
 
 
 def test_cli_sweep_and_info(tmp_path):

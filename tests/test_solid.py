@@ -10,7 +10,7 @@ from mpi4py import MPI
 import dolfinx.fem as fem
 import dolfinx.mesh
 from fsi_cutfem.forms import solid as sf
-from fsi_cutfem.geometry import WET, rounded_cilium
+from fsi_cutfem.geometry import SOLID, WET, cilia, rounded_cilium
 from fsi_cutfem.solid import SolidNewtonError, SolidProblem, density_from_elasticity_number
 
 L, T = 0.5, 0.02          # thesis section 5.1 cilium (H = 1): L = 0.5 H, T_c = 0.02 H
@@ -470,3 +470,32 @@ def test_demo_beam_quick_runs(tmp_path_shared, comm):
     rot = data["rotating"]
     assert rot["max_tip_rotation_deg"] > 90.0                 # measured 277 before the limit point
     assert all((out / pathlib.Path(f).name).exists() for f in rot["files"])
+
+
+def test_per_cilium_moduli_equal_separate_problems():
+    """Two cilia in one mesh with their own moduli (DG0 per cell tag) deform exactly as each
+    cilium alone with its modulus: the components share no dofs, so the joint Newton solve
+    must reproduce the separate ones to the Newton tolerance."""
+    specs = [dict(length=0.2, thickness=0.04, base=(0.0, 0.0), tip_radius=0.0, h=0.02),
+             dict(length=0.2, thickness=0.04, base=(0.3, 0.0), tip_radius=0.0, h=0.02)]
+    force = {"type": "constant", "f": [2e3, 0.0]}
+    G = [1e4, 4e4]
+    both = SolidProblem(cilia(specs, comm=MPI.COMM_SELF), G_I={SOLID: G[0], SOLID + 1: G[1]},
+                        force=force)
+    assert both.moduli_by_tag == {SOLID: (G[0], 0.0), SOLID + 1: (G[1], 0.0)}
+    both.solve(1.0)
+    tips = np.array([[0.0, 0.19], [0.3, 0.19]])
+    d_both = both.evaluate_displacement(tips)
+    for i in range(2):
+        alone = SolidProblem(cilia(specs[i:i + 1], comm=MPI.COMM_SELF), G_I=G[i], force=force)
+        alone.solve(1.0)
+        d = alone.evaluate_displacement(tips[i:i + 1])[0]
+        assert np.linalg.norm(d) > 1e-3  # a real (nonlinear) deflection
+        # Newton stops at rtol 1e-10 of the residual: displacements agree to ~1e-10
+        assert np.allclose(d_both[i], d, rtol=0, atol=1e-9 * np.linalg.norm(d))
+    # the stiffer cilium deflects less (same load, 4x the modulus)
+    assert np.linalg.norm(d_both[1]) < 0.5 * np.linalg.norm(d_both[0])
+    with pytest.raises(ValueError, match="no modulus for the cell tags"):
+        SolidProblem(cilia(specs, comm=MPI.COMM_SELF), G_I={SOLID: 1e4})
+    with pytest.raises(ValueError, match="G_I\\[2\\]"):
+        SolidProblem(cilia(specs, comm=MPI.COMM_SELF), G_I={SOLID: 1e4, SOLID + 1: -1.0})

@@ -1,4 +1,5 @@
-"""gmsh builders for the solid meshes: straight cilium with rounded tip, curled cilium, disk.
+"""gmsh builders for the solid meshes: straight cilium with rounded tip (one, or several in one
+mesh), curled cilium, disk.
 
 Every builder meshes on rank 0 with gmsh's built-in kernel, distributes the mesh with
 ``dolfinx.io.gmsh.model_to_mesh`` and returns a :class:`SolidMesh` with facet tags
@@ -22,7 +23,8 @@ from mpi4py import MPI
 import dolfinx.io.gmsh
 import dolfinx.mesh
 
-__all__ = ["CLAMPED", "WET", "SOLID", "SolidMesh", "rounded_cilium", "curled_cilium", "disk"]
+__all__ = ["CLAMPED", "WET", "SOLID", "SolidMesh", "rounded_cilium", "cilia", "curled_cilium",
+           "disk"]
 
 SOLID = 1  #: cell tag of the solid
 CLAMPED = 1  #: facet tag of clamped (wall-attached) facets
@@ -35,9 +37,9 @@ class SolidMesh:
 
     Attributes:
         mesh: the dolfinx mesh (2D, triangles, geometry order 1 or 2).
-        cell_tags: cell tags (all cells ``SOLID``).
+        cell_tags: cell tags (all cells ``SOLID``; cilium i of :func:`cilia` has ``SOLID + i``).
         facet_tags: facet tags, ``CLAMPED`` or ``WET`` on every exterior facet.
-        kind: ``"rounded_cilium"``, ``"curled_cilium"`` or ``"disk"``.
+        kind: ``"rounded_cilium"``, ``"cilia"``, ``"curled_cilium"`` or ``"disk"``.
         params: the construction parameters (lengths, centre, ...).
         exact_area: area of the exact (curved) geometry.
         exact_perimeter: length of the exact boundary.
@@ -80,13 +82,21 @@ def _check_order(order: int) -> None:
 
 
 def _mesh_and_distribute(comm: MPI.Comm, h: float, order: int, curve_loop_builder) -> tuple:
-    """Build the model on rank 0 (``curve_loop_builder`` returns (clamped, wet) curve ids)."""
+    """Build the model on rank 0.
+
+    ``curve_loop_builder`` returns (clamped, wet) curve ids, or (clamped, wet, groups) with
+    ``groups`` = {cell tag: surface ids} (default: every surface tagged ``SOLID``).
+    """
     with gmsh_session():
         if comm.rank == 0:
-            clamped, wet = curve_loop_builder()
+            clamped, wet, *groups = curve_loop_builder()
             gmsh.model.geo.synchronize()
-            surfaces = [s for _, s in gmsh.model.getEntities(2)]
-            gmsh.model.addPhysicalGroup(2, surfaces, SOLID, name="solid")
+            if groups:
+                for tag, surfs in groups[0].items():
+                    gmsh.model.addPhysicalGroup(2, surfs, tag, name=f"solid_{tag}")
+            else:
+                surfaces = [s for _, s in gmsh.model.getEntities(2)]
+                gmsh.model.addPhysicalGroup(2, surfaces, SOLID, name="solid")
             if clamped:
                 gmsh.model.addPhysicalGroup(1, clamped, CLAMPED, name="clamped")
             gmsh.model.addPhysicalGroup(1, wet, WET, name="wet")
@@ -103,6 +113,69 @@ def _mesh_and_distribute(comm: MPI.Comm, h: float, order: int, curve_loop_builde
 def _rot(theta: float) -> np.ndarray:
     c, s = math.cos(theta), math.sin(theta)
     return np.array([[c, -s], [s, c]])
+
+
+def _cilium_params(length: float, thickness: float, tip_radius: float | None,
+                   h: float | None) -> tuple[float, float]:
+    """Validated (tip radius, mesh size) of a rounded cilium."""
+    _check_positive(length=length, thickness=thickness)
+    r = 0.5 * thickness if tip_radius is None else float(tip_radius)
+    if not (0.0 <= r <= 0.5 * thickness * (1 + 1e-12)):
+        raise ValueError(f"tip_radius must be in [0, thickness/2] = [0, {0.5 * thickness}], got {r}")
+    r = min(r, 0.5 * thickness)
+    if r >= length:
+        raise ValueError(f"tip_radius ({r}) must be smaller than length ({length})")
+    h = thickness / 3 if h is None else h
+    _check_positive(h=h)
+    return r, h
+
+
+def _add_cilium(length: float, thickness: float, r: float, base, angle_deg: float,
+                h: float) -> tuple[int, list[int], int]:
+    """Add one rounded cilium to the gmsh geo model: (base curve, wet curves, surface)."""
+    t2 = 0.5 * thickness
+    Q = _rot(math.radians(angle_deg - 90.0))
+    b = np.asarray(base, dtype=float)
+    # the tip arcs get a finer size so P2 arcs stay accurate (the rest of the mesh uses h)
+    h_tip = min(h, 0.5 * r) if r > 0 else h
+    geo = gmsh.model.geo
+
+    def P(x, y, lc=h):  # local (x across, y along the axis) -> gmsh point
+        gx, gy = b + Q @ np.array([x, y])
+        return geo.addPoint(gx, gy, 0.0, lc)
+
+    p0, p1 = P(-t2, 0.0), P(t2, 0.0)
+    base_l = geo.addLine(p0, p1)
+    if r > 0:
+        p2 = P(t2, length - r, h_tip)
+        c_r = P(t2 - r, length - r, h_tip)
+        c_l = P(-t2 + r, length - r, h_tip)
+        p5 = P(-t2, length - r, h_tip)
+        right = geo.addLine(p1, p2)
+        if r < t2:
+            p3, p4 = P(t2 - r, length, h_tip), P(-t2 + r, length, h_tip)
+            arc_r = geo.addCircleArc(p2, c_r, p3)
+            top = geo.addLine(p3, p4)
+            arc_l = geo.addCircleArc(p4, c_l, p5)
+            tip = [arc_r, top, arc_l]
+        else:  # semicircle: split in two arcs (gmsh arcs must be < pi)
+            p3 = P(0.0, length, h_tip)
+            tip = [geo.addCircleArc(p2, c_r, p3), geo.addCircleArc(p3, c_l, p5)]
+        left = geo.addLine(p5, p0)
+    else:
+        p2, p3 = P(t2, length), P(-t2, length)
+        right = geo.addLine(p1, p2)
+        tip = [geo.addLine(p2, p3)]
+        left = geo.addLine(p3, p0)
+    wet = [right, *tip, left]
+    loop = geo.addCurveLoop([base_l, *wet])
+    surf = geo.addPlaneSurface([loop])
+    return base_l, wet, surf
+
+
+def _cilium_area_perimeter(length: float, thickness: float, r: float) -> tuple[float, float]:
+    return (thickness * length - 0.5 * (4.0 - math.pi) * r * r,
+            2 * thickness + 2 * length - 4 * r + math.pi * r)
 
 
 def rounded_cilium(
@@ -132,63 +205,80 @@ def rounded_cilium(
         order: geometry order (1 or 2).
         comm: communicator to distribute the mesh on.
     """
-    _check_positive(length=length, thickness=thickness)
-    r = 0.5 * thickness if tip_radius is None else float(tip_radius)
-    if not (0.0 <= r <= 0.5 * thickness * (1 + 1e-12)):
-        raise ValueError(f"tip_radius must be in [0, thickness/2] = [0, {0.5 * thickness}], got {r}")
-    r = min(r, 0.5 * thickness)
-    if r >= length:
-        raise ValueError(f"tip_radius ({r}) must be smaller than length ({length})")
-    h = thickness / 3 if h is None else h
-    _check_positive(h=h)
+    r, h = _cilium_params(length, thickness, tip_radius, h)
     _check_order(order)
-    t2 = 0.5 * thickness
-    Q = _rot(math.radians(angle_deg - 90.0))
-    b = np.asarray(base, dtype=float)
-
-    # the tip arcs get a finer size so P2 arcs stay accurate (the rest of the mesh uses h)
-    h_tip = min(h, 0.5 * r) if r > 0 else h
-
-    def P(x, y, lc=h):  # local (x across, y along the axis) -> gmsh point
-        gx, gy = b + Q @ np.array([x, y])
-        return gmsh.model.geo.addPoint(gx, gy, 0.0, lc)
+    b = tuple(map(float, base))
 
     def build():
-        geo = gmsh.model.geo
-        p0, p1 = P(-t2, 0.0), P(t2, 0.0)
-        base_l = geo.addLine(p0, p1)
-        if r > 0:
-            p2 = P(t2, length - r, h_tip)
-            c_r = P(t2 - r, length - r, h_tip)
-            c_l = P(-t2 + r, length - r, h_tip)
-            p5 = P(-t2, length - r, h_tip)
-            right = geo.addLine(p1, p2)
-            if r < t2:
-                p3, p4 = P(t2 - r, length, h_tip), P(-t2 + r, length, h_tip)
-                arc_r = geo.addCircleArc(p2, c_r, p3)
-                top = geo.addLine(p3, p4)
-                arc_l = geo.addCircleArc(p4, c_l, p5)
-                tip = [arc_r, top, arc_l]
-            else:  # semicircle: split in two arcs (gmsh arcs must be < pi)
-                p3 = P(0.0, length, h_tip)
-                tip = [geo.addCircleArc(p2, c_r, p3), geo.addCircleArc(p3, c_l, p5)]
-            left = geo.addLine(p5, p0)
-        else:
-            p2, p3 = P(t2, length), P(-t2, length)
-            right = geo.addLine(p1, p2)
-            tip = [geo.addLine(p2, p3)]
-            left = geo.addLine(p3, p0)
-        wet = [right, *tip, left]
-        loop = geo.addCurveLoop([base_l, *wet])
-        geo.addPlaneSurface([loop])
+        base_l, wet, _ = _add_cilium(length, thickness, r, b, angle_deg, h)
         return [base_l], wet
 
     mesh, ct, ft = _mesh_and_distribute(comm, h, order, build)
-    area = thickness * length - 0.5 * (4.0 - math.pi) * r * r
-    perim = 2 * thickness + 2 * length - 4 * r + math.pi * r
-    params = dict(length=length, thickness=thickness, tip_radius=r, base=tuple(b),
+    area, perim = _cilium_area_perimeter(length, thickness, r)
+    params = dict(length=length, thickness=thickness, tip_radius=r, base=b,
                   angle_deg=angle_deg, h=h, order=order)
     return SolidMesh(mesh, ct, ft, "rounded_cilium", params, area, perim)
+
+
+def cilia(specs: list[dict], order: int = 2, comm: MPI.Comm = MPI.COMM_WORLD) -> SolidMesh:
+    """Several straight rounded cilia in one solid mesh (e.g. the two cilia of a mixing box).
+
+    The cilia are the connected components of one mesh, so one solid problem, one boundary
+    and one monolithic system hold them all. Cilium i gets the cell tag ``SOLID + i``
+    (material parameters per cilium are set per tag, see
+    :class:`fsi_cutfem.solid.SolidProblem`); the facet tags are ``CLAMPED`` and ``WET`` as
+    for :func:`rounded_cilium`, and a single spec gives the same mesh as that function.
+
+    Args:
+        specs: one dict per cilium with the keys ``length``, ``thickness`` and optionally
+            ``tip_radius``, ``base`` (default (0, 0)), ``angle_deg`` (default 90) and ``h``
+            (default thickness/3), as in :func:`rounded_cilium`.
+        order: geometry order (1 or 2).
+        comm: communicator to distribute the mesh on.
+
+    Raises:
+        ValueError: for an empty list, unknown keys, bad values, or two cilia whose bounding
+            boxes (straight configuration) overlap.
+    """
+    if not specs:
+        raise ValueError("cilia() needs at least one cilium spec")
+    _check_order(order)
+    allowed = {"length", "thickness", "tip_radius", "base", "angle_deg", "h"}
+    full, boxes = [], []
+    for i, sp in enumerate(specs):
+        bad = set(sp) - allowed
+        if bad:
+            raise ValueError(f"cilium spec {i}: unknown keys {sorted(bad)} (allowed "
+                             f"{sorted(allowed)})")
+        L, T = sp.get("length"), sp.get("thickness")
+        r, h = _cilium_params(L, T, sp.get("tip_radius"), sp.get("h"))
+        b = tuple(map(float, sp.get("base", (0.0, 0.0))))
+        ang = float(sp.get("angle_deg", 90.0))
+        full.append(dict(length=L, thickness=T, tip_radius=r, base=b, angle_deg=ang, h=h))
+        Q = _rot(math.radians(ang - 90.0))
+        corners = np.array(b) + np.array([[-T / 2, 0], [T / 2, 0], [T / 2, L], [-T / 2, L]]) @ Q.T
+        boxes.append((corners.min(0), corners.max(0)))
+    for i in range(len(boxes)):
+        for j in range(i):
+            (lo_i, hi_i), (lo_j, hi_j) = boxes[i], boxes[j]
+            if np.all(lo_i < hi_j) and np.all(lo_j < hi_i):
+                raise ValueError(f"cilia {j} and {i} overlap (bounding boxes {boxes[j]} and "
+                                 f"{boxes[i]}): move their bases apart")
+
+    def build():
+        clamped, wet, groups = [], [], {}
+        for i, sp in enumerate(full):
+            base_l, w, surf = _add_cilium(sp["length"], sp["thickness"], sp["tip_radius"],
+                                          sp["base"], sp["angle_deg"], sp["h"])
+            clamped.append(base_l)
+            wet += w
+            groups[SOLID + i] = [surf]
+        return clamped, wet, groups
+
+    mesh, ct, ft = _mesh_and_distribute(comm, max(sp["h"] for sp in full), order, build)
+    ap = [_cilium_area_perimeter(sp["length"], sp["thickness"], sp["tip_radius"]) for sp in full]
+    return SolidMesh(mesh, ct, ft, "cilia", dict(cilia=full, order=order),
+                     sum(a for a, _ in ap), sum(p for _, p in ap))
 
 
 def curled_cilium(

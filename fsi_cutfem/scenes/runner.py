@@ -23,7 +23,8 @@ Physics built (only what the scene asks for): inertialess Stokes on the cut back
 incompressible neo-Hookean / Mooney-Rivlin cilium, monolithic coupling
 (:class:`fsi_cutfem.coupling.monolithic.MonolithicFSI`); a ``channel`` is periodic in x with
 no-slip top and bottom and the pressure pinned at the top-wall vertex nearest x = W/2; a
-``box`` has no-slip walls and the same pressure pin.
+``box`` has no-slip walls and the same pressure pin. Several cilia are
+the components of one solid mesh with a modulus per cilium (one monolithic system).
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ from mpi4py import MPI
 import dolfinx.fem as fem
 import dolfinx.io
 from fsi_cutfem.coupling.monolithic import FSINewtonError, MonolithicFSI, ThinSolidError
-from fsi_cutfem.geometry import BOTTOM, LEFT, RIGHT, TOP, box_mesh, rounded_cilium
+from fsi_cutfem.geometry import BOTTOM, LEFT, RIGHT, SOLID, TOP, box_mesh, cilia
 from fsi_cutfem.io.fields import write_json
 from fsi_cutfem.logging import get_logger
 from fsi_cutfem.metrics import SectionFlux, flow_rate_vertical
@@ -151,11 +152,8 @@ class Simulation:
         sc, comm = self.scene, self.comm
         dom, mesh, fl = sc["domain"], sc["mesh"], sc["fluid"]
         cil = sc["cilium"]
-        if len(cil) != 1:
-            raise NotImplementedError(
-                f"this version couples one cilium per scene, the scene has {len(cil)} "
-                "(two-cilia mixing scenes need the multi-solid coupling)")
-        c = cil[0]
+        self.cilia = cil
+        self.cilium = c = cil[0]  # the reference cilium of the metrics (tip path, R4)
         W, H = float(dom["width"]), float(dom["height"])
         grading = {}
         for ax in "xy":
@@ -165,20 +163,32 @@ class Simulation:
                 grading[ax] = ("band", *mesh[f"band_{ax}"])
         self.msh, self.ft = box_mesh((0.0, 0.0), (W, H), tuple(mesh["n"]), comm=comm,
                                      grading=grading or None)
-        self.cilium = c
-        T, L = float(c["thickness"]), float(c["length"])
-        self.solid_mesh = rounded_cilium(L, T, tip_radius=c.get("tip_radius"),
-                                         base=(float(c["x"]), 0.0),
-                                         h=T / int(c["cells_across"]), comm=MPI.COMM_SELF)
+        # all cilia are the components of one solid mesh (cilium i: cell tag SOLID + i), so
+        # one solid problem and one monolithic system hold them; moduli are set per cilium
+        self.solid_mesh = cilia([dict(length=float(ci["length"]), thickness=float(ci["thickness"]),
+                                      tip_radius=ci.get("tip_radius"), base=(float(ci["x"]), 0.0),
+                                      h=float(ci["thickness"]) / int(ci["cells_across"]))
+                                 for ci in cil], comm=MPI.COMM_SELF)
         act = {k: v for k, v in sc["actuation"].items() if k not in ("R4", "period")}
-        G2 = float(c.get("modulus_II", 0.0)) if c["model"] == "mooney_rivlin" else 0.0
-        self.sp = SolidProblem(self.solid_mesh, G_I=float(c["modulus"]), G_II=G2, force=act)
-        periodic = dom["kind"] == "channel"
+        G1 = [float(ci["modulus"]) for ci in cil]
+        G2 = [float(ci.get("modulus_II", 0.0)) if ci["model"] == "mooney_rivlin" else 0.0
+              for ci in cil]
+        if len(cil) == 1:
+            self.sp = SolidProblem(self.solid_mesh, G_I=G1[0], G_II=G2[0], force=act)
+        else:
+            self.sp = SolidProblem(self.solid_mesh, G_I={SOLID + i: g for i, g in enumerate(G1)},
+                                   G_II={SOLID + i: g for i, g in enumerate(G2)}, force=act)
+        self.periodic = periodic = dom["kind"] == "channel"
         walls = {BOTTOM: _zero, TOP: _zero}
         if not periodic:
             walls.update({LEFT: _zero, RIGHT: _zero})
         # pressure pin: the top-wall vertex nearest x = W/2 (away from the solid and the
-        # periodic sides; the pressure level does not act on the incompressible, clamped solid)
+        # periodic sides; the pressure level does not act on the incompressible, clamped
+        # solid). Its continuity equation is not imposed, so it absorbs the discrete volume
+        # leak through the moving interface, int_Gamma u_h . n (a point sink; measured
+        # 3e-4..8e-4 m^2/s for one cilium in the mixing box, where |u| ~ 1 m/s). A pin in
+        # the top-left corner of a box was tried: its sink was 10x larger and Newton needed
+        # 1-2 more iterations per step.
         x = self.msh.geometry.x
         top = np.flatnonzero(np.isclose(x[:, 1], H))
         cand = x[top[np.argmin(np.abs(x[top, 0] - 0.5 * W))]] if top.size else np.array([np.inf] * 3)
@@ -189,14 +199,17 @@ class Simulation:
             kappa=fl.get("kappa"), dirichlet=(self.ft, walls),
             periodic=self.ft if periodic else None, pressure_point=((best[1], H), 0.0),
             degree=int(mesh["quadrature_degree"]), rtol=float(tm["newton_rtol"]),
-            max_iterations=int(tm["max_newton"]))
+            max_iterations=int(tm["max_newton"]), max_split_cells=2 * len(cil))
         self.period = sc["actuation"].get("period")
         self.t_end = float(tm["end"])
         self.ctrl = StepController(
             dt=float(tm["dt"]), adaptive=bool(tm["adaptive"]), tolerance=float(tm["tolerance"]),
-            length_scale=T, dt_min=float(tm["dt_min"]), dt_max=float(tm["dt_max"]))
+            length_scale=min(float(ci["thickness"]) for ci in cil), dt_min=float(tm["dt_min"]), dt_max=float(tm["dt_max"]))
         # metric points and sections
-        self.X_tip = np.array([float(c["x"]), L - 0.25 * T])  # on the axis, inside the tip
+        # tip reference points: on each axis, inside the tip
+        self.X_tips = np.array([[float(ci["x"]), float(ci["length"]) - 0.25 * float(ci["thickness"])]
+                                for ci in cil])
+        self.X_tip = self.X_tips[0]
         self.sections = [float(s) for s in sc["metrics"]["sections"]]
         xv = np.unique(np.round(x[:, 0], 12))
         xv = np.unique(np.concatenate(comm.allgather(xv)))
@@ -212,7 +225,8 @@ class Simulation:
         ds = ufl.Measure("ds", domain=self.msh, subdomain_data=self.ft)
         u = ufl.split(self.fsi.fluid.w)[0]
         self._q_line_right = fem.form(u[0] * ds(RIGHT))
-        self.columns = (COLUMNS_BASE + [f"Q_x{i}" for i in range(len(self.sections))]
+        self.columns = (COLUMNS_BASE + [f"tip{i}_{a}" for i in range(1, len(cil)) for a in "xy"]
+                        + [f"Q_x{i}" for i in range(len(self.sections))]
                         + [f"Q_x{i}_line" for i in range(len(self.sections))]
                         + [f"Q_x{i}_free" for i in range(len(self.sections))]
                         + [f"t_{p}" for p in PHASES] + ["wall", "rss_mb"])
@@ -290,11 +304,15 @@ class Simulation:
         tip = self.X_tip + tip_d
         vel = (tip - tip_prev) / dt if (dt > 0 and tip_prev is not None) else np.zeros(2)
         f = self.sp.program.uniform(self.fsi.t)
+        others = {}
+        for i in range(1, len(self.cilia)):  # the other cilia's tips (cilium 0: tip_x, tip_y)
+            ti = self.X_tips[i] + self.fsi.tip_displacement(self.X_tips[i])
+            others[f"tip{i}_x"], others[f"tip{i}_y"] = float(ti[0]), float(ti[1])
         row = {"step": step, "t": self.fsi.t, "dt": dt,
                "newton": rep.iterations if rep else 0, "tip_x": tip[0], "tip_y": tip[1],
                "tip_u": vel[0], "tip_v": vel[1], "fx": f[0], "fy": f[1],
                "max_move": rep.max_move if rep else 0.0,
-               "split_cells": self.fsi.split_cells, **self._flow()}
+               "split_cells": self.fsi.split_cells, **others, **self._flow()}
         for p in PHASES:
             row[f"t_{p}"] = rep.timings.get(p, 0.0) if rep else 0.0
         row["wall"] = wall
@@ -534,8 +552,14 @@ class Simulation:
                 cs = {"cycles": 0, "q_per_cycle": [], "mean_flow_rate": None,
                       "periodic_after_cycle": None, "swept_area": None}
             Qr = ts["Q_right"]
-            scale = max(float(np.max(np.abs(Qr))), 1e-300)
-            def mismatch(a, b):  # largest |a - b| / max |Q_right| over the steps where both exist
+            # flow scale: max |Q_right| in a channel; in a closed box the boundary fluxes
+            # vanish (no-slip), so the largest section flux there
+            cols = [Qr] if self.periodic else [Qr] + [ts[f"Q_x{i}"]
+                                                     for i in range(len(self.sections))]
+            allq = np.abs(np.concatenate(cols))
+            allq = allq[np.isfinite(allq)]
+            scale = max(float(np.max(allq)) if allq.size else 0.0, 1e-300)
+            def mismatch(a, b):  # largest |a - b| / flow scale over the steps where both exist
                 d = np.abs(a - b)
                 d = d[np.isfinite(d)]
                 return float(np.max(d) / scale) if d.size else None
@@ -566,6 +590,9 @@ class Simulation:
                 "flux_steps_solid_between": between,
                 "max_split_cells": int(np.max(ts["split_cells"])),
                 "tip_final": [float(ts["tip_x"][-1]), float(ts["tip_y"][-1])],
+                "tips_final": [[float(ts["tip_x"][-1]), float(ts["tip_y"][-1])]]
+                + [[float(ts[f"tip{i}_x"][-1]), float(ts[f"tip{i}_y"][-1])]
+                   for i in range(1, len(self.cilia))],
                 "sections": self.sections,
                 "files": {"timeseries": "timeseries.csv", "fluid": "fluid.pvd",
                           "solid": "solid.pvd", "scene": "scene.json", "log": "run.log"},

@@ -96,8 +96,10 @@ class SolidProblem:
 
     Args:
         solid: object with ``.mesh`` and ``.facet_tags`` (a ``geometry.SolidMesh``).
-        G_I: modulus G_sI (Pa, > 0).
-        G_II: modulus G_sII (Pa, >= 0); 0 is neo-Hookean.
+        G_I: modulus G_sI (Pa, > 0), or a mapping {cell tag: G_sI} giving each tagged part
+            of the mesh its own modulus (e.g. the cilia of :func:`fsi_cutfem.geometry.cilia`,
+            tags ``SOLID + i``); every cell tag of ``solid.cell_tags`` must be a key.
+        G_II: modulus G_sII (Pa, >= 0; 0 is neo-Hookean), or a mapping like ``G_I``.
         force: force program (dict or :class:`ForceProgram`, see ``fsi_cutfem.actuation``).
         density: rho_s (kg m^-3, >= 0); 0 = quasi-static (the thesis default, inertialess).
         dt: initial time step (s); :meth:`step` sets it to t_new - t (Newmark step for
@@ -125,6 +127,10 @@ class SolidProblem:
                  wet_tag: int = WET, rtol: float = 1e-10, atol: float | None = None,
                  stol: float = 1e-10, max_iterations: int = 12, min_increment: float = 1.0 / 2**14,
                  extra_residual: Callable | None = None):
+        GI_tags, GII_tags = self._per_tag(solid, G_I, G_II)
+        if GI_tags is not None:  # checks, scales and tolerances use the largest moduli
+            G_I = max(GI_tags.values())
+            G_II = max(GII_tags.values())
         self._check(G_I=(G_I, 0.0, True), G_II=(G_II, 0.0, False), density=(density, 0.0, False),
                     rtol=(rtol, 0.0, True))
         if atol is None:  # above the round-off floor ~1e-16 x the largest modulus
@@ -145,7 +151,10 @@ class SolidProblem:
         self.mesh = solid.mesh
         self.facet_tags = solid.facet_tags
         self.comm = self.mesh.comm
-        self.G_I, self.G_II = float(G_I), float(G_II)
+        self.G_I, self.G_II = float(G_I), float(G_II)  # the largest, with per-tag moduli
+        #: {cell tag: (G_I, G_II)} when the moduli differ per tagged part, else None
+        self.moduli_by_tag = (None if GI_tags is None else
+                              {t: (GI_tags[t], GII_tags[t]) for t in sorted(GI_tags)})
         self.G = self.G_I + self.G_II
         self.model = "neo-hookean" if self.G_II == 0.0 else "mooney-rivlin"
         self.formulation = formulation
@@ -186,9 +195,13 @@ class SolidProblem:
         else:
             self.d, self._phat = self.w, None
             self.w_test, q = ufl.TestFunction(self.W), None
-        # material parameters as Constants: one compiled kernel for all values
-        self.c_GI = fem.Constant(m, self.G_I)
-        self.c_GII = fem.Constant(m, self.G_II)
+        # material parameters as Constants (one compiled kernel for all values), or DG0
+        # fields when the tagged parts of the mesh have their own moduli
+        if self.moduli_by_tag is None:
+            self.c_GI = fem.Constant(m, self.G_I)
+            self.c_GII = fem.Constant(m, self.G_II)
+        else:
+            self.c_GI, self.c_GII = self._tag_fields(solid)
         self.p_scale = fem.Constant(m, self.G)
 
         # --- measures, BCs ------------------------------------------------------------------
@@ -266,6 +279,50 @@ class SolidProblem:
         self._applied = self._loads_now()
 
     # ------------------------------------------------------------------------------------
+    @staticmethod
+    def _per_tag(solid, G_I, G_II):
+        """(G_I, G_II) per cell tag as dicts when either is a mapping, else (None, None)."""
+        from collections.abc import Mapping
+        if not isinstance(G_I, Mapping) and not isinstance(G_II, Mapping):
+            return None, None
+        ct = getattr(solid, "cell_tags", None)
+        if ct is None:
+            raise ValueError("per-tag moduli need a solid with cell_tags")
+        ncell = solid.mesh.topology.index_map(solid.mesh.topology.dim).size_local
+        tags = set(np.unique(ct.values[ct.indices < ncell]).tolist())
+        tags = set().union(*solid.mesh.comm.allgather(tags))
+        out = []
+        for name, G, strict in (("G_I", G_I, True), ("G_II", G_II, False)):
+            Gm = dict(G) if isinstance(G, Mapping) else dict.fromkeys(tags, G)
+            missing = tags - set(Gm)
+            if missing:
+                raise ValueError(f"{name} has no modulus for the cell tags {sorted(missing)} "
+                                 f"(the mesh has tags {sorted(tags)})")
+            extra = set(Gm) - tags
+            if extra:
+                raise ValueError(f"{name} names cell tags {sorted(extra)} that the mesh does "
+                                 f"not have (tags {sorted(tags)})")
+            for t, v in Gm.items():
+                SolidProblem._check(**{f"{name}[{t}]": (v, 0.0, strict)})
+            out.append({int(t): float(v) for t, v in Gm.items()})
+        if ct.indices[ct.indices < ncell].size != ncell:
+            raise ValueError("per-tag moduli need a cell tag on every cell")
+        return out[0], out[1]
+
+    def _tag_fields(self, solid):
+        """DG0 fields of G_I and G_II from the cell tags."""
+        V0 = fem.functionspace(self.mesh, ("DG", 0))
+        fields = []
+        for k, name in ((0, "G_I"), (1, "G_II")):
+            f = fem.Function(V0, name=name)
+            ct = solid.cell_tags
+            for t, mod in self.moduli_by_tag.items():
+                cells = ct.indices[ct.values == t]
+                f.x.array[V0.dofmap.list[cells].ravel()] = mod[k]
+            f.x.scatter_forward()
+            fields.append(f)
+        return fields
+
     def _GII_ufl(self):
         return 0.0 if self.G_II == 0.0 else self.c_GII
 
