@@ -29,6 +29,7 @@ SMALL = {
     "time": {"end": 0.012, "dt": 1e-3, "adaptive": True, "tolerance": 0.5, "dt_max": 4e-3},
     "output": {"field_interval": 0.004, "checkpoint_interval": 0.004, "plots": False},
     "metrics": {"sections": [0.25]},
+    "tracking": {"blob": [0.2, 0.6, 0.08], "points": 64},  # a material line left of the cilium
 }
 
 
@@ -39,6 +40,7 @@ TWO["domain"] = {"kind": "box", "width": 1.5, "height": 1.0}
 TWO["mesh"] = {"n": [48, 32]}
 TWO["cilium"] = [dict(SMALL["cilium"][0]), dict(SMALL["cilium"][0], x=1.0, modulus=1e6)]
 TWO["metrics"] = {"sections": [0.25, 0.75]}
+TWO["tracking"] = {"blob": [0.75, 0.6, 0.1], "points": 64}
 
 
 def _scene(**over):
@@ -91,10 +93,11 @@ def test_resume_reproduces_uninterrupted(tmp_path_shared):
     a = read_timeseries(full / "timeseries.csv")
     b = read_timeseries(part / "timeseries.csv")
     assert a["t"].size == b["t"].size
-    for k in ("t", "tip_x", "tip_y", "Q_right", "Q_x0"):
+    for k in ("t", "tip_x", "tip_y", "Q_right", "Q_x0", "line_stretch", "line_points"):
         scale = max(np.max(np.abs(a[k])), 1e-300)
         assert np.max(np.abs(a[k] - b[k])) <= 1e-10 * scale, k
     assert (part / "fluid.pvd").read_text().count("<DataSet") == 4
+    assert (part / "line.pvd").read_text().count("<DataSet") == 4
 
 
 def _clean_env():
@@ -139,6 +142,13 @@ def test_two_cilia_in_a_box(tmp_path_shared):
     assert np.all(ts["Q_x0_free"] == 1.0)
     assert np.max(np.abs(ts["Q_x0"])) <= 1e-9 * scale
     assert s["flux_mismatch_rel"]["Q_x0"] <= 1e-9
+    # the blob between the cilia is stretched by the flow and stays in the fluid
+    tr = s["tracking"]
+    assert tr["stretch_final"] > 1.0
+    assert tr["max_points_in_solid"] == 0
+    pvd = (out / "line.pvd").read_text()
+    assert pvd.count("<DataSet") == 4
+    assert "<PolyData>" in (out / "frames" / "line_00003.vtp").read_text()
 
 
 @pytest.mark.mpi
@@ -161,7 +171,8 @@ def test_two_ranks_equal_serial(comm, tmp_path_shared, two):
     # measured 3.2e-8 relative in Q at one step. The bound is that tolerance, 1e-6; a wrong
     # parallel assembly (a missing ghost contribution, a doubled interface point) is O(1e-2).
     assert np.array_equal(a["step"], b["step"])
-    keys = ("tip_x", "tip_y", "Q_right") if not two else ("tip_x", "tip_y", "tip1_x", "tip1_y")
+    keys = ("tip_x", "tip_y", "Q_right", "line_stretch") if not two else (
+        "tip_x", "tip_y", "tip1_x", "tip1_y", "line_stretch")
     for k in keys:
         scale = max(np.max(np.abs(b[k])), 1e-300)
         assert np.max(np.abs(a[k] - b[k])) <= 1e-6 * scale, k

@@ -330,3 +330,44 @@ def test_material_line_replicated_parallel_equals_serial(comm):
     assert np.array_equal(lines[0].points, lines[1].points)
     allpts = comm.allgather(lines[1].points)
     assert all(np.array_equal(allpts[0], q) for q in allpts)
+
+
+@pytest.mark.mpi
+def test_velocity_sampler_exact_on_p2_fields(comm):
+    """VelocitySampler (tracers in the computed flow): P2 fields are reproduced exactly at
+    replicated points, time weights combine two states, each point is counted once on 2
+    ranks, and a periodic channel evaluates a point at its image."""
+    import dolfinx.fem as fem
+    import dolfinx.mesh
+
+    from fsi_cutfem.fluid.sampling import VelocitySampler
+    from fsi_cutfem.fluid.stokes import taylor_hood_space
+
+    msh = dolfinx.mesh.create_rectangle(comm, [[0.0, 0.0], [1.5, 1.0]], [12, 8])
+    W = taylor_hood_space(msh)
+    f1 = lambda x: np.stack([x[0] ** 2 + x[1], x[0] * x[1]])  # noqa: E731  quadratic: in P2
+    f2 = lambda x: np.stack([1 - x[1] ** 2, x[0] - 2 * x[0] * x[1]])  # noqa: E731
+    states = []
+    for f in (f1, f2):
+        w = fem.Function(W)
+        w.sub(0).interpolate(f)
+        w.x.scatter_forward()
+        states.append(w.x.array.copy())
+    rng = np.random.default_rng(3)  # same points on every rank
+    pts = rng.random((300, 2)) * [1.5, 1.0]
+    pts[:3] = [[0.0, 0.0], [1.5, 1.0], [0.75, 0.5]]  # corners and a vertex: shared by ranks
+    s = VelocitySampler(W)
+    v = s(states, (0.3, 0.7), pts)
+    exact = 0.3 * f1(pts.T).T + 0.7 * f2(pts.T).T
+    # exact up to round-off (values and gradients are O(1)); the corner points are pulled
+    # into the mesh by 1e-12 of its size, which moves their values by ~3e-12
+    assert np.max(np.abs(v[3:] - exact[3:])) < 1e-12
+    assert np.max(np.abs(v[:3] - exact[:3])) < 1e-11
+    # a point a little outside is evaluated at the nearest point of the box
+    out = s(states, (1.0, 0.0), np.array([[1.5 + 1e-9, 0.5]]))
+    assert np.allclose(out, f1(np.array([[1.5], [0.5]])).T, atol=1e-8)
+    sp = VelocitySampler(W, periodic_x=True)
+    shifted = sp(states, (0.3, 0.7), pts[3:] + [1.5, 0.0])
+    assert np.max(np.abs(shifted - exact[3:])) < 1e-12
+    with pytest.raises(ValueError, match="no cell"):
+        VelocitySampler(W)(states, (1.0, 0.0), np.array([[np.nan, 0.5]]))

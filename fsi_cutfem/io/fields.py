@@ -24,7 +24,7 @@ from mpi4py import MPI
 import dolfinx.fem as fem
 import dolfinx.io
 
-__all__ = ["FieldWriter", "write_json"]
+__all__ = ["FieldWriter", "write_json", "write_polyline_vtp"]
 
 _FORMATS = ("vtk", "xdmf", "vtx")
 
@@ -145,4 +145,31 @@ def write_json(path: str | Path, data: dict, comm: MPI.Comm = MPI.COMM_WORLD) ->
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(data, indent=2, default=_jsonable) + "\n")
     comm.barrier()
+    return path
+
+
+def write_polyline_vtp(path: str | Path, points: np.ndarray, closed: bool = True) -> Path:
+    """One polyline (e.g. a material line) as a VTK XML PolyData file (``.vtp``, ASCII).
+
+    Serial: call it on one rank. ParaView opens it directly or through a ``.pvd`` index.
+    """
+    path = Path(path)
+    x = np.asarray(points, dtype=float).reshape(-1, 2)
+    n = x.shape[0]
+    conn = np.arange(n + (1 if closed and n > 2 else 0)) % max(n, 1)
+    pts = " ".join(f"{a!r} {b!r} 0" for a, b in x)
+    text = "\n".join([
+        '<?xml version="1.0"?>',
+        '<VTKFile type="PolyData" version="0.1" byte_order="LittleEndian">',
+        "  <PolyData>",
+        f'    <Piece NumberOfPoints="{n}" NumberOfVerts="0" NumberOfLines="1" '
+        'NumberOfStrips="0" NumberOfPolys="0">',
+        '      <Points><DataArray type="Float64" NumberOfComponents="3" format="ascii">'
+        f"{pts}</DataArray></Points>",
+        '      <Lines><DataArray type="Int64" Name="connectivity" format="ascii">'
+        f'{" ".join(map(str, conn))}</DataArray>'
+        f'<DataArray type="Int64" Name="offsets" format="ascii">{conn.size}</DataArray></Lines>',
+        "    </Piece>", "  </PolyData>", "</VTKFile>", ""])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
     return path

@@ -21,7 +21,7 @@ from mpl_toolkits.axes_grid1 import make_axes_locatable
 
 from fsi_cutfem.metrics.cycles import cycle_boundaries
 
-__all__ = ["plot_tip_path", "plot_flow_rate", "plot_field", "plot_sweep"]
+__all__ = ["plot_tip_path", "plot_flow_rate", "plot_field", "plot_sweep", "plot_stretch"]
 
 RED, BLUE, GREY = "#ff0000", "#0000ff", "#808080"
 
@@ -178,5 +178,49 @@ def plot_sweep(values, metrics: dict, path, xlabel: str, logx: bool = True) -> P
         if logx:
             ax.set_xscale("log")
     axes[-1].set_xlabel(xlabel)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_stretch(curves: dict, path, line=None, outline=None, box=None, period=None) -> Path:
+    """Stretch l/l0 of material lines versus time (thesis figures 5.11-5.13).
+
+    Args:
+        curves: {label: (t, stretch)}, one curve per run or line.
+        path: PNG file.
+        line: optional (n, 2) points of a closed line, drawn in a second panel with the
+            solid ``outline`` (segments (k, 3, 2): start, mid-side, end node) inside
+            ``box`` = ((x0, x1), (y0, y1)).
+        period: optional actuation period; cycle boundaries are dotted.
+    """
+    fig = Figure(figsize=(10.0 if line is not None else 6.0, 4.0), dpi=100)
+    ax = fig.add_subplot(1, 2 if line is not None else 1, 1)
+    tmax = 0.0
+    for name, (t, lam) in curves.items():
+        t, lam = np.asarray(t, float), np.asarray(lam, float)
+        ax.plot(t, lam, lw=1.3, label=str(name))
+        tmax = max(tmax, float(t[-1]) if t.size else 0.0)
+    if period:
+        for tb in cycle_boundaries(tmax, period, 0.0):
+            ax.axvline(tb, color="k", ls=":", lw=0.8)
+    ax.set_xlabel("t")
+    ax.set_ylabel("l / l0")
+    ax.set_yscale("log")
+    if curves:
+        ax.legend(loc="best", fontsize=8)
+    if line is not None:
+        ax2 = fig.add_subplot(1, 2, 2)
+        P = np.asarray(line, float)
+        ax2.plot(np.r_[P[:, 0], P[:1, 0]], np.r_[P[:, 1], P[:1, 1]], "-", color=BLUE, lw=0.8)
+        if outline is not None and len(outline):
+            seg = np.asarray(outline, float)
+            ax2.add_collection(LineCollection(np.concatenate([seg[:, :2], seg[:, 1:]]),
+                                              colors="k", linewidths=1.0))
+        if box is not None:
+            (x0, x1), (y0, y1) = box
+            ax2.set_xlim(x0, x1)
+            ax2.set_ylim(y0, y1)
+        ax2.set_aspect("equal")
+        ax2.set_title("material line at the end")
     fig.tight_layout()
     return _save(fig, path)

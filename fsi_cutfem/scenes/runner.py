@@ -46,11 +46,13 @@ import dolfinx.fem as fem
 import dolfinx.io
 from fsi_cutfem.coupling.monolithic import FSINewtonError, MonolithicFSI, ThinSolidError
 from fsi_cutfem.geometry import BOTTOM, LEFT, RIGHT, SOLID, TOP, box_mesh, cilia
-from fsi_cutfem.io.fields import write_json
+from fsi_cutfem.fluid.sampling import VelocitySampler
+from fsi_cutfem.io.fields import write_json, write_polyline_vtp
 from fsi_cutfem.logging import get_logger
 from fsi_cutfem.metrics import SectionFlux, flow_rate_vertical
 from fsi_cutfem.solid import SolidProblem
 from fsi_cutfem.timestepping import StepController, StepTooSmallError
+from fsi_cutfem.tracking.lines import MaterialLine, circle, fit_exponential_rate
 
 _log = get_logger(__name__)
 
@@ -113,15 +115,88 @@ class _Frames:
         self._index()
 
     def _index(self):
-        if self.comm.rank != 0:
-            return
-        lines = ['<?xml version="1.0"?>', '<VTKFile type="Collection" version="1.0">',
-                 "  <Collection>"]
-        lines += [f'    <DataSet timestep="{t!r}" part="0" file="{f}" />' for t, f in self.entries]
-        lines += ["  </Collection>", "</VTKFile>", ""]
-        tmp = self.out / f".{self.name}.pvd.tmp"
-        tmp.write_text("\n".join(lines))
-        os.replace(tmp, self.out / f"{self.name}.pvd")
+        if self.comm.rank == 0:
+            _write_pvd(self.out, self.name, self.entries)
+
+
+def _write_pvd(out: Path, name: str, entries) -> None:
+    """Write (atomically) the ParaView collection ``out/name.pvd`` of (t, file) entries."""
+    lines = ['<?xml version="1.0"?>', '<VTKFile type="Collection" version="1.0">',
+             "  <Collection>"]
+    lines += [f'    <DataSet timestep="{t!r}" part="0" file="{f}" />' for t, f in entries]
+    lines += ["  </Collection>", "</VTKFile>", ""]
+    tmp = out / f".{name}.pvd.tmp"
+    tmp.write_text("\n".join(lines))
+    os.replace(tmp, out / f"{name}.pvd")
+
+
+class _Tracking:
+    """The material line (blob) of a scene, advected in the computed flow.
+
+    Over each accepted step [t_n, t_n+1] the velocity is interpolated linearly in time
+    between the fluid states of the two steps (for inertialess Stokes the velocity at a time
+    level is the instantaneous field), and the points are integrated with RK4 substeps or
+    dopri5, so every stage sees the velocity at its own time. Refinement as in
+    :class:`fsi_cutfem.tracking.MaterialLine`. The line is replicated on every rank (rank 0's
+    points are broadcast at every stage), so 2 ranks follow the serial line.
+    """
+
+    def __init__(self, cfg: dict, W, comm, out: Path, periodic: bool):
+        x, y, r = map(float, cfg["blob"])
+        n = int(cfg["points"])
+        pts = circle((x, y), r, n)
+        seg = cfg.get("max_segment")
+        seg = float(seg) if seg is not None else 2.0 * float(np.hypot(*(pts[1] - pts[0])))
+        self.cfg = cfg
+        self.line = MaterialLine(pts, closed=True, max_segment=seg,
+                                 max_angle=float(cfg["max_angle"]),
+                                 max_points=int(cfg["max_points"]))
+        self.sampler = VelocitySampler(W, periodic_x=periodic)
+        self.comm, self.out = comm, out
+        self.entries: list = []
+        self.in_solid = 0
+        self.timing = 0.0
+
+    def advance(self, w_prev: np.ndarray, w_new: np.ndarray, t0: float, t1: float, boundary):
+        t_start = time.perf_counter()
+        dt = t1 - t0
+
+        def velocity(x, t):
+            th = min(max((t - t0) / dt, 0.0), 1.0)
+            return self.sampler((w_prev, w_new), (1.0 - th, th), x)
+
+        method = self.cfg["method"]
+        rep = self.line.advance(velocity, t0, t1, method=method,
+                                n_sub=int(self.cfg["substeps"]) if method == "rk4" else None,
+                                comm=self.comm)
+        # points inside the solid: the fluid velocity there is an extension (cut cells) or
+        # not defined (covered cells); counted, not moved
+        self.in_solid = int(np.count_nonzero(boundary.contains(self.line.points)))
+        self.timing = time.perf_counter() - t_start
+        return rep
+
+    def columns(self) -> dict:
+        return {"line_points": self.line.n_points, "line_stretch": self.line.stretch(),
+                "line_in_solid": self.in_solid, "t_tracking": self.timing}
+
+    def write(self, t: float):
+        if self.comm.rank == 0:
+            k = len(self.entries)
+            f = f"frames/line_{k:05d}.vtp"
+            write_polyline_vtp(self.out / f, self.line.points, closed=True)
+            self.entries.append((float(t), f))
+            _write_pvd(self.out, "line", self.entries)
+
+    def state(self) -> dict:
+        ln = self.line
+        return {"points": ln.points.tolist(), "t": ln.t, "total_inserted": ln.total_inserted,
+                "capped": ln.capped, "entries": self.entries}
+
+    def load(self, st: dict):
+        ln = self.line
+        ln.points = np.array(st["points"], dtype=float)
+        ln.t, ln.total_inserted, ln.capped = st["t"], st["total_inserted"], st["capped"]
+        self.entries = [tuple(e) for e in st["entries"]]
 
 
 class Simulation:
@@ -230,6 +305,12 @@ class Simulation:
                         + [f"Q_x{i}_line" for i in range(len(self.sections))]
                         + [f"Q_x{i}_free" for i in range(len(self.sections))]
                         + [f"t_{p}" for p in PHASES] + ["wall", "rss_mb"])
+        # material-line tracking (only when the scene asks for it)
+        trk = sc.get("tracking", {})
+        self.tracking = (_Tracking(trk, self.fsi.fluid.W, comm, self.out, periodic)
+                         if trk.get("blob") is not None else None)
+        if self.tracking is not None:
+            self.columns += ["line_points", "line_stretch", "line_in_solid", "t_tracking"]
         # output fields
         self._fields_setup()
         imap = self.fsi.fluid.W.dofmap.index_map
@@ -313,6 +394,8 @@ class Simulation:
                "tip_u": vel[0], "tip_v": vel[1], "fx": f[0], "fy": f[1],
                "max_move": rep.max_move if rep else 0.0,
                "split_cells": self.fsi.split_cells, **others, **self._flow()}
+        if self.tracking is not None:
+            row.update(self.tracking.columns())
         for p in PHASES:
             row[f"t_{p}"] = rep.timings.get(p, 0.0) if rep else 0.0
         row["wall"] = wall
@@ -342,6 +425,8 @@ class Simulation:
             self._d.x.array[:] = ws[self._d_map]
             self._ps.x.array[:] = ws[self._ps_map]
             self._sframes.write(self.fsi.t)
+        if self.tracking is not None:
+            self.tracking.write(self.fsi.t)
 
     # ------------------------------------------------------------------------------ checkpoint
     def _checkpoint(self, step, tip_prev, next_out, next_ckpt):
@@ -365,6 +450,7 @@ class Simulation:
                 "next_out": next_out, "next_ckpt": next_ckpt,
                 "fluid_frames": self._fframes.entries,
                 "solid_frames": self._sframes.entries if self.comm.rank == 0 else [],
+                "tracking": self.tracking.state() if self.tracking is not None else None,
                 "wall_before": self._wall_before + (time.perf_counter() - self._t_start)}
         if self.comm.rank == 0:
             tmp = ck / ".meta.json.tmp"
@@ -389,6 +475,8 @@ class Simulation:
               "rate_solid": data["rate_solid"] if meta["has_rate"] else None}
         self.fsi.set_state(st)
         self.ctrl.load(meta["controller"])
+        if self.tracking is not None:
+            self.tracking.load(meta["tracking"])
         return meta
 
     # ------------------------------------------------------------------------------ run
@@ -470,6 +558,9 @@ class Simulation:
                     continue
                 step += 1
                 steps_here += 1
+                if self.tracking is not None:
+                    self.tracking.advance(state["fluid"], self.fsi.fluid.w.x.array, t, t + dt,
+                                          self.fsi.fluid.ci.boundary)
                 row, tip_prev = self._row(step, dt, rep, time.perf_counter() - w0, tip_prev)
                 if not all(np.isfinite([row[k] for k in ("tip_x", "tip_y", "Q_right")])):
                     raise FloatingPointError(f"non-finite tip position or flow rate at t = "
@@ -589,6 +680,7 @@ class Simulation:
                 "flux_mismatch_line_rel": flux_line,
                 "flux_steps_solid_between": between,
                 "max_split_cells": int(np.max(ts["split_cells"])),
+                **self._tracking_summary(ts),
                 "tip_final": [float(ts["tip_x"][-1]), float(ts["tip_y"][-1])],
                 "tips_final": [[float(ts["tip_x"][-1]), float(ts["tip_y"][-1])]]
                 + [[float(ts[f"tip{i}_x"][-1]), float(ts[f"tip{i}_y"][-1])]
@@ -602,6 +694,24 @@ class Simulation:
         summary = self.comm.bcast(summary, root=0)
         write_json(self.out / "summary.json", summary, self.comm)
         return summary
+
+    def _tracking_summary(self, ts) -> dict:
+        """Stretch of the material line: final value, exponential fit over the run (or over
+        the cycles after the first, when the run has more than one), point count."""
+        if self.tracking is None:
+            return {}
+        t, lam = ts["t"], ts["line_stretch"]
+        window = (self.period, t[-1]) if self.period and t[-1] > 2 * self.period else None
+        fit = fit_exponential_rate(t, lam, window=window) if t.size >= 3 else None
+        ln = self.tracking.line
+        return {"tracking": {
+            "stretch_final": float(lam[-1]), "stretch_max": float(np.max(lam)),
+            "l0": float(ln.l0), "points_final": int(ts["line_points"][-1]),
+            "points_inserted": int(ln.total_inserted), "capped": bool(ln.capped),
+            "max_points_in_solid": int(np.max(ts["line_in_solid"])),
+            "time_s": float(np.sum(ts["t_tracking"])),
+            "exponential_fit": None if fit is None else {**fit._asdict(), "window": window},
+            "blob": list(self.scene["tracking"]["blob"]), "files": {"line": "line.pvd"}}}
 
     def _plots(self, ts) -> dict:
         from fsi_cutfem.io import plots
@@ -617,6 +727,14 @@ class Simulation:
                 Q[f"x = {s:g}"] = ts[f"Q_x{i}"]
             plots.plot_flow_rate(ts["t"], Q, self.out / "flow_rate.png", period=self.period)
             files["flow_rate"] = "flow_rate.png"
+            if self.tracking is not None:
+                outline = self.fsi.fluid.ci.boundary.nodes  # current solid outline (P2 nodes)
+                dom = self.scene["domain"]
+                plots.plot_stretch({self.scene["scene"]["name"]: (ts["t"], ts["line_stretch"])},
+                                   self.out / "stretch.png", line=self.tracking.line.points,
+                                   outline=outline, period=self.period,
+                                   box=((0.0, float(dom["width"])), (0.0, float(dom["height"]))))
+                files["stretch"] = "stretch.png"
         except Exception as e:  # plots are a convenience: never lose a run over them
             _log.warning("plotting failed: %s", e)
         return files

@@ -327,6 +327,27 @@ SCHEMA: tuple[Table, ...] = (
               "relative to the cilium length below which the motion counts as periodic",
               default=1e-2, range="(0, inf)"),
     )),
+    Table("tracking", "material-line (blob) tracking in the computed flow (thesis sections "
+          "2.5, 5.2): the blob's circumference is advected with the velocity interpolated "
+          "linearly in time between consecutive steps and refined as it stretches", required=False,
+          fields=(
+        Field("blob", "float_list", "m", "[x, y, radius] of the initial circle; absent = no "
+              "tracking (thesis section 5.2: [0.75 H, 0.6 H, 0.2 L])", default=_OPTIONAL,
+              length=3, range=("(-inf, inf)", "(-inf, inf)", "(0, inf)"),
+              items=("x", "y", "radius"), note="inside the box and off the cilia"),
+        Field("points", "int", doc="initial number of points on the circle", default=256,
+              range="[8, 1000000]"),
+        Field("max_segment", "float", "m", "a segment longer than this is split (default: "
+              "twice the initial spacing)", default=_OPTIONAL, range="(0, inf)"),
+        Field("max_angle", "float", "rad", "a vertex turning more than this has its segments "
+              "split", default=0.3, range="(0, 3.14)"),
+        Field("max_points", "int", doc="cap on the number of points (then the length is a "
+              "lower bound, reported)", default=200000, range="[8, 100000000]"),
+        Field("method", "choice", doc="time integrator of the points", default="rk4",
+              choices=("rk4", "dopri5")),
+        Field("substeps", "int", doc="RK4 substeps per time step (dopri5 chooses its own)",
+              default=2, range="[1, 1000]"),
+    )),
 )
 
 _TABLES = {t.name: t for t in SCHEMA}
@@ -350,6 +371,8 @@ CROSS_CHECKS: tuple[tuple[str, str], ...] = (
     ("time steps", "dt <= output.field_interval, dt <= output.checkpoint_interval, "
      "dt_min <= dt <= dt_max, a given dt_max <= output.field_interval"),
     ("sections", "metrics.sections strictly inside (0, width)"),
+    ("blob", "tracking.blob circle strictly inside the box and at least its radius / 10 away "
+     "from every (straight) cilium"),
 )
 
 
@@ -649,6 +672,7 @@ def _validate(d, source, probs: _Problems) -> dict:
     _fill_derived(scene, 3)
     _cross_time(scene, probs, d.get("time", {}) if isinstance(d.get("time"), dict) else {})
     _cross_sections(scene, probs)
+    _cross_blob(scene, probs)
     return {t.name: _ordered(t, scene[t.name]) for t in SCHEMA if t.name in scene}
 
 
@@ -1045,6 +1069,29 @@ def _cross_sections(scene: dict, probs: _Problems) -> None:
                       f"(0, domain.width) = (0, {width!r}) m"
                       f"{' (the periodic boundary is always measured)' * (kind == 'channel')}"
                       f", got {s!r}")
+
+
+def _cross_blob(scene: dict, probs: _Problems) -> None:
+    blob = _get(scene, "tracking", "blob")
+    W, H = _get(scene, "domain", "width"), _get(scene, "domain", "height")
+    if blob is None or W is None or H is None:
+        return
+    x, y, r = blob
+    if not (r < x < W - r and r < y < H - r):
+        probs.add("tracking.blob", f"the circle [x, y, radius] = {blob!r} must lie strictly "
+                  f"inside the box (0, {W!r}) x (0, {H!r}) m")
+        return
+    for i, c in enumerate(scene.get("cilium", [])):
+        try:
+            cx, T, L = float(c["x"]), float(c["thickness"]), float(c["length"])
+        except (KeyError, TypeError, ValueError):
+            continue
+        dx = max(abs(x - cx) - T / 2, 0.0)
+        dy = max(y - L, 0.0)
+        if math.hypot(dx, dy) < 1.1 * r:
+            probs.add("tracking.blob", f"the circle [x, y, radius] = {blob!r} touches "
+                      f"cilium[{i}] (straight, x = {cx!r} m, length {L!r} m): keep it at least "
+                      f"radius / 10 away")
 
 
 # ---------------------------------------------------------------------------------------------
