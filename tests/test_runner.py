@@ -29,7 +29,9 @@ SMALL = {
     "time": {"end": 0.012, "dt": 1e-3, "adaptive": True, "tolerance": 0.5, "dt_max": 4e-3},
     "output": {"field_interval": 0.004, "checkpoint_interval": 0.004, "plots": False},
     "metrics": {"sections": [0.25]},
-    "tracking": {"blob": [0.2, 0.6, 0.08], "points": 64},  # a material line left of the cilium
+    # a material line left of the cilium, and a block of 64 tracers of two species
+    "tracking": {"blob": [0.2, 0.6, 0.08], "points": 64, "particles": [0.1, 0.3, 0.75, 0.95],
+                 "particles_n": [8, 8]},
 }
 
 
@@ -40,7 +42,8 @@ TWO["domain"] = {"kind": "box", "width": 1.5, "height": 1.0}
 TWO["mesh"] = {"n": [48, 32]}
 TWO["cilium"] = [dict(SMALL["cilium"][0]), dict(SMALL["cilium"][0], x=1.0, modulus=1e6)]
 TWO["metrics"] = {"sections": [0.25, 0.75]}
-TWO["tracking"] = {"blob": [0.75, 0.6, 0.1], "points": 64}
+TWO["tracking"] = {"blob": [0.75, 0.6, 0.1], "points": 64, "particles": [0.6, 0.9, 0.75, 0.95],
+                   "particles_n": [10, 10], "bins": [15, 10]}
 
 
 def _scene(**over):
@@ -93,7 +96,8 @@ def test_resume_reproduces_uninterrupted(tmp_path_shared):
     a = read_timeseries(full / "timeseries.csv")
     b = read_timeseries(part / "timeseries.csv")
     assert a["t"].size == b["t"].size
-    for k in ("t", "tip_x", "tip_y", "Q_right", "Q_x0", "line_stretch", "line_points"):
+    for k in ("t", "tip_x", "tip_y", "Q_right", "Q_x0", "line_stretch", "line_points",
+              "entropy_S", "segregation_I"):
         scale = max(np.max(np.abs(a[k])), 1e-300)
         assert np.max(np.abs(a[k] - b[k])) <= 1e-10 * scale, k
     assert (part / "fluid.pvd").read_text().count("<DataSet") == 4
@@ -149,6 +153,14 @@ def test_two_cilia_in_a_box(tmp_path_shared):
     pvd = (out / "line.pvd").read_text()
     assert pvd.count("<DataSet") == 4
     assert "<PolyData>" in (out / "frames" / "line_00003.vtp").read_text()
+    # particles: the entropy of the t = 0 row is that of the initial block; no particle
+    # entered a cilium or left the box; 0 <= I <= 1 (eq. 2.37)
+    p = tr["particles"]
+    assert p["n"] == 100 and ts["entropy_S"][0] == p["S0"]
+    assert p["violations"] == {"left_box": 0, "in_solid": 0}
+    assert 0.0 <= p["I_final"] <= 1.0 and 0.0 < p["S_final"] <= p["S_max"]
+    last = np.load(out / "frames" / "particles_00003.npz")
+    assert last["points"].shape == (100, 2) and float(last["t"]) == pytest.approx(0.012)
 
 
 @pytest.mark.mpi

@@ -150,6 +150,18 @@ BAD = [
     ("sum-term", _edit(_set(["actuation"], {"type": "sum", "terms": [
         {"type": "step", "f0": 1.0}, {"type": "rotating", "f0": 1.0}]})),
      "actuation.terms[1].omega", "missing required key 'omega'"),
+    # tracking
+    ("blob-outside", ["tracking.blob=[0.05, 0.5, 0.1]"], "tracking.blob",
+     "must lie strictly inside the box"),
+    ("blob-on-cilium", ["tracking.blob=[0.55, 0.3, 0.1]"], "tracking.blob", "touches cilium[0]"),
+    ("blob-negative-radius", ["tracking.blob=[0.5, 0.8, -0.1]"], "tracking.blob[2]",
+     "radius must be > 0"),
+    ("particles-outside", ["tracking.particles=[0.1, 1.2, 0.6, 0.8]"], "tracking.particles",
+     "must satisfy 0 < x0 < x1 < width"),
+    ("particles-on-cilium", ["tracking.particles=[0.4, 0.6, 0.3, 0.4]"], "tracking.particles",
+     "overlaps cilium[0]"),
+    ("particles-n-zero", ["tracking.particles_n=[0, 10]"], "tracking.particles_n[0]",
+     "must be in [1, 100000]"),
     # overrides
     ("override-unknown-key", ["fluid.viscosty=2"], "fluid.viscosty", "unknown key 'viscosty'"),
     ("override-bad-index", ["cilium.1.modulus=1e5"], "cilium[1].modulus", "index 1 out of range"),
@@ -313,14 +325,24 @@ def test_shipped_scenes_load_and_round_trip(path, tmp_path):
 
 def test_shipped_scenes_present():
     names = {p.name for p in SCENES}
-    assert {"default.toml", "step_force.toml", "rotating_sweep.toml",
-            "mixing_box.toml"} <= names
+    mixing = {f"mixing_{c}.toml" for c in ("A1", "A2", "A3", "A4", "B2", "B3", "C1", "C2", "C3")}
+    assert {"default.toml", "step_force.toml", "rotating_sweep.toml"} | mixing <= names
     d = load_scene(ROOT / "scenes" / "default.toml")
     assert d["actuation"]["omega"] == 3.0 and d["time"]["end"] == pytest.approx(2 / 3)
     st = load_scene(ROOT / "scenes" / "step_force.toml")
     assert st["time"]["end"] == pytest.approx(20 * 1.0 / (4e3 * 0.5), rel=1e-12)
-    mb = load_scene(ROOT / "scenes" / "mixing_box.toml")
-    assert mb["domain"]["kind"] == "box" and len(mb["cilium"]) == 2
+    # thesis tables 5.1-5.3: moduli in f0 L (f0 L = 4e3 Pa), thicknesses in L, R4 from the
+    # left cilium
+    for case, (G2, T2, R4) in {"A4": (2500 * 4e3, 0.04 * 0.5, 3e-4),
+                               "B3": (2.5 * 4e3, 0.08 * 0.5, 3e-4),
+                               "C2": (2.5 * 4e3, 0.06 * 0.5, 1e-3)}.items():
+        mb = load_scene(ROOT / "scenes" / f"mixing_{case}.toml")
+        assert mb["domain"]["kind"] == "box" and len(mb["cilium"]) == 2
+        left, right = mb["cilium"]
+        assert (left["modulus"], left["thickness"]) == (1e4, 0.02)
+        assert right["modulus"] == pytest.approx(G2) and right["thickness"] == pytest.approx(T2)
+        assert mb["actuation"]["R4"] == R4 and mb["actuation"]["omega"] == pytest.approx(R4 * 1e4)
+        assert mb["tracking"]["blob"] == [0.75, 0.6, 0.1]
 
 
 def test_round_trip_variants():

@@ -53,6 +53,8 @@ from fsi_cutfem.metrics import SectionFlux, flow_rate_vertical
 from fsi_cutfem.solid import SolidProblem
 from fsi_cutfem.timestepping import StepController, StepTooSmallError
 from fsi_cutfem.tracking.lines import MaterialLine, circle, fit_exponential_rate
+from fsi_cutfem.tracking.mixing import intensity_of_segregation, max_mixing_entropy, mixing_entropy
+from fsi_cutfem.tracking.particles import ParticleSet
 
 _log = get_logger(__name__)
 
@@ -131,31 +133,60 @@ def _write_pvd(out: Path, name: str, entries) -> None:
 
 
 class _Tracking:
-    """The material line (blob) of a scene, advected in the computed flow.
+    """The material line (blob) and/or tracer particles of a scene, advected in the flow.
 
     Over each accepted step [t_n, t_n+1] the velocity is interpolated linearly in time
     between the fluid states of the two steps (for inertialess Stokes the velocity at a time
     level is the instantaneous field), and the points are integrated with RK4 substeps or
-    dopri5, so every stage sees the velocity at its own time. Refinement as in
-    :class:`fsi_cutfem.tracking.MaterialLine`. The line is replicated on every rank (rank 0's
-    points are broadcast at every stage), so 2 ranks follow the serial line.
+    dopri5, so every stage sees the velocity at its own time. The line is refined as in
+    :class:`fsi_cutfem.tracking.MaterialLine`; particles that end inside a cilium or outside
+    the box are repaired and counted as in :class:`fsi_cutfem.tracking.ParticleSet`. Points
+    are replicated on every rank (rank 0's points are broadcast at every stage), so 2 ranks
+    follow the serial points.
     """
 
-    def __init__(self, cfg: dict, W, comm, out: Path, periodic: bool):
-        x, y, r = map(float, cfg["blob"])
-        n = int(cfg["points"])
-        pts = circle((x, y), r, n)
-        seg = cfg.get("max_segment")
-        seg = float(seg) if seg is not None else 2.0 * float(np.hypot(*(pts[1] - pts[0])))
-        self.cfg = cfg
-        self.line = MaterialLine(pts, closed=True, max_segment=seg,
-                                 max_angle=float(cfg["max_angle"]),
-                                 max_points=int(cfg["max_points"]))
+    def __init__(self, cfg: dict, W, comm, out: Path, periodic: bool, box):
+        self.cfg, self.comm, self.out, self.box = cfg, comm, out, box
         self.sampler = VelocitySampler(W, periodic_x=periodic)
-        self.comm, self.out = comm, out
-        self.entries: list = []
+        self.line = self.particles = None
+        if cfg.get("blob") is not None:
+            x, y, r = map(float, cfg["blob"])
+            pts = circle((x, y), r, int(cfg["points"]))
+            seg = cfg.get("max_segment")
+            seg = float(seg) if seg is not None else 2.0 * float(np.hypot(*(pts[1] - pts[0])))
+            self.line = MaterialLine(pts, closed=True, max_segment=seg,
+                                     max_angle=float(cfg["max_angle"]),
+                                     max_points=int(cfg["max_points"]))
+        if cfg.get("particles") is not None:
+            x0, x1, y0, y1 = map(float, cfg["particles"])
+            nx, ny = map(int, cfg["particles_n"])
+            # cell-centred grid of the block; species 1 = right half
+            xs = x0 + (np.arange(nx) + 0.5) * (x1 - x0) / nx
+            ys = y0 + (np.arange(ny) + 0.5) * (y1 - y0) / ny
+            X, Y = np.meshgrid(xs, ys, indexing="xy")
+            pts = np.column_stack([X.ravel(), Y.ravel()])
+            species = (pts[:, 0] > 0.5 * (x0 + x1)).astype(np.int64)
+            self.particles = ParticleSet(pts, box, species=species, comm=comm)
+            self.bins = tuple(map(int, cfg["bins"]))
+            self.S0 = self._entropy()
+        self.entries: list = []  # (t, file) of the line frames
+        self.frames = 0
         self.in_solid = 0
+        self.last_counts: dict = {}
         self.timing = 0.0
+
+    @property
+    def columns(self) -> list[str]:
+        cols = []
+        if self.line is not None:
+            cols += ["line_points", "line_stretch", "line_in_solid"]
+        if self.particles is not None:
+            cols += ["entropy_S", "segregation_I", "particles_in_solid", "particles_left_box",
+                     "particles_unresolved"]
+        return cols + ["t_tracking"]
+
+    def _entropy(self) -> float:
+        return mixing_entropy(self.particles.points, bins=self.bins, box=self.box)
 
     def advance(self, w_prev: np.ndarray, w_new: np.ndarray, t0: float, t1: float, boundary):
         t_start = time.perf_counter()
@@ -166,37 +197,71 @@ class _Tracking:
             return self.sampler((w_prev, w_new), (1.0 - th, th), x)
 
         method = self.cfg["method"]
-        rep = self.line.advance(velocity, t0, t1, method=method,
-                                n_sub=int(self.cfg["substeps"]) if method == "rk4" else None,
-                                comm=self.comm)
-        # points inside the solid: the fluid velocity there is an extension (cut cells) or
-        # not defined (covered cells); counted, not moved
-        self.in_solid = int(np.count_nonzero(boundary.contains(self.line.points)))
+        kw = dict(method=method, n_sub=int(self.cfg["substeps"]) if method == "rk4" else None)
+        if self.line is not None:
+            self.line.advance(velocity, t0, t1, comm=self.comm, **kw)
+            # points inside the solid: the fluid velocity there is an extension (cut cells)
+            # or not defined (covered cells); counted, not moved
+            self.in_solid = int(np.count_nonzero(boundary.contains(self.line.points)))
+        if self.particles is not None:
+            self.last_counts = self.particles.advance(
+                velocity, t0, t1, inside_solid=lambda x, t: boundary.contains(x), **kw)
         self.timing = time.perf_counter() - t_start
-        return rep
 
-    def columns(self) -> dict:
-        return {"line_points": self.line.n_points, "line_stretch": self.line.stretch(),
-                "line_in_solid": self.in_solid, "t_tracking": self.timing}
+    def values(self) -> dict:
+        v = {"t_tracking": self.timing}
+        if self.line is not None:
+            v.update(line_points=self.line.n_points, line_stretch=self.line.stretch(),
+                     line_in_solid=self.in_solid)
+        if self.particles is not None:
+            ps = self.particles
+            v.update(entropy_S=self._entropy(),
+                     segregation_I=intensity_of_segregation(points=ps.points, species=ps.species,
+                                                            bins=self.bins, box=self.box),
+                     particles_in_solid=ps.violations["in_solid"],
+                     particles_left_box=ps.violations["left_box"],
+                     particles_unresolved=ps.remedies["unresolved"])
+        return v
 
     def write(self, t: float):
-        if self.comm.rank == 0:
+        if self.comm.rank == 0 and self.line is not None:
             k = len(self.entries)
             f = f"frames/line_{k:05d}.vtp"
             write_polyline_vtp(self.out / f, self.line.points, closed=True)
             self.entries.append((float(t), f))
             _write_pvd(self.out, "line", self.entries)
+        if self.comm.rank == 0 and self.particles is not None:
+            ps = self.particles
+            (self.out / "frames").mkdir(parents=True, exist_ok=True)
+            np.savez(self.out / "frames" / f"particles_{self.frames:05d}.npz", t=t,
+                     points=ps.points, species=ps.species)
+        self.frames += 1
 
     def state(self) -> dict:
-        ln = self.line
-        return {"points": ln.points.tolist(), "t": ln.t, "total_inserted": ln.total_inserted,
-                "capped": ln.capped, "entries": self.entries}
+        st: dict = {"entries": self.entries, "frames": self.frames}
+        if self.line is not None:
+            ln = self.line
+            st["line"] = {"points": ln.points.tolist(), "t": ln.t,
+                          "total_inserted": ln.total_inserted, "capped": ln.capped}
+        if self.particles is not None:
+            ps = self.particles
+            st["particles"] = {"points": ps.points.tolist(), "t": ps.t,
+                               "violations": ps.violations, "remedies": ps.remedies}
+        return st
 
     def load(self, st: dict):
-        ln = self.line
-        ln.points = np.array(st["points"], dtype=float)
-        ln.t, ln.total_inserted, ln.capped = st["t"], st["total_inserted"], st["capped"]
         self.entries = [tuple(e) for e in st["entries"]]
+        self.frames = int(st["frames"])
+        if self.line is not None:
+            ln, d = self.line, st["line"]
+            ln.points = np.array(d["points"], dtype=float)
+            ln.t, ln.total_inserted, ln.capped = d["t"], d["total_inserted"], d["capped"]
+        if self.particles is not None:
+            ps, d = self.particles, st["particles"]
+            ps.points = np.ascontiguousarray(np.array(d["points"], dtype=float))
+            ps.t = d["t"]
+            ps.violations.update(d["violations"])
+            ps.remedies.update(d["remedies"])
 
 
 class Simulation:
@@ -307,10 +372,11 @@ class Simulation:
                         + [f"t_{p}" for p in PHASES] + ["wall", "rss_mb"])
         # material-line tracking (only when the scene asks for it)
         trk = sc.get("tracking", {})
-        self.tracking = (_Tracking(trk, self.fsi.fluid.W, comm, self.out, periodic)
-                         if trk.get("blob") is not None else None)
-        if self.tracking is not None:
-            self.columns += ["line_points", "line_stretch", "line_in_solid", "t_tracking"]
+        self.tracking = None
+        if trk.get("blob") is not None or trk.get("particles") is not None:
+            self.tracking = _Tracking(trk, self.fsi.fluid.W, comm, self.out, periodic,
+                                      ((0.0, W), (0.0, H)))
+            self.columns += self.tracking.columns
         # output fields
         self._fields_setup()
         imap = self.fsi.fluid.W.dofmap.index_map
@@ -395,7 +461,7 @@ class Simulation:
                "max_move": rep.max_move if rep else 0.0,
                "split_cells": self.fsi.split_cells, **others, **self._flow()}
         if self.tracking is not None:
-            row.update(self.tracking.columns())
+            row.update(self.tracking.values())
         for p in PHASES:
             row[f"t_{p}"] = rep.timings.get(p, 0.0) if rep else 0.0
         row["wall"] = wall
@@ -696,22 +762,40 @@ class Simulation:
         return summary
 
     def _tracking_summary(self, ts) -> dict:
-        """Stretch of the material line: final value, exponential fit over the run (or over
-        the cycles after the first, when the run has more than one), point count."""
-        if self.tracking is None:
+        """Material line: final stretch, exponential fit over the run (or over the cycles
+        after the first when there are more than two); particles: entropy S, kappa_S (eq.
+        2.39), intensity of segregation I, violations and remedies."""
+        tr = self.tracking
+        if tr is None:
             return {}
-        t, lam = ts["t"], ts["line_stretch"]
-        window = (self.period, t[-1]) if self.period and t[-1] > 2 * self.period else None
-        fit = fit_exponential_rate(t, lam, window=window) if t.size >= 3 else None
-        ln = self.tracking.line
-        return {"tracking": {
-            "stretch_final": float(lam[-1]), "stretch_max": float(np.max(lam)),
-            "l0": float(ln.l0), "points_final": int(ts["line_points"][-1]),
-            "points_inserted": int(ln.total_inserted), "capped": bool(ln.capped),
-            "max_points_in_solid": int(np.max(ts["line_in_solid"])),
-            "time_s": float(np.sum(ts["t_tracking"])),
-            "exponential_fit": None if fit is None else {**fit._asdict(), "window": window},
-            "blob": list(self.scene["tracking"]["blob"]), "files": {"line": "line.pvd"}}}
+        t = ts["t"]
+        out: dict = {"time_s": float(np.sum(ts["t_tracking"])), "files": {}}
+        if tr.line is not None:
+            lam = ts["line_stretch"]
+            window = (self.period, t[-1]) if self.period and t[-1] > 2 * self.period else None
+            fit = fit_exponential_rate(t, lam, window=window) if t.size >= 3 else None
+            out.update({
+                "stretch_final": float(lam[-1]), "stretch_max": float(np.max(lam)),
+                "l0": float(tr.line.l0), "points_final": int(ts["line_points"][-1]),
+                "points_inserted": int(tr.line.total_inserted), "capped": bool(tr.line.capped),
+                "max_points_in_solid": int(np.max(ts["line_in_solid"])),
+                "exponential_fit": None if fit is None else {**fit._asdict(), "window": window},
+                "blob": list(self.scene["tracking"]["blob"])})
+            out["files"]["line"] = "line.pvd"
+        if tr.particles is not None:
+            ps = tr.particles
+            n_cells = tr.bins[0] * tr.bins[1]
+            S_max = max_mixing_entropy(len(ps), n_cells)
+            S = ts["entropy_S"]
+            out["particles"] = {
+                "n": len(ps), "bins": list(tr.bins), "S0": float(tr.S0),
+                "S_final": float(S[-1]), "S_max": S_max,
+                "kappa_S_final": float((S[-1] - tr.S0) / (S_max - tr.S0))
+                if S_max > tr.S0 else None,
+                "I_final": float(ts["segregation_I"][-1]),
+                "violations": dict(ps.violations), "remedies": dict(ps.remedies)}
+            out["files"]["particles"] = "frames/particles_*.npz"
+        return {"tracking": out}
 
     def _plots(self, ts) -> dict:
         from fsi_cutfem.io import plots
@@ -727,7 +811,7 @@ class Simulation:
                 Q[f"x = {s:g}"] = ts[f"Q_x{i}"]
             plots.plot_flow_rate(ts["t"], Q, self.out / "flow_rate.png", period=self.period)
             files["flow_rate"] = "flow_rate.png"
-            if self.tracking is not None:
+            if self.tracking is not None and self.tracking.line is not None:
                 outline = self.fsi.fluid.ci.boundary.nodes  # current solid outline (P2 nodes)
                 dom = self.scene["domain"]
                 plots.plot_stretch({self.scene["scene"]["name"]: (ts["t"], ts["line_stretch"])},

@@ -347,6 +347,15 @@ SCHEMA: tuple[Table, ...] = (
               choices=("rk4", "dopri5")),
         Field("substeps", "int", doc="RK4 substeps per time step (dopri5 chooses its own)",
               default=2, range="[1, 1000]"),
+        Field("particles", "float_list", "m", "[x0, x1, y0, y1]: a block of tracer particles "
+              "(thesis figure 3.5), left half species 0, right half species 1; absent = none",
+              default=_OPTIONAL, length=4, range="(-inf, inf)",
+              items=("x0", "x1", "y0", "y1"), note="inside the box and off the cilia"),
+        Field("particles_n", "int_list", doc="[nx, ny] particles in the block (a uniform "
+              "grid)", default=[50, 50], length=2, range="[1, 100000]", items=("nx", "ny")),
+        Field("bins", "int_list", doc="[nx, ny] cells of the mixing entropy and the intensity "
+              "of segregation (thesis section 3.4: 30 x 15)", default=[30, 15], length=2,
+              range="[1, 10000]", items=("nx", "ny")),
     )),
 )
 
@@ -371,8 +380,9 @@ CROSS_CHECKS: tuple[tuple[str, str], ...] = (
     ("time steps", "dt <= output.field_interval, dt <= output.checkpoint_interval, "
      "dt_min <= dt <= dt_max, a given dt_max <= output.field_interval"),
     ("sections", "metrics.sections strictly inside (0, width)"),
-    ("blob", "tracking.blob circle strictly inside the box and at least its radius / 10 away "
-     "from every (straight) cilium"),
+    ("tracking", "tracking.blob circle strictly inside the box and at least its radius / 10 "
+     "away from every (straight) cilium; tracking.particles block inside the box and off the "
+     "cilia"),
 )
 
 
@@ -1072,9 +1082,27 @@ def _cross_sections(scene: dict, probs: _Problems) -> None:
 
 
 def _cross_blob(scene: dict, probs: _Problems) -> None:
-    blob = _get(scene, "tracking", "blob")
     W, H = _get(scene, "domain", "width"), _get(scene, "domain", "height")
-    if blob is None or W is None or H is None:
+    if W is None or H is None:
+        return
+    blk = _get(scene, "tracking", "particles")
+    if blk is not None:
+        x0, x1, y0, y1 = blk
+        if not (0 < x0 < x1 < W and 0 < y0 < y1 < H):
+            probs.add("tracking.particles", f"the block [x0, x1, y0, y1] = {blk!r} must satisfy "
+                      f"0 < x0 < x1 < width = {W!r} and 0 < y0 < y1 < height = {H!r} m")
+        else:
+            for i, c in enumerate(scene.get("cilium", [])):
+                try:
+                    cx, T, L = float(c["x"]), float(c["thickness"]), float(c["length"])
+                except (KeyError, TypeError, ValueError):
+                    continue
+                if x0 < cx + T / 2 and cx - T / 2 < x1 and y0 < L:
+                    probs.add("tracking.particles", f"the block [x0, x1, y0, y1] = {blk!r} "
+                              f"overlaps cilium[{i}] (x = {cx!r} m, thickness {T!r} m, length "
+                              f"{L!r} m)")
+    blob = _get(scene, "tracking", "blob")
+    if blob is None:
         return
     x, y, r = blob
     if not (r < x < W - r and r < y < H - r):
