@@ -3,6 +3,7 @@
     fsi-cutfem run SCENE.toml [--set key=value ...] [--out DIR]
     fsi-cutfem sweep SCENE.toml --param key=v1,v2,... [--set ...] [--out DIR]
     fsi-cutfem resume DIR
+    fsi-cutfem replay DIR --cycles N [--cycle-start A] [--start-time T0] [--out OUT]
     fsi-cutfem info SCENE.toml [--set ...]
 
 Parallel: ``.venv/bin/mpiexec -n 2 .venv/bin/fsi-cutfem run SCENE.toml``. Scenes are
@@ -74,6 +75,18 @@ def _cmd_resume(a) -> int:
     sim = Simulation(scene, out=out, stop_after=a.stop_after)
     s = sim.run(resume=True)
     return _report(s, out)
+
+
+def _cmd_replay(a) -> int:
+    from fsi_cutfem.scenes.replay import replay
+    s = replay(a.dir, a.cycles, cycle_start=a.cycle_start, start_time=a.start_time,
+               out=a.out, progress=True)
+    out = Path(a.out) if a.out else Path(a.dir) / "replay"
+    _print(f"replayed {s['intervals']} stored steps ({s['cycles']} cycles of [{s['cycle_start']:.6g}, "
+           f"{s['cycle_start'] + s['period']:.6g}] s) from t = {s['start_time']:.6g} to "
+           f"{s['end_time']:.6g} s in {s['wall_time_s']:.1f} s; final {s['final']}")
+    _print(f"results: {out / 'replay.csv'}, {out / 'replay_summary.json'}")
+    return 0
 
 
 def _parse_values(text: str):
@@ -196,6 +209,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("dir")
     p.add_argument("--stop-after", type=int, default=None, help=argparse.SUPPRESS)
     p.set_defaults(fn=_cmd_resume)
+    p = sub.add_parser("replay", help="track a run's line/particles for more cycles in a "
+                       "stored cycle of its flow (needs tracking.store_velocity_from)")
+    p.add_argument("dir")
+    p.add_argument("--cycles", type=float, required=True)
+    p.add_argument("--cycle-start", type=float, default=None,
+                   help="start of the replayed stored cycle (default: the last one)")
+    p.add_argument("--start-time", type=float, default=None,
+                   help="tracking frame to start from (default: the last one)")
+    p.add_argument("--out", default=None, help="output folder (default DIR/replay)")
+    p.set_defaults(fn=_cmd_replay)
     p = sub.add_parser("info", help="dofs, cut cells, cost estimate of a scene")
     p.add_argument("scene")
     p.add_argument("--set", action="append", metavar="KEY=VALUE")
@@ -207,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     except SceneError as e:
         _print(f"fsi-cutfem: invalid scene:\n{e}", file=sys.stderr)
         return 2
-    except (FileNotFoundError, NotImplementedError) as e:
+    except (FileNotFoundError, NotImplementedError) as e:  # also a bad replay folder
         _print(f"fsi-cutfem: {e}", file=sys.stderr)
         return 2
     except Exception as e:  # numerical or internal failure: full traceback for the report

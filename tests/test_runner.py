@@ -159,8 +159,9 @@ def test_two_cilia_in_a_box(tmp_path_shared):
     assert p["n"] == 100 and ts["entropy_S"][0] == p["S0"]
     assert p["violations"] == {"left_box": 0, "in_solid": 0}
     assert 0.0 <= p["I_final"] <= 1.0 and 0.0 < p["S_final"] <= p["S_max"]
-    last = np.load(out / "frames" / "particles_00003.npz")
-    assert last["points"].shape == (100, 2) and float(last["t"]) == pytest.approx(0.012)
+    last = np.load(out / "frames" / "tracking_00003.npz")
+    assert last["particles"].shape == (100, 2) and float(last["t"]) == pytest.approx(0.012)
+    assert last["line"].shape[1] == 2
 
 
 @pytest.mark.mpi
@@ -224,3 +225,37 @@ def test_cli_sweep_and_info(tmp_path):
     info = json.loads(r.stdout[r.stdout.index("{"):])
     assert info["fluid_cells"] == 2 * 32 * 32 and info["cut_cells"] > 0
     assert info["dofs"]["total"] == info["dofs"]["fluid"] + info["dofs"]["solid"]
+
+
+@pytest.mark.mpi
+def test_replay_reproduces_the_solved_cycle(comm, tmp_path_shared):
+    """Replaying the stored cycle [T, 2T] from the tracking frame at T retraces the run's
+    own tracking (same states, same intervals, same solid outlines): equal to round-off.
+    Replaying it again from 2T continues for another cycle."""
+    from fsi_cutfem.scenes.replay import replay
+    sc = json.loads(json.dumps(TWO))
+    period = 0.02
+    sc["actuation"] = {"type": "rotating", "f0": 4e3, "omega": 1 / period}
+    sc["time"] = {"cycles": 2, "dt": 1e-3, "adaptive": True, "tolerance": 0.5,
+                  "dt_max": period / 8}
+    sc["output"] = {"field_interval": period / 4, "checkpoint_interval": period, "plots": False}
+    sc["tracking"]["store_velocity_from"] = period
+    out = Path(tmp_path_shared) / "run"
+    s = Simulation(load_scene(sc), out=out, comm=comm, progress=False).run()
+    assert s["status"] == "finished"
+    r = replay(out, 1, cycle_start=period, start_time=period, out=out / "rep1", comm=comm)
+    assert r["end_time"] == pytest.approx(2 * period, rel=1e-12)
+    frames = sorted((out / "frames").glob("tracking_*.npz"))
+    solved = np.load(frames[-1])  # the run's points at t = 2T
+    assert float(solved["t"]) == pytest.approx(2 * period, rel=1e-12)
+    rep = np.load(out / "rep1" / "tracking_final.npz")
+    # identical arithmetic on identical data; 1e-13 m allows a different summation order
+    assert np.max(np.abs(rep["line"] - solved["line"])) < 1e-13
+    assert np.max(np.abs(rep["particles"] - solved["particles"])) < 1e-13
+    r2 = replay(out, 1, out=out / "rep2", comm=comm)  # last stored cycle, from the last frame
+    assert r2["start_time"] == pytest.approx(2 * period) and r2["end_time"] == pytest.approx(
+        3 * period)
+    ts = read_timeseries(out / "rep2" / "replay.csv")
+    assert ts["line_stretch"][-1] > ts["line_stretch"][0] > 0  # it keeps stretching
+    with pytest.raises(ValueError, match="no tracking frame"):
+        replay(out, 1, start_time=0.0123, out=out / "rep3", comm=comm)

@@ -230,11 +230,15 @@ class _Tracking:
             write_polyline_vtp(self.out / f, self.line.points, closed=True)
             self.entries.append((float(t), f))
             _write_pvd(self.out, "line", self.entries)
-        if self.comm.rank == 0 and self.particles is not None:
-            ps = self.particles
+        if self.comm.rank == 0:  # the tracked points, to restart tracking from (replay)
             (self.out / "frames").mkdir(parents=True, exist_ok=True)
-            np.savez(self.out / "frames" / f"particles_{self.frames:05d}.npz", t=t,
-                     points=ps.points, species=ps.species)
+            arrays = {"t": np.array(t)}
+            if self.line is not None:
+                arrays["line"] = self.line.points
+            if self.particles is not None:
+                arrays["particles"] = self.particles.points
+                arrays["species"] = self.particles.species
+            np.savez(self.out / "frames" / f"tracking_{self.frames:05d}.npz", **arrays)
         self.frames += 1
 
     def state(self) -> dict:
@@ -377,6 +381,9 @@ class Simulation:
             self.tracking = _Tracking(trk, self.fsi.fluid.W, comm, self.out, periodic,
                                       ((0.0, W), (0.0, H)))
             self.columns += self.tracking.columns
+        st_from = trk.get("store_velocity_from")
+        self._store_from = None if st_from is None else float(st_from)
+        self._stored: list[float] = []
         # output fields
         self._fields_setup()
         imap = self.fsi.fluid.W.dofmap.index_map
@@ -469,6 +476,22 @@ class Simulation:
         row["rss_mb"] = self.comm.allreduce(rss, MPI.MAX)
         return row, tip
 
+    def _store_state(self, t: float, fluid: np.ndarray, solid: np.ndarray):
+        """Append one time level to velocity/state_r<rank>_<k>.npz (for replay)."""
+        d = self.out / "velocity"
+        if self.comm.rank == 0:
+            d.mkdir(parents=True, exist_ok=True)
+        self.comm.barrier()
+        k = len(self._stored)
+        np.savez(d / f"state_r{self.comm.rank}_{k:06d}.npz", t=np.array(t), fluid=fluid,
+                 solid=solid)
+        self._stored.append(float(t))
+        if self.comm.rank == 0:
+            tmp = d / ".times.json.tmp"
+            tmp.write_text(json.dumps({"times": self._stored, "ranks": self.comm.size,
+                                       "period": self.period}))
+            os.replace(tmp, d / "times.json")
+
     def _write_frame(self):
         w = self.fsi.fluid.w
         self._u.x.array[:] = w.x.array[self._u_map]
@@ -517,6 +540,7 @@ class Simulation:
                 "fluid_frames": self._fframes.entries,
                 "solid_frames": self._sframes.entries if self.comm.rank == 0 else [],
                 "tracking": self.tracking.state() if self.tracking is not None else None,
+                "stored_velocity": self._stored,
                 "wall_before": self._wall_before + (time.perf_counter() - self._t_start)}
         if self.comm.rank == 0:
             tmp = ck / ".meta.json.tmp"
@@ -543,6 +567,7 @@ class Simulation:
         self.ctrl.load(meta["controller"])
         if self.tracking is not None:
             self.tracking.load(meta["tracking"])
+        self._stored = list(meta.get("stored_velocity", []))
         return meta
 
     # ------------------------------------------------------------------------------ run
@@ -627,6 +652,11 @@ class Simulation:
                 if self.tracking is not None:
                     self.tracking.advance(state["fluid"], self.fsi.fluid.w.x.array, t, t + dt,
                                           self.fsi.fluid.ci.boundary)
+                if self._store_from is not None and self.fsi.t >= self._store_from * (1 - 1e-12):
+                    if not self._stored and t >= self._store_from * (1 - 1e-12):
+                        self._store_state(t, state["fluid"], state["solid"])  # window start
+                    self._store_state(self.fsi.t, self.fsi.fluid.w.x.array,
+                                      self.sp.w.x.array)
                 row, tip_prev = self._row(step, dt, rep, time.perf_counter() - w0, tip_prev)
                 if not all(np.isfinite([row[k] for k in ("tip_x", "tip_y", "Q_right")])):
                     raise FloatingPointError(f"non-finite tip position or flow rate at t = "
@@ -794,7 +824,7 @@ class Simulation:
                 if S_max > tr.S0 else None,
                 "I_final": float(ts["segregation_I"][-1]),
                 "violations": dict(ps.violations), "remedies": dict(ps.remedies)}
-            out["files"]["particles"] = "frames/particles_*.npz"
+        out["files"]["points"] = "frames/tracking_*.npz"
         return {"tracking": out}
 
     def _plots(self, ts) -> dict:

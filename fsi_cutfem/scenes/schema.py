@@ -356,6 +356,11 @@ SCHEMA: tuple[Table, ...] = (
         Field("bins", "int_list", doc="[nx, ny] cells of the mixing entropy and the intensity "
               "of segregation (thesis section 3.4: 30 x 15)", default=[30, 15], length=2,
               range="[1, 10000]", items=("nx", "ny")),
+        Field("store_velocity_from", "float", "s", "store the fluid and solid states of every "
+              "step from this time on (velocity/ in the run folder), so that 'fsi-cutfem "
+              "replay' can track for many more cycles by replaying a stored cycle; absent = "
+              "nothing stored (about 0.5 MB per step and rank for 60k dofs)",
+              default=_OPTIONAL, range="[0, inf)"),
     )),
 )
 
