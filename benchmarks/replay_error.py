@@ -12,7 +12,8 @@ and compared with the solved tracking at the same times:
 * ``replay_cycle2_from_T``: cycle 2 replayed from T to 2T: the solved cycle itself, which must
   reproduce the run to round-off (the control).
 
-Errors: relative stretch difference |lambda_replay / lambda_solved - 1|, particle position
+Errors: relative stretch difference |lambda_replay / lambda_solved - 1| and the same relative
+to the stretch gained since the replay's start, particle position
 difference (max and mean over the 400 tracers, m), and the flow's non-periodicity, the
 relative change of the fluid state over one cycle ||w(t + T) - w(t)|| / ||w(t)|| at t = T, 2T,
 3T (the source of the replay error). Cost: wall time per cycle solved versus replayed.
@@ -111,8 +112,12 @@ def main(argv=None):
                 # the replay's particles at t: only the final file holds points; compare the
                 # stretch at every cycle end and the points at the end
                 lam_r, lam_s = float(rts["line_stretch"][i]), _stretch_at(ts, t)
+                lam_0 = _stretch_at(ts, start)  # the stretch where the replay starts
                 e = {"t": t, "stretch_solved": lam_s, "stretch_replayed": lam_r,
-                     "stretch_rel_error": abs(lam_r / lam_s - 1.0)}
+                     "stretch_rel_error": abs(lam_r / lam_s - 1.0),
+                     # the stretch gained since the start, replayed vs solved
+                     "stretch_increment_rel_error": abs(lam_r - lam_s) / max(abs(lam_s - lam_0),
+                                                                           1e-300)}
                 if k == ncyc:
                     fin = np.load(out / "tracking_final.npz")
                     dp = np.linalg.norm(fin["particles"] - solved["particles"], axis=1)

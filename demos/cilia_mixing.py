@@ -39,7 +39,6 @@ import time
 from pathlib import Path
 
 import fsi_cutfem  # noqa: F401
-import numpy as np
 from mpi4py import MPI
 
 from fsi_cutfem.io import plot_stretch, read_timeseries, write_json
@@ -62,15 +61,23 @@ TABLES = {"5.1": ["A1", "A2", "A3", "A4"], "5.2": ["A1", "B2", "B3"],
 ORDER = ["A1", "C1", "C3", "B3", "C2", "B2", "A2", "A3", "A4"]  # trend questions, cheap first
 
 
-def _finished(folder: Path, scene: dict):
+_KEYS = ("domain", "mesh", "fluid", "cilium", "actuation", "time", "tracking")
+
+
+def _same_scene(folder: Path, scene: dict) -> bool:
     try:
         old = json.loads((folder / "scene.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return all(old.get(k) == scene.get(k) for k in _KEYS)
+
+
+def _finished(folder: Path, scene: dict):
+    try:
         summ = json.loads((folder / "summary.json").read_text())
     except (OSError, ValueError):
         return None
-    keys = ("domain", "mesh", "fluid", "cilium", "actuation", "time", "tracking")
-    ok = summ.get("status") == "finished" and all(old.get(k) == scene.get(k) for k in keys)
-    return summ if ok else None
+    return summ if summ.get("status") == "finished" and _same_scene(folder, scene) else None
 
 
 def run_case(case: str, out: Path, quick: bool, comm) -> dict:
@@ -79,9 +86,13 @@ def run_case(case: str, out: Path, quick: bool, comm) -> dict:
     folder = out / case
     summ = _finished(folder, scene)
     if summ is None:
+        # an interrupted or failed run of the same scene continues from its checkpoint
+        resume = (folder / "checkpoint" / "meta.json").exists() and _same_scene(folder, scene)
         if comm.rank == 0:
-            print(f"[cilia_mixing] running {case} -> {folder}", flush=True)
-        summ = Simulation(scene, out=folder, comm=comm, progress=comm.rank == 0).run()
+            print(f"[cilia_mixing] {'resuming' if resume else 'running'} {case} -> {folder}",
+                  flush=True)
+        summ = Simulation(scene, out=folder, comm=comm, progress=comm.rank == 0).run(
+            resume=resume)
     elif comm.rank == 0:
         print(f"[cilia_mixing] {case}: reusing the finished run in {folder}", flush=True)
     return summ

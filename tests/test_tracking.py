@@ -371,3 +371,41 @@ def test_velocity_sampler_exact_on_p2_fields(comm):
     assert np.max(np.abs(shifted - exact[3:])) < 1e-12
     with pytest.raises(ValueError, match="no cell"):
         VelocitySampler(W)(states, (1.0, 0.0), np.array([[np.nan, 0.5]]))
+
+
+@pytest.mark.mpi
+def test_scene_tracking_periodic_channel(comm, tmp_path_shared):
+    """In a periodic channel tracked points cross the periodic side instead of being
+    clipped: a uniform flow u = (1, 0) over t = 0.3 moves every point by exactly 0.3
+    (RK4 is exact for a constant velocity), also through x = 1; the entropy bins the
+    images of the points, so it is unchanged by the shift of a whole number of bins."""
+    import dolfinx.fem as fem
+    import dolfinx.mesh
+    from pathlib import Path
+
+    from fsi_cutfem.fluid.stokes import taylor_hood_space
+    from fsi_cutfem.scenes.tracking import SceneTracking
+
+    msh = dolfinx.mesh.create_rectangle(comm, [[0.0, 0.0], [1.0, 1.0]], [8, 8])
+    W = taylor_hood_space(msh)
+    w = fem.Function(W)
+    w.sub(0).interpolate(lambda x: np.stack([np.ones_like(x[0]), np.zeros_like(x[0])]))
+    w.x.scatter_forward()
+    cfg = {"blob": [0.85, 0.5, 0.1], "points": 32, "max_angle": 0.3, "max_points": 1000,
+           "method": "rk4", "substeps": 2, "particles": [0.6, 0.9, 0.2, 0.4],
+           "particles_n": [6, 4], "bins": [10, 5]}
+    tr = SceneTracking(cfg, W, comm, Path(tmp_path_shared), True, ((0.0, 1.0), (0.0, 1.0)))
+    line0, p0 = tr.line.points.copy(), tr.particles.points.copy()
+    S0 = tr.values()["entropy_S"]
+
+    class NoSolid:
+        def contains(self, x):
+            return np.zeros(len(x), bool)
+
+    tr.advance(w.x.array, w.x.array, 0.0, 0.3, NoSolid())
+    assert np.max(np.abs(tr.particles.points - (p0 + [0.3, 0.0]))) < 1e-12
+    assert tr.particles.violations == {"left_box": 0, "in_solid": 0}
+    assert np.max(np.abs(tr.line.points - (line0 + [0.3, 0.0]))) < 1e-12
+    assert tr.line.stretch() == pytest.approx(1.0, abs=1e-12)
+    assert np.max(tr.particles.points[:, 0]) > 1.0  # they did cross the side
+    assert tr.values()["entropy_S"] == pytest.approx(S0, abs=1e-12)  # 0.3 = 3 bins of 0.1

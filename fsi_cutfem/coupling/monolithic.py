@@ -353,7 +353,14 @@ class MonolithicFSI:
         for it in range(self.max_iterations + 1):
             t0 = time.perf_counter()
             if it > 0 or (self.predictor and self._rate is not None):
-                self.fluid.recut(self._boundary())
+                try:
+                    b = self._boundary()
+                except ValueError as e:  # boundary facets inverted by an overshooting iterate
+                    self._release(lu, kept)
+                    raise FSINewtonError(
+                        f"iterate {it} at t = {t_new} inverts solid boundary elements ({e}); "
+                        "reduce dt (the step is retried with half the step)") from e
+                self.fluid.recut(b)
                 self._check_thin()
                 self._check_periodic_sides()
             split = max(split, self.split_cells)

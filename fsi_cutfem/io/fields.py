@@ -24,7 +24,7 @@ from mpi4py import MPI
 import dolfinx.fem as fem
 import dolfinx.io
 
-__all__ = ["FieldWriter", "write_json", "write_polyline_vtp"]
+__all__ = ["FieldWriter", "write_json", "write_polyline_vtp", "write_pvd"]
 
 _FORMATS = ("vtk", "xdmf", "vtx")
 
@@ -172,4 +172,19 @@ def write_polyline_vtp(path: str | Path, points: np.ndarray, closed: bool = True
         "    </Piece>", "  </PolyData>", "</VTKFile>", ""])
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text)
+    return path
+
+
+def write_pvd(path: str | Path, entries) -> Path:
+    """Write (atomically) a ParaView collection ``path`` (``.pvd``) of (t, file) entries;
+    the files are relative to the collection's folder. Serial: call it on one rank."""
+    import os
+    path = Path(path)
+    lines = ['<?xml version="1.0"?>', '<VTKFile type="Collection" version="1.0">',
+             "  <Collection>"]
+    lines += [f'    <DataSet timestep="{t!r}" part="0" file="{f}" />' for t, f in entries]
+    lines += ["  </Collection>", "</VTKFile>", ""]
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text("\n".join(lines))
+    os.replace(tmp, path)
     return path

@@ -46,15 +46,14 @@ import dolfinx.fem as fem
 import dolfinx.io
 from fsi_cutfem.coupling.monolithic import FSINewtonError, MonolithicFSI, ThinSolidError
 from fsi_cutfem.geometry import BOTTOM, LEFT, RIGHT, SOLID, TOP, box_mesh, cilia
-from fsi_cutfem.fluid.sampling import VelocitySampler
-from fsi_cutfem.io.fields import write_json, write_polyline_vtp
+from fsi_cutfem.io.fields import write_json, write_pvd
 from fsi_cutfem.logging import get_logger
 from fsi_cutfem.metrics import SectionFlux, flow_rate_vertical
+from fsi_cutfem.scenes.tracking import SceneTracking
 from fsi_cutfem.solid import SolidProblem
 from fsi_cutfem.timestepping import StepController, StepTooSmallError
-from fsi_cutfem.tracking.lines import MaterialLine, circle, fit_exponential_rate
-from fsi_cutfem.tracking.mixing import intensity_of_segregation, max_mixing_entropy, mixing_entropy
-from fsi_cutfem.tracking.particles import ParticleSet
+from fsi_cutfem.tracking.lines import fit_exponential_rate
+from fsi_cutfem.tracking.mixing import max_mixing_entropy
 
 _log = get_logger(__name__)
 
@@ -118,154 +117,7 @@ class _Frames:
 
     def _index(self):
         if self.comm.rank == 0:
-            _write_pvd(self.out, self.name, self.entries)
-
-
-def _write_pvd(out: Path, name: str, entries) -> None:
-    """Write (atomically) the ParaView collection ``out/name.pvd`` of (t, file) entries."""
-    lines = ['<?xml version="1.0"?>', '<VTKFile type="Collection" version="1.0">',
-             "  <Collection>"]
-    lines += [f'    <DataSet timestep="{t!r}" part="0" file="{f}" />' for t, f in entries]
-    lines += ["  </Collection>", "</VTKFile>", ""]
-    tmp = out / f".{name}.pvd.tmp"
-    tmp.write_text("\n".join(lines))
-    os.replace(tmp, out / f"{name}.pvd")
-
-
-class _Tracking:
-    """The material line (blob) and/or tracer particles of a scene, advected in the flow.
-
-    Over each accepted step [t_n, t_n+1] the velocity is interpolated linearly in time
-    between the fluid states of the two steps (for inertialess Stokes the velocity at a time
-    level is the instantaneous field), and the points are integrated with RK4 substeps or
-    dopri5, so every stage sees the velocity at its own time. The line is refined as in
-    :class:`fsi_cutfem.tracking.MaterialLine`; particles that end inside a cilium or outside
-    the box are repaired and counted as in :class:`fsi_cutfem.tracking.ParticleSet`. Points
-    are replicated on every rank (rank 0's points are broadcast at every stage), so 2 ranks
-    follow the serial points.
-    """
-
-    def __init__(self, cfg: dict, W, comm, out: Path, periodic: bool, box):
-        self.cfg, self.comm, self.out, self.box = cfg, comm, out, box
-        self.sampler = VelocitySampler(W, periodic_x=periodic)
-        self.line = self.particles = None
-        if cfg.get("blob") is not None:
-            x, y, r = map(float, cfg["blob"])
-            pts = circle((x, y), r, int(cfg["points"]))
-            seg = cfg.get("max_segment")
-            seg = float(seg) if seg is not None else 2.0 * float(np.hypot(*(pts[1] - pts[0])))
-            self.line = MaterialLine(pts, closed=True, max_segment=seg,
-                                     max_angle=float(cfg["max_angle"]),
-                                     max_points=int(cfg["max_points"]))
-        if cfg.get("particles") is not None:
-            x0, x1, y0, y1 = map(float, cfg["particles"])
-            nx, ny = map(int, cfg["particles_n"])
-            # cell-centred grid of the block; species 1 = right half
-            xs = x0 + (np.arange(nx) + 0.5) * (x1 - x0) / nx
-            ys = y0 + (np.arange(ny) + 0.5) * (y1 - y0) / ny
-            X, Y = np.meshgrid(xs, ys, indexing="xy")
-            pts = np.column_stack([X.ravel(), Y.ravel()])
-            species = (pts[:, 0] > 0.5 * (x0 + x1)).astype(np.int64)
-            self.particles = ParticleSet(pts, box, species=species, comm=comm)
-            self.bins = tuple(map(int, cfg["bins"]))
-            self.S0 = self._entropy()
-        self.entries: list = []  # (t, file) of the line frames
-        self.frames = 0
-        self.in_solid = 0
-        self.last_counts: dict = {}
-        self.timing = 0.0
-
-    @property
-    def columns(self) -> list[str]:
-        cols = []
-        if self.line is not None:
-            cols += ["line_points", "line_stretch", "line_in_solid"]
-        if self.particles is not None:
-            cols += ["entropy_S", "segregation_I", "particles_in_solid", "particles_left_box",
-                     "particles_unresolved"]
-        return cols + ["t_tracking"]
-
-    def _entropy(self) -> float:
-        return mixing_entropy(self.particles.points, bins=self.bins, box=self.box)
-
-    def advance(self, w_prev: np.ndarray, w_new: np.ndarray, t0: float, t1: float, boundary):
-        t_start = time.perf_counter()
-        dt = t1 - t0
-
-        def velocity(x, t):
-            th = min(max((t - t0) / dt, 0.0), 1.0)
-            return self.sampler((w_prev, w_new), (1.0 - th, th), x)
-
-        method = self.cfg["method"]
-        kw = dict(method=method, n_sub=int(self.cfg["substeps"]) if method == "rk4" else None)
-        if self.line is not None:
-            self.line.advance(velocity, t0, t1, comm=self.comm, **kw)
-            # points inside the solid: the fluid velocity there is an extension (cut cells)
-            # or not defined (covered cells); counted, not moved
-            self.in_solid = int(np.count_nonzero(boundary.contains(self.line.points)))
-        if self.particles is not None:
-            self.last_counts = self.particles.advance(
-                velocity, t0, t1, inside_solid=lambda x, t: boundary.contains(x), **kw)
-        self.timing = time.perf_counter() - t_start
-
-    def values(self) -> dict:
-        v = {"t_tracking": self.timing}
-        if self.line is not None:
-            v.update(line_points=self.line.n_points, line_stretch=self.line.stretch(),
-                     line_in_solid=self.in_solid)
-        if self.particles is not None:
-            ps = self.particles
-            v.update(entropy_S=self._entropy(),
-                     segregation_I=intensity_of_segregation(points=ps.points, species=ps.species,
-                                                            bins=self.bins, box=self.box),
-                     particles_in_solid=ps.violations["in_solid"],
-                     particles_left_box=ps.violations["left_box"],
-                     particles_unresolved=ps.remedies["unresolved"])
-        return v
-
-    def write(self, t: float):
-        if self.comm.rank == 0 and self.line is not None:
-            k = len(self.entries)
-            f = f"frames/line_{k:05d}.vtp"
-            write_polyline_vtp(self.out / f, self.line.points, closed=True)
-            self.entries.append((float(t), f))
-            _write_pvd(self.out, "line", self.entries)
-        if self.comm.rank == 0:  # the tracked points, to restart tracking from (replay)
-            (self.out / "frames").mkdir(parents=True, exist_ok=True)
-            arrays = {"t": np.array(t)}
-            if self.line is not None:
-                arrays["line"] = self.line.points
-            if self.particles is not None:
-                arrays["particles"] = self.particles.points
-                arrays["species"] = self.particles.species
-            np.savez(self.out / "frames" / f"tracking_{self.frames:05d}.npz", **arrays)
-        self.frames += 1
-
-    def state(self) -> dict:
-        st: dict = {"entries": self.entries, "frames": self.frames}
-        if self.line is not None:
-            ln = self.line
-            st["line"] = {"points": ln.points.tolist(), "t": ln.t,
-                          "total_inserted": ln.total_inserted, "capped": ln.capped}
-        if self.particles is not None:
-            ps = self.particles
-            st["particles"] = {"points": ps.points.tolist(), "t": ps.t,
-                               "violations": ps.violations, "remedies": ps.remedies}
-        return st
-
-    def load(self, st: dict):
-        self.entries = [tuple(e) for e in st["entries"]]
-        self.frames = int(st["frames"])
-        if self.line is not None:
-            ln, d = self.line, st["line"]
-            ln.points = np.array(d["points"], dtype=float)
-            ln.t, ln.total_inserted, ln.capped = d["t"], d["total_inserted"], d["capped"]
-        if self.particles is not None:
-            ps, d = self.particles, st["particles"]
-            ps.points = np.ascontiguousarray(np.array(d["points"], dtype=float))
-            ps.t = d["t"]
-            ps.violations.update(d["violations"])
-            ps.remedies.update(d["remedies"])
+            write_pvd(self.out / f"{self.name}.pvd", self.entries)
 
 
 class Simulation:
@@ -297,7 +149,7 @@ class Simulation:
         dom, mesh, fl = sc["domain"], sc["mesh"], sc["fluid"]
         cil = sc["cilium"]
         self.cilia = cil
-        self.cilium = c = cil[0]  # the reference cilium of the metrics (tip path, R4)
+        self.cilium = cil[0]  # the reference cilium of the metrics (tip path, R4)
         W, H = float(dom["width"]), float(dom["height"])
         grading = {}
         for ax in "xy":
@@ -378,8 +230,8 @@ class Simulation:
         trk = sc.get("tracking", {})
         self.tracking = None
         if trk.get("blob") is not None or trk.get("particles") is not None:
-            self.tracking = _Tracking(trk, self.fsi.fluid.W, comm, self.out, periodic,
-                                      ((0.0, W), (0.0, H)))
+            self.tracking = SceneTracking(trk, self.fsi.fluid.W, comm, self.out, periodic,
+                                          ((0.0, W), (0.0, H)))
             self.columns += self.tracking.columns
         st_from = trk.get("store_velocity_from")
         self._store_from = None if st_from is None else float(st_from)
