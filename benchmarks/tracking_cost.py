@@ -1,8 +1,9 @@
 """Cost of tracking versus the number of tracked points, on the mixing scene's fluid mesh.
 
 Builds ``scenes/mixing_A1.toml`` (66k dofs, the two cilia cut into the 114 x 58 box mesh),
-puts a smooth synthetic velocity into two fluid states (the cost of a point evaluation does
-not depend on the values), and times one tracking step (RK4 with the scene's 2 substeps = 8
+puts a smooth synthetic velocity of 1 m/s into two fluid states (the cost of a point evaluation
+does not depend on the values; the speed is that of the mixing flow, so the points move as far
+per step as there), and times one tracking step of dt_max = period / 100 (RK4 with the scene's 2 substeps = 8
 velocity evaluations, each of two states) for particle sets of N = 1e2 ... 1e5 points
 (ParticleSet.advance, with the inside-solid check against the current cilia) and for material
 lines of N points (MaterialLine.advance without insertion). The cost per cycle is the cost per
@@ -53,8 +54,10 @@ def main(argv=None):
     sampler = tr.sampler
     box = ((0.0, 1.5), (0.0, 1.0))
 
+    h = float(scene["time"]["dt_max"])  # one step of the mixing run (|u| ~ 1 m/s there too)
+
     def velocity(x, t):
-        return sampler((w0, w1), (1.0 - t, t), x)
+        return sampler((w0, w1), (1.0 - t / h, t / h), x)
 
     period = sim.period
     steps = period / float(scene["time"]["dt_max"])
@@ -72,7 +75,7 @@ def main(argv=None):
         ps = ParticleSet(pts, box, comm=comm)
         comm.barrier()
         t0 = time.perf_counter()
-        ps.advance(velocity, 0.0, 1.0, method="rk4", n_sub=2,
+        ps.advance(velocity, 0.0, h, method="rk4", n_sub=2,
                    inside_solid=lambda x, t: boundary.contains(x))
         dt = comm.allreduce(time.perf_counter() - t0, MPI.MAX)
         res["particles"].append({"n": n, "step_s": dt, "per_point_us": 1e6 * dt / n,
@@ -80,7 +83,7 @@ def main(argv=None):
         line = MaterialLine(circle((0.75, 0.6), 0.1, n), closed=True)
         comm.barrier()
         t0 = time.perf_counter()
-        line.advance(velocity, 0.0, 1.0, method="rk4", n_sub=2, comm=comm)
+        line.advance(velocity, 0.0, h, method="rk4", n_sub=2, comm=comm)
         dt = comm.allreduce(time.perf_counter() - t0, MPI.MAX)
         res["line"].append({"n": n, "step_s": dt, "per_point_us": 1e6 * dt / n,
                             "per_cycle_s": dt * steps})

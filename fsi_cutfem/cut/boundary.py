@@ -352,9 +352,19 @@ class SolidBoundary:
         """Point-in-solid by ray casting (parity) along a fixed oblique direction.
 
         Intended for points not on the boundary (cell centroids); vectorised over
-        points x segments in chunks.
+        points x segments in chunks. Points outside the bounding box of all segments are
+        outside without a test (tracers far from the solid cost nothing).
         """
-        pts = np.atleast_2d(np.asarray(pts, float))
+        allpts = np.atleast_2d(np.asarray(pts, float))
+        result = np.zeros(allpts.shape[0], bool)
+        if self.num_segments == 0 or allpts.shape[0] == 0:
+            return result
+        lo, hi = self.bbox()
+        lo, hi = lo.min(axis=0), hi.max(axis=0)
+        cand = np.flatnonzero(np.all((allpts >= lo) & (allpts <= hi), axis=1))
+        if cand.size == 0:
+            return result
+        pts = allpts[cand]
         d = np.array([math.cos(0.3141), math.sin(0.3141)])  # oblique: avoids mesh-aligned hits
         nrm = np.array([-d[1], d[0]])
         ns = self.num_segments
@@ -376,7 +386,8 @@ class SolidBoundary:
                     ahead = np.einsum("ij,j->i", x - a[ok], d) > 0
                     cnt[np.flatnonzero(ok)[ahead]] += 1
             inside[i0:i0 + m] = (cnt.reshape(m, ns).sum(axis=1) % 2) == 1
-        return inside
+        result[cand] = inside
+        return result
 
 
 def _quadratic_roots(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
