@@ -44,7 +44,6 @@ def main(argv=None):
     scene = load_scene(ROOT / "scenes" / "mixing_A1.toml")
     sim = Simulation(scene, out=ROOT / "output" / "tracking_cost", comm=comm, progress=False)
     tr = sim.tracking
-    W = sim.fsi.fluid.W
     w = sim.fsi.fluid.w
     w.sub(0).interpolate(lambda x: np.stack([np.sin(np.pi * x[1]), -np.sin(np.pi * x[0] / 1.5)]))
     w.x.scatter_forward()

@@ -26,8 +26,9 @@ Finished cases (same scene, status finished) are reused, so the study can be run
 JSON keys: ``cases`` ({case: {table, right_modulus_f0L, right_thickness_L, R4, status,
 stretch_final, stretch_max, points_final, exponential_fit, steps, wall_time_s,
 wall_time_per_cycle_s, tracking_time_s, dofs, cycles_run, max_points_in_solid}}),
-``trends`` ({"thickness_R4_3e-4": bool or None, "thickness_R4_1e-3": ..., "lower_at_1e-3":
-...}: None while a case is missing), ``missing`` (cases not finished), ``wall_time_s``.
+``trends`` ({"thickness_R4_3e-4": bool or None (A1 < B2 < B3), "thickness_R4_1e-3": ...
+(C1 < C2 < C3), "lower_at_1e-3": ... (C_i < B_i, B1 = A1), and the pairs "B3_gt_A1",
+"C3_gt_C1", "C1_lt_A1", "C3_lt_B3"}: None while a case is missing), ``missing`` (cases not finished), ``wall_time_s``.
 Plots: ``stretch_table_5_1.png``, ``..._5_2.png``, ``..._5_3.png`` beside the JSON.
 """
 
@@ -123,7 +124,8 @@ def _increasing(vals):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", default=",".join(ORDER))
+    ap.add_argument("--cases", default=",".join(ORDER),
+                    help="comma-separated cases to run (default all); 'none' only collects")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json", default=None)
     ap.add_argument("--out", default=None)
@@ -133,7 +135,7 @@ def main(argv=None):
     out = Path(a.out or (ROOT / "output" / ("cilia_mixing_quick" if quick else "cilia_mixing")))
     js = Path(a.json or (ROOT / "results" / ("cilia_mixing_quick.json" if quick
                                              else "cilia_mixing.json")))
-    wanted = [c.strip() for c in a.cases.split(",") if c.strip()]
+    wanted = [c.strip() for c in a.cases.split(",") if c.strip() and c.strip() != "none"]
     bad = [c for c in wanted if c not in CASES]
     if bad:
         raise SystemExit(f"unknown cases {bad}; choose from {list(CASES)}")
@@ -156,7 +158,14 @@ def main(argv=None):
                 ts = read_timeseries(out / case / "timeseries.csv")
                 series[case] = (ts["t"], ts["line_stretch"])
     fin = {c: (res[c]["stretch_final"] if c in res else None) for c in CASES}
+
+    def greater(a, b):  # stretch of case a > stretch of case b (None while one is missing)
+        return None if fin[a] is None or fin[b] is None else bool(fin[a] > fin[b])
+
     trends = {
+        # pairwise, available before the whole table is: thickness 2 T vs T, 1e-3 vs 3e-4
+        "B3_gt_A1": greater("B3", "A1"), "C3_gt_C1": greater("C3", "C1"),
+        "C1_lt_A1": greater("A1", "C1"), "C3_lt_B3": greater("B3", "C3"),
         "thickness_R4_3e-4": _increasing([fin["A1"], fin["B2"], fin["B3"]]),
         "thickness_R4_1e-3": _increasing([fin["C1"], fin["C2"], fin["C3"]]),
         "lower_at_1e-3": (None if any(fin[c] is None for c in ("A1", "B2", "B3", "C1", "C2", "C3"))
