@@ -156,7 +156,7 @@ def replay(run_dir: str | Path, cycles: float, cycle_start: float | None = None,
     comm.barrier()
     ts = TimeSeriesWriter(out / "replay.csv", ["t", "phase"] + tr.columns, comm=comm)
     ts.append({"t": t0, "phase": phase, **tr.values()})
-    n_int = int(round(cycles * (ib - ia))) if cycles != int(cycles) else int(cycles) * (ib - ia)
+    n_int = int(round(cycles * (ib - ia)))  # stored intervals to replay
     t, wall0 = t0, time.perf_counter()
     for n in range(n_int):
         j1 = j + 1

@@ -70,7 +70,6 @@ class SceneTracking:
         self.entries: list = []  # (t, file) of the line frames
         self.frames = 0
         self.in_solid = 0
-        self.last_counts: dict = {}
         self.timing = 0.0
 
     @property
@@ -110,7 +109,7 @@ class SceneTracking:
             # or not defined (covered cells); counted, not moved
             self.in_solid = int(np.count_nonzero(boundary.contains(self._image(self.line.points))))
         if self.particles is not None:
-            self.last_counts = self.particles.advance(
+            self.particles.advance(
                 velocity, t0, t1, inside_solid=lambda x, t: boundary.contains(self._image(x)),
                 **kw)
         self.timing = time.perf_counter() - t_start
