@@ -144,3 +144,33 @@ def test_parallel_equals_serial(comm):
 def test_thin_solid_is_refused():
     with pytest.raises(ThinSolidError, match="Refine"):
         make(N=9, T=0.04)  # h = 0.111 > 2.5 T: split cells all along the beam
+
+
+@pytest.mark.parametrize("where", ["boundary", "cut"])
+def test_geometry_failure_of_an_iterate_is_a_failed_step(where, monkeypatch):
+    """An iterate that inverts solid boundary elements (boundary linking fails) or that the
+    cutter cannot resolve (DegenerateCutError, e.g. self-contact) ends the step with
+    FSINewtonError, which the time stepper answers by halving the step, instead of
+    ending the run. Seen in the mixing scene A1 (t = 0.15 s, buckled cilia)."""
+    from fsi_cutfem.coupling.monolithic import FSINewtonError
+    from fsi_cutfem.cut.cutter import DegenerateCutError
+    fsi = make(N=16)
+    fsi.step(fsi.dt)  # a first step, so the next starts from the predictor (re-cut at it = 0)
+    st = fsi.get_state()
+
+    def fail(*a, **k):
+        if where == "boundary":
+            raise ValueError("solid boundary is not closed")
+        raise DegenerateCutError("chain entries and exits do not alternate")
+
+    if where == "boundary":
+        monkeypatch.setattr(fsi, "_boundary", fail)
+    else:
+        monkeypatch.setattr(fsi.fluid, "recut", fail)
+    with pytest.raises(FSINewtonError, match="inverts solid boundary" if where == "boundary"
+                       else "cannot be cut"):
+        fsi.step(2 * fsi.dt)
+    monkeypatch.undo()
+    fsi.set_state(st)  # the runner's recovery: restore and retry (here the same step)
+    rep = fsi.step(2 * fsi.dt)
+    assert rep.iterations >= 1

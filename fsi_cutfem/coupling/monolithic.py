@@ -45,6 +45,7 @@ from petsc4py import PETSc
 import dolfinx.fem.petsc as fpetsc
 from fsi_cutfem.coupling.weak_dirichlet import GWLocal, velocity_cell_dofs, pressure_cell_dofs
 from fsi_cutfem.cut import SolidBoundary
+from fsi_cutfem.cut.cutter import DegenerateCutError
 from fsi_cutfem.fluid.stokes import CutStokes
 from fsi_cutfem.solvers.linear import DirectSolver, block_values, nest_to_aij
 from fsi_cutfem.logging import get_logger
@@ -360,7 +361,16 @@ class MonolithicFSI:
                     raise FSINewtonError(
                         f"iterate {it} at t = {t_new} inverts solid boundary elements ({e}); "
                         "reduce dt (the step is retried with half the step)") from e
-                self.fluid.recut(b)
+                try:
+                    self.fluid.recut(b)
+                except DegenerateCutError as e:  # collective: raised on every rank
+                    self._release(lu, kept)
+                    raise FSINewtonError(
+                        f"iterate {it} at t = {t_new}: the solid cannot be cut into the fluid "
+                        f"mesh ({e}); a smaller step helps when an overshooting iterate "
+                        "caused it; if the cilium really closes a fluid gap narrower than a "
+                        "cell (self-contact, contact with another cilium or a wall), refine "
+                        "the fluid mesh there") from e
                 self._check_thin()
                 self._check_periodic_sides()
             split = max(split, self.split_cells)
