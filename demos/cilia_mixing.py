@@ -28,7 +28,9 @@ stretch_final, stretch_max, points_final, exponential_fit, steps, wall_time_s,
 wall_time_per_cycle_s, tracking_time_s, dofs, cycles_run, max_points_in_solid}}),
 ``trends`` ({"thickness_R4_3e-4": bool or None (A1 < B2 < B3), "thickness_R4_1e-3": ...
 (C1 < C2 < C3), "lower_at_1e-3": ... (C_i < B_i, B1 = A1), and the pairs "B3_gt_A1",
-"C3_gt_C1", "C1_lt_A1", "C3_lt_B3"}: None while a case is missing), ``missing`` (cases not finished), ``wall_time_s``.
+"C3_gt_C1", "C1_lt_A1", "C3_lt_B3"}: None while a case is missing), ``not_finished``
+({case: {status, t_reached, stretch_at_stop}} of runs that failed or were interrupted; their
+curves are drawn up to the stop), ``missing`` (cases not finished), ``wall_time_s``.
 Plots: ``stretch_table_5_1.png``, ``..._5_2.png``, ``..._5_3.png`` beside the JSON.
 """
 
@@ -148,15 +150,26 @@ def main(argv=None):
                 print(f"[cilia_mixing] {case} failed: {type(e).__name__}: {e}", flush=True)
     # collect every finished case (also from earlier invocations)
     res, series = {}, {}
+    failed = {}
     for case in CASES:
         overrides = ["time.cycles=0.02"] if quick else []
         scene = load_scene(ROOT / "scenes" / f"mixing_{case}.toml", overrides)
         summ = _finished(out / case, scene)
+        if summ is None and _same_scene(out / case, scene):
+            try:  # a failed or interrupted run: report how far it got (kept results)
+                summ = json.loads((out / case / "summary.json").read_text())
+                failed[case] = {"status": summ.get("status"),
+                                "t_reached": summ.get("t_end_reached"),
+                                "stretch_at_stop": (summ.get("tracking") or {}).get(
+                                    "stretch_final")}
+            except (OSError, ValueError):
+                pass
+            summ = None
         if summ is not None:
             res[case] = _entry(case, summ)
-            if comm.rank == 0:
-                ts = read_timeseries(out / case / "timeseries.csv")
-                series[case] = (ts["t"], ts["line_stretch"])
+        if (summ is not None or case in failed) and comm.rank == 0:
+            ts = read_timeseries(out / case / "timeseries.csv")
+            series[case] = (ts["t"], ts["line_stretch"])
     fin = {c: (res[c]["stretch_final"] if c in res else None) for c in CASES}
 
     def greater(a, b):  # stretch of case a > stretch of case b (None while one is missing)
@@ -172,7 +185,8 @@ def main(argv=None):
                           else bool(all(fin[c] < fin[b] for c, b in
                                         (("C1", "A1"), ("C2", "B2"), ("C3", "B3"))))),
     }
-    data = {"cases": res, "trends": trends, "missing": [c for c in CASES if c not in res],
+    data = {"cases": res, "trends": trends, "not_finished": failed,
+            "missing": [c for c in CASES if c not in res],
             "quick": quick, "wall_time_s": time.perf_counter() - t0}
     write_json(js, data, comm)
     if comm.rank == 0:
@@ -182,6 +196,8 @@ def main(argv=None):
                 if c in series:
                     _, m2, t2, R4 = CASES[c]
                     lab = "B1 = A1" if (c == "A1" and table == "5.2") else c
+                    if c in failed:
+                        lab += f" (stopped at t = {failed[c]['t_reached']:.3g} s)"
                     curves[f"{lab}: G2 = {m2:g} f0L, T2 = {t2:g} L, R4 = {R4:g}"] = series[c]
             if curves:
                 plot_stretch(curves, js.parent / f"{js.stem}_table_{table.replace('.', '_')}.png")
