@@ -195,17 +195,20 @@ def plot_stretch(curves: dict, path, line=None, outline=None, box=None, period=N
     """
     fig = Figure(figsize=(10.0 if line is not None else 6.0, 4.0), dpi=100)
     ax = fig.add_subplot(1, 2 if line is not None else 1, 1)
-    tmax = 0.0
+    tmax, lo, hi = 0.0, np.inf, 0.0
     for name, (t, lam) in curves.items():
         t, lam = np.asarray(t, float), np.asarray(lam, float)
         ax.plot(t, lam, lw=1.3, label=str(name))
         tmax = max(tmax, float(t[-1]) if t.size else 0.0)
+        if lam.size:
+            lo, hi = min(lo, float(np.min(lam))), max(hi, float(np.max(lam)))
     if period:
         for tb in cycle_boundaries(tmax, period, 0.0):
             ax.axvline(tb, color="k", ls=":", lw=0.8)
     ax.set_xlabel("t")
     ax.set_ylabel("l / l0")
-    ax.set_yscale("log")
+    if lo > 0 and hi / lo > 3:  # exponential growth reads best on a log axis
+        ax.set_yscale("log")
     if curves:
         ax.legend(loc="best", fontsize=8)
     if line is not None:
