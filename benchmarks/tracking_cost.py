@@ -7,13 +7,15 @@ per step as there), and times one tracking step of dt_max = period / 100 (RK4 wi
 velocity evaluations, each of two states) for particle sets of N = 1e2 ... 1e5 points
 (ParticleSet.advance, with the inside-solid check against the current cilia) and for material
 lines of N points (MaterialLine.advance without insertion). The cost per cycle is the cost per
-step times the steps per cycle of the mixing run (from ``output/cilia_mixing/A1`` when it has
-finished, else the scene's minimum, period / dt_max = 100).
+step times the steps per cycle of a finished mixing run (the first of A1, C1, C3, ... in
+``output/cilia_mixing``; else the scene's minimum, period / dt_max = 100), whose FSI wall time
+per cycle is reported beside it.
 
 Usage: ``.venv/bin/python benchmarks/tracking_cost.py [--json PATH]`` (serial, or with mpiexec:
 the points are replicated, the evaluation is split by the owning rank).
 
 JSON keys: ``dofs``, ``steps_per_cycle``, ``fsi_wall_time_per_cycle_s`` (None if no run),
+``fsi_case``,
 ``particles`` / ``line``: lists of {n, step_s, per_point_us, per_cycle_s}, ``ranks``.
 """
 
@@ -60,13 +62,15 @@ def main(argv=None):
 
     period = sim.period
     steps = period / float(scene["time"]["dt_max"])
-    fsi_cycle = None
-    summ = ROOT / "output" / "cilia_mixing" / "A1" / "summary.json"
-    if summ.exists():
-        s = json.loads(summ.read_text())
-        if s.get("status") == "finished":
-            steps = s["steps"] / (s["t_end_reached"] / period)
-            fsi_cycle = s["wall_time_s"] / (s["t_end_reached"] / period)
+    fsi_cycle, fsi_case = None, None
+    for case in ("A1", "C1", "C3", "C2", "B3", "B2"):  # the first finished mixing run
+        summ = ROOT / "output" / "cilia_mixing" / case / "summary.json"
+        if summ.exists():
+            s = json.loads(summ.read_text())
+            if s.get("status") == "finished":
+                cycles = s["t_end_reached"] / s["period"]
+                steps, fsi_cycle, fsi_case = s["steps"] / cycles, s["wall_time_s"] / cycles, case
+                break
     rng = np.random.default_rng(0)
     res = {"particles": [], "line": []}
     for n in (100, 1000, 10000, 100000):
@@ -89,6 +93,7 @@ def main(argv=None):
         if comm.rank == 0:
             print(n, res["particles"][-1]["step_s"], res["line"][-1]["step_s"], flush=True)
     data = {"dofs": sim.dofs, "steps_per_cycle": steps, "fsi_wall_time_per_cycle_s": fsi_cycle,
+            "fsi_case": fsi_case,
             **res, "ranks": comm.size}
     write_json(a.json, data, comm)
 
