@@ -224,3 +224,20 @@ def test_bad_input():
         CutStokes(msh, b, 0.0)
     with pytest.raises(ValueError, match="ghost_penalty"):
         CutStokes(msh, b, 1.0, ghost_penalty="strong")
+
+
+@pytest.mark.mpi
+def test_singular_local_mass_is_a_collective_error(comm):
+    """A cut cell whose fluid part has zero area makes its local GW mass singular. The error
+    is raised on every rank (a rank-local LinAlgError left the other rank of a mixing run
+    waiting in the next collective call); the FSI step turns it into a failed step."""
+    from dataclasses import replace
+
+    from fsi_cutfem.cut.cutter import DegenerateCutError
+    st = cyl.make("gw_modified", 8, (0.013, -0.021), gp=None, comm=comm)
+    vol = st.ci.cut.volume
+    w = vol.weights.copy()
+    if comm.rank == 0 and w.shape[0]:
+        w[0] = 0.0  # the first cut cell of rank 0 only
+    with pytest.raises(DegenerateCutError, match="singular local Gerstenberger-Wall mass"):
+        GWLocal(st.msh, replace(vol, weights=w), st.ci.cut.interface)

@@ -375,7 +375,11 @@ class MonolithicFSI:
                 self._check_periodic_sides()
             split = max(split, self.split_cells)
             t1 = time.perf_counter()
-            J, r, store, extra = self._system()
+            try:
+                J, r, store, extra = self._system()
+            except DegenerateCutError as e:  # collective (a singular cut-cell matrix)
+                self._release(lu, kept)
+                raise FSINewtonError(f"iterate {it} at t = {t_new}: {e}") from e
             t2 = time.perf_counter()
             tim["cut"] += t1 - t0
             tim["assemble"] += t2 - t1

@@ -102,6 +102,7 @@ class GWLocal:
             t = ebasis.tabulate(0, qp)[0, :, :, 0]
             mK = np.einsum("q,qk,ql->kl", qw, t, t)
             self.m = self.m + mass_floor * self.detJ[:, None, None] * mK
+        self._check_invertible(msh.comm)
         self._wv, self._lv, self._vpts = wv, lv, volume.points
         # interface
         wi = interface.weights * self.detJ[:, None]
@@ -114,6 +115,25 @@ class GWLocal:
         self._wi, self._li, self._Sn = wi, li, Sn
         self._p2 = p2
         self._minv_H = None
+
+    def _check_invertible(self, comm):
+        """Collective: every cut cell's local mass must be invertible (a fluid part of zero
+        area, e.g. from an overshooting Newton iterate, makes it singular). A rank-local
+        LinAlgError would leave the other ranks waiting in the next collective call."""
+        from mpi4py import MPI
+
+        from fsi_cutfem.cut.cutter import DegenerateCutError
+        bad = 0
+        if self.cells.size:  # exactly singular only: tiny cuts are legitimately ill-conditioned
+            try:
+                bad = int(not np.all(np.isfinite(np.linalg.inv(self.m))))
+            except np.linalg.LinAlgError:
+                bad = 1
+        if comm.allreduce(bad, MPI.MAX):
+            raise DegenerateCutError(
+                "a cut cell has a singular local Gerstenberger-Wall mass (a fluid part of zero "
+                "area): the interface passes through it degenerately; a smaller step (for an "
+                "overshooting iterate) or a GW mass floor > 0 avoids it")
 
     # ---------------------------------------------------------------------------------
     def _Minv(self, B):
