@@ -79,8 +79,12 @@ def _cmd_resume(a) -> int:
 
 def _cmd_replay(a) -> int:
     from fsi_cutfem.scenes.replay import replay
-    s = replay(a.dir, a.cycles, cycle_start=a.cycle_start, start_time=a.start_time,
-               out=a.out, progress=True)
+    try:
+        s = replay(a.dir, a.cycles, cycle_start=a.cycle_start, start_time=a.start_time,
+                   out=a.out, progress=True)
+    except ValueError as e:  # bad arguments for this run folder (cycles, times, ranks)
+        _print(f"fsi-cutfem replay: {e}", file=sys.stderr)
+        return 2
     out = Path(a.out) if a.out else Path(a.dir) / "replay"
     _print(f"replayed {s['intervals']} stored steps ({s['cycles']} cycles of [{s['cycle_start']:.6g}, "
            f"{s['cycle_start'] + s['period']:.6g}] s) from t = {s['start_time']:.6g} to "

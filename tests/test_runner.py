@@ -259,3 +259,9 @@ def test_replay_reproduces_the_solved_cycle(comm, tmp_path_shared):
     assert ts["line_stretch"][-1] > ts["line_stretch"][0] > 0  # it keeps stretching
     with pytest.raises(ValueError, match="no tracking frame"):
         replay(out, 1, start_time=0.0123, out=out / "rep3", comm=comm)
+    with pytest.raises(ValueError, match="less than one stored step"):
+        replay(out, 1e-3, out=out / "rep4", comm=comm)
+    # the command line: bad arguments and a folder that is not a run exit with code 2
+    from fsi_cutfem.cli import main
+    assert main(["replay", str(out), "--cycles", "-1"]) == 2
+    assert main(["replay", str(out / "frames"), "--cycles", "1"]) == 2

@@ -114,6 +114,9 @@ def replay(run_dir: str | Path, cycles: float, cycle_start: float | None = None,
     out = Path(out) if out is not None else run_dir / "replay"
     if not cycles > 0:
         raise ValueError(f"cycles must be > 0, got {cycles!r}")
+    if not (run_dir / "scene.json").exists():
+        raise FileNotFoundError(f"{run_dir / 'scene.json'} not found: '{run_dir}' is not a "
+                                "run folder")
     scene = load_scene(json.loads((run_dir / "scene.json").read_text()))
     sim = Simulation(scene, out=out, comm=comm, progress=False)
     if sim.tracking is None:
@@ -157,14 +160,19 @@ def replay(run_dir: str | Path, cycles: float, cycle_start: float | None = None,
     ts = TimeSeriesWriter(out / "replay.csv", ["t", "phase"] + tr.columns, comm=comm)
     ts.append({"t": t0, "phase": phase, **tr.values()})
     n_int = int(round(cycles * (ib - ia)))  # stored intervals to replay
+    if n_int < 1:
+        raise ValueError(f"cycles = {cycles!r} is less than one stored step of the cycle "
+                         f"({ib - ia} steps per cycle)")
     t, wall0 = t0, time.perf_counter()
+    outlines: dict[int, SolidBoundary] = {}  # solid outline per stored level, built once
     for n in range(n_int):
         j1 = j + 1
         (f0, _), (f1, s1) = hist.state(j), hist.state(j1)
         dt = float(hist.times[j1] - hist.times[j])
-        sim.sp.w.x.array[:] = s1
-        boundary = SolidBoundary.from_solid_mesh(sim.sp, sim.sp.displacement())
-        tr.advance(f0, f1, t, t + dt, boundary)
+        if j1 not in outlines:
+            sim.sp.w.x.array[:] = s1
+            outlines[j1] = SolidBoundary.from_solid_mesh(sim.sp, sim.sp.displacement())
+        tr.advance(f0, f1, t, t + dt, outlines[j1])
         t += dt
         j = ia if j1 == ib else j1
         ts.append({"t": t, "phase": float(hist.times[j]), **tr.values()})

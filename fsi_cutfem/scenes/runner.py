@@ -181,10 +181,9 @@ class Simulation:
         # pressure pin: the top-wall vertex nearest x = W/2 (away from the solid and the
         # periodic sides; the pressure level does not act on the incompressible, clamped
         # solid). Its continuity equation is not imposed, so it absorbs the discrete volume
-        # leak through the moving interface, int_Gamma u_h . n (a point sink; measured
-        # 3e-4..8e-4 m^2/s for one cilium in the mixing box, where |u| ~ 1 m/s). A pin in
-        # the top-left corner of a box was tried: its sink was 10x larger and Newton needed
-        # 1-2 more iterations per step.
+        # leak through the moving interface, int_Gamma u_h . n, as a point sink (small next
+        # to the flow in the scenes run so far; a pin in the top-left corner of a box gave a
+        # larger sink and slower Newton in a scratch trial, so the pin stays here).
         x = self.msh.geometry.x
         top = np.flatnonzero(np.isclose(x[:, 1], H))
         cand = x[top[np.argmin(np.abs(x[top, 0] - 0.5 * W))]] if top.size else np.array([np.inf] * 3)
@@ -200,7 +199,8 @@ class Simulation:
         self.t_end = float(tm["end"])
         self.ctrl = StepController(
             dt=float(tm["dt"]), adaptive=bool(tm["adaptive"]), tolerance=float(tm["tolerance"]),
-            length_scale=min(float(ci["thickness"]) for ci in cil), dt_min=float(tm["dt_min"]), dt_max=float(tm["dt_max"]))
+            length_scale=min(float(ci["thickness"]) for ci in cil), dt_min=float(tm["dt_min"]),
+            dt_max=float(tm["dt_max"]))
         # metric points and sections
         # tip reference points: on each axis, inside the tip
         self.X_tips = np.array([[float(ci["x"]), float(ci["length"]) - 0.25 * float(ci["thickness"])]
@@ -306,14 +306,13 @@ class Simulation:
         return q
 
     def _row(self, step, dt, rep, wall, tip_prev):
-        tip_d = self.fsi.tip_displacement(self.X_tip)
-        tip = self.X_tip + tip_d
+        tips = self.X_tips + self.sp.evaluate_displacement(self.X_tips)  # one search, all tips
+        tip = tips[0]
         vel = (tip - tip_prev) / dt if (dt > 0 and tip_prev is not None) else np.zeros(2)
         f = self.sp.program.uniform(self.fsi.t)
         others = {}
         for i in range(1, len(self.cilia)):  # the other cilia's tips (cilium 0: tip_x, tip_y)
-            ti = self.X_tips[i] + self.fsi.tip_displacement(self.X_tips[i])
-            others[f"tip{i}_x"], others[f"tip{i}_y"] = float(ti[0]), float(ti[1])
+            others[f"tip{i}_x"], others[f"tip{i}_y"] = float(tips[i, 0]), float(tips[i, 1])
         row = {"step": step, "t": self.fsi.t, "dt": dt,
                "newton": rep.iterations if rep else 0, "tip_x": tip[0], "tip_y": tip[1],
                "tip_u": vel[0], "tip_v": vel[1], "fx": f[0], "fy": f[1],
@@ -331,10 +330,11 @@ class Simulation:
     def _store_state(self, t: float, fluid: np.ndarray, solid: np.ndarray):
         """Append one time level to velocity/state_r<rank>_<k>.npz (for replay)."""
         d = self.out / "velocity"
-        if self.comm.rank == 0:
-            d.mkdir(parents=True, exist_ok=True)
-        self.comm.barrier()
         k = len(self._stored)
+        if k == 0:
+            if self.comm.rank == 0:
+                d.mkdir(parents=True, exist_ok=True)
+            self.comm.barrier()
         np.savez(d / f"state_r{self.comm.rank}_{k:06d}.npz", t=np.array(t), fluid=fluid,
                  solid=solid)
         self._stored.append(float(t))
