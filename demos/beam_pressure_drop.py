@@ -23,8 +23,14 @@ Q_left/Q_right the line fluxes at x = 0.2137 H / 0.7863 H), ``flux_conservative`
 the same with the conservative section flux of :class:`fsi_cutfem.metrics.SectionFlux`:
 ``same_side`` = max of |Q(inlet) - Q(0.2137 H)| and |Q(0.7863 H) - Q(outlet)| relative,
 which only sees the continuity residual; ``across_beam`` = max |Q(0.2137 H) - Q(outlet)|
-relative, which is the fluid flux through the weakly imposed interface, int u_h . n),
-``mbfm`` (its dofs and wall time), ``fields_xfem`` (per N: s, ux, p, tau_xy at the
+relative, which is int_Gamma u_s* . n with the default conservative scheme and the flux
+through the weakly imposed interface, int u_h . n, with ``--thesis-scheme``;
+``across_beam_per_step`` lists it per step), ``scheme`` (``conservative`` or ``thesis``),
+``diff_tau_E`` (per N: the same difference for the GW traction variable 2 eta D + 2 kappa
+(E - D), which is the stress the solid equation sees),
+``mbfm`` (its dofs, wall time and resolution), ``mbfm_convergence`` (with
+``--mbfm-convergence``: per coarser MBFM resolution its dofs, tip and differences from the
+reference), ``fields_mbfm`` (its interface fields), ``fields_xfem`` (per N: s, ux, p, tau_xy at the
 interface points); PNG ``beam_pressure_drop_fields.png``. ``--reuse`` re-reads the XFEM runs
 from the JSON and only runs the MBFM reference and the comparison.
 """
@@ -63,14 +69,15 @@ def _zero(x):
     return np.zeros((2, x.shape[1]))
 
 
-def run_xfem(N, nsteps=NSTEPS, out=None):
+def run_xfem(N, nsteps=NSTEPS, out=None, thesis_scheme=False):
     comm = MPI.COMM_WORLD
     sm = rounded_cilium(L, T, tip_radius=R_TIP, base=(0.5 * H, 0.0), h=T / 3, comm=MPI.COMM_SELF)
     sp = SolidProblem(sm, G_I=G_S)
     msh, ft = box_mesh((0, 0), (H, H), (N, N), comm=comm)
     t0 = time.perf_counter()
     fsi = MonolithicFSI(msh, sp, eta=ETA, dt=DT, dirichlet=(ft, {BOTTOM: _zero, TOP: _zero}),
-                        pressure_bcs=(ft, {LEFT: DP, RIGHT: 0.0}))
+                        pressure_bcs=(ft, {LEFT: DP, RIGHT: 0.0}),
+                        gcl=not thesis_scheme, interface_continuity=not thesis_scheme)
     setup = time.perf_counter() - t0
     iters, times, flux = [], [], []
     sflux = SectionFlux(fsi.fluid.W, ["left", 0.2137 * H, 0.7863 * H, "right"])
@@ -111,7 +118,8 @@ def run_xfem(N, nsteps=NSTEPS, out=None):
                 dofs=int(fsi.fluid.W.dofmap.index_map.size_global + fsi.ns),
                 split_cells=int(fsi.split_cells), flux_mismatch=float(max(flux)),
                 flux_conservative={"same_side": float(max(same)),
-                                   "across_beam": float(max(across))},
+                                   "across_beam": float(max(across)),
+                                   "across_beam_per_step": [float(v) for v in across]},
                 fields=interface_fields(fsi))
 
 
@@ -124,11 +132,14 @@ def interface_fields(fsi):
     cells = np.repeat(r.cells[:, None], r.weights.shape[1], axis=1)[ok]
     u, g, p = evaluate_taylor_hood(fl.w, cells, r.points[ok])
     tau = ETA * (g[:, 0, 1] + g[:, 1, 0])
+    # the GW traction variable: 2 eta D + 2 kappa (E - D) (eq. 4.43; = 2 eta E for kappa = eta)
+    tau_e = tau + 2.0 * fsi.kappa * fsi.interface_e_minus_d()[ok][:, 0, 1]
     s = _reference_arclength(fsi, r.segment[ok], r.t[ok])
-    data = np.stack([s, u[:, 0], p, tau], 1)
+    data = np.stack([s, u[:, 0], p, tau, tau_e], 1)
     data = np.concatenate(fsi.comm.allgather(data))
     data = data[np.argsort(data[:, 0])]
-    return dict(s=data[:, 0], ux=data[:, 1], p=data[:, 2], tau_xy=data[:, 3])
+    return dict(s=data[:, 0], ux=data[:, 1], p=data[:, 2], tau_xy=data[:, 3],
+                tau_xy_E=data[:, 4])
 
 
 def _reference_arclength(fsi, seg, t):
@@ -171,8 +182,10 @@ def compare(xf, mb):
     """Relative L2 differences along Gamma_fs (trapezoid in s, MBFM interpolated)."""
     out = {}
     s = xf["s"]
-    for key in ("ux", "p", "tau_xy"):
-        ref = np.interp(s, mb["s"], mb[key])
+    for key in ("ux", "p", "tau_xy", "tau_xy_E"):
+        if key not in xf:
+            continue
+        ref = np.interp(s, mb["s"], mb["tau_xy" if key == "tau_xy_E" else key])
         num = np.trapezoid((xf[key] - ref) ** 2, s)
         den = np.trapezoid(ref ** 2, s)
         out[key] = float(np.sqrt(num / den))
@@ -181,17 +194,24 @@ def compare(xf, mb):
     return out
 
 
-def run_mbfm(quick):
+#: MBFM reference resolution (thesis_mesh sizes divided by it): 3.0 = 562k dofs, h_tip = r / 18.
+#: Its own convergence (``--mbfm-convergence``, measured): tau_xy along Gamma differs by 7.3%
+#: between resolutions 1 and 2 and by 3.1% between 2 and 3; p by 0.7% and 0.2%.
+MBFM_RESOLUTION = 3.0
+
+
+def run_mbfm(quick, resolution=MBFM_RESOLUTION):
     from fsi_cutfem.solvers.mbfm import MBFMSolver, thesis_mesh
 
     t0 = time.perf_counter()
-    geo = thesis_mesh(resolution=0.5 if quick else 2.0)  # 2.0: its finest, 287k dofs
+    geo = thesis_mesh(resolution=0.5 if quick else resolution)
     solver = MBFMSolver(geo, eta=ETA, G_s=G_S, pressure_drop=DP, dt=DT)
     solver.run(2 if quick else NSTEPS)
     f = solver.interface_fields()
     f = dict(f, s=f["s_ref"])  # compare on the reference arc length, as the XFEM fields
     return dict(tip=list(map(float, solver.tip_displacement())), fields=f,
-                time_s=time.perf_counter() - t0, dofs=int(solver.num_dofs))
+                time_s=time.perf_counter() - t0, dofs=int(solver.num_dofs),
+                resolution=0.5 if quick else resolution)
 
 
 def _plot(path, xfs, mb):
@@ -200,12 +220,15 @@ def _plot(path, xfs, mb):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axs = plt.subplots(3, 2, figsize=(12, 10))
-    for row, key in enumerate(("ux", "p", "tau_xy")):
+    keys = ["ux", "p", "tau_xy"] + (["tau_xy_E"] if all("tau_xy_E" in f for f in xfs.values())
+                                    else [])
+    fig, axs = plt.subplots(len(keys), 2, figsize=(12, 3.4 * len(keys)))
+    for row, key in enumerate(keys):
         for col, zoom in enumerate((None, "tip")):
             ax = axs[row, col]
             if mb is not None:
-                ax.plot(mb["s"], mb[key], "k-", lw=2, label="MBFM")
+                ax.plot(mb["s"], mb["tau_xy" if key == "tau_xy_E" else key], "k-", lw=2,
+                        label="MBFM")
             for N, f in xfs.items():
                 ax.plot(f["s"], f[key], ".", ms=2, label=f"XFEM N={N}")
             if zoom:
@@ -229,6 +252,12 @@ def main(argv=None):
     ap.add_argument("--no-mbfm", action="store_true", help="skip the MBFM reference")
     ap.add_argument("--N", type=int, nargs="*", default=None, help="override the resolutions")
     ap.add_argument("--json", default="results/beam_pressure_drop.json")
+    ap.add_argument("--mbfm-convergence", action="store_true",
+                    help="also run the MBFM reference at resolutions 1 and 2 and report their "
+                         "differences from the reference (its own discretisation error)")
+    ap.add_argument("--thesis-scheme", action="store_true",
+                    help="the thesis' interface velocity d_dot and continuity eq. 4.36 "
+                         "(no geometric-conservation correction, no interface term)")
     ap.add_argument("--reuse", action="store_true",
                     help="take the XFEM runs from an existing JSON (only run MBFM and compare)")
     a = ap.parse_args(argv)
@@ -248,7 +277,8 @@ def main(argv=None):
                     old.get("flux_conservative", [None] * len(old["N"])), old["fields_xfem"])]
         Ns, nsteps = old["N"], old["steps"]
     else:
-        runs = [run_xfem(N, nsteps, out="output/beam_pressure_drop") for N in Ns]
+        runs = [run_xfem(N, nsteps, out="output/beam_pressure_drop",
+                         thesis_scheme=a.thesis_scheme) for N in Ns]
     mb = None if a.no_mbfm else run_mbfm(a.quick)
     data = dict(N=Ns, tip_xfem=[r["tip"] for r in runs],
                 newton_iterations=[r["iterations"] for r in runs],
@@ -257,6 +287,7 @@ def main(argv=None):
                 split_cells=[r["split_cells"] for r in runs],
                 flux_mismatch=[r["flux_mismatch"] for r in runs],
                 flux_conservative=[r.get("flux_conservative") for r in runs], steps=nsteps,
+                scheme="thesis" if a.thesis_scheme else "conservative",
                 fields_xfem=[{k: np.asarray(v).tolist() for k, v in r["fields"].items()}
                              for r in runs])
     if mb is not None:
@@ -264,8 +295,21 @@ def main(argv=None):
         data.update(diff_ux=[d["ux"] for d in diffs],
                     diff_ux_over_U0=[d["ux_over_U0"] for d in diffs],
                     diff_p=[d["p"] for d in diffs],
-                    diff_tau=[d["tau_xy"] for d in diffs], tip_mbfm=mb["tip"],
-                    mbfm=dict(dofs=mb["dofs"], time_s=mb["time_s"]))
+                    diff_tau=[d["tau_xy"] for d in diffs],
+                    diff_tau_E=[d.get("tau_xy_E") for d in diffs], tip_mbfm=mb["tip"],
+                    mbfm=dict(dofs=mb["dofs"], time_s=mb["time_s"],
+                              resolution=mb["resolution"]),
+                    fields_mbfm={k: np.asarray(v).tolist() for k, v in mb["fields"].items()})
+    if mb is not None and a.mbfm_convergence and not a.quick:
+        conv = []
+        for res in (1.0, 2.0):
+            m = run_mbfm(False, res)
+            d = compare(m["fields"], mb["fields"])
+            conv.append(dict(resolution=res, dofs=m["dofs"], time_s=m["time_s"], tip=m["tip"],
+                             diff_tau=d["tau_xy"], diff_p=d["p"]))
+            _log(f"MBFM resolution {res}: {m['dofs']} dofs, against the reference: "
+                 f"tau_xy {d['tau_xy']:.4f}, p {d['p']:.4f}")
+        data["mbfm_convergence"] = conv
     if MPI.COMM_WORLD.rank == 0:
         path.parent.mkdir(parents=True, exist_ok=True)
         _plot(path.parent / "beam_pressure_drop_fields.png", {r["N"]: r["fields"] for r in runs},

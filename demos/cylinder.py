@@ -84,7 +84,7 @@ def exact_ufl(x, c=(0.0, 0.0)):
 
 
 def make(method, n, c=(0.0, 0.0), kappa=ETA, gp=GP, degree=4, comm=MPI.COMM_WORLD,
-         pressure="mean", e_degree=2):
+         pressure="mean", e_degree=2, interface_continuity=False):
     msh, ft = box_mesh((-1, -1), (1, 1), (n, n), comm=comm)
     g = lambda x: exact_np(x, c)[0]  # noqa: E731
     bc = (ft, {t: g for t in (LEFT, RIGHT, BOTTOM, TOP)})
@@ -100,10 +100,11 @@ def make(method, n, c=(0.0, 0.0), kappa=ETA, gp=GP, degree=4, comm=MPI.COMM_WORL
         p0 = float(exact_np(np.array([[-1.0], [-1.0]]), c)[1][0])
         return CutStokes(msh, SolidBoundary.circle(c, R), ETA, method=method, kappa=kappa,
                          dirichlet=bc, pressure_point=((-1.0, -1.0), p0), degree=degree,
-                         ghost_penalty=gp, gw_e_degree=e_degree)
+                         ghost_penalty=gp, gw_e_degree=e_degree,
+                         interface_continuity=interface_continuity)
     st = CutStokes(msh, SolidBoundary.circle(c, R), ETA, method=method, kappa=kappa,
                    dirichlet=bc, pressure_mean=0.0, degree=degree, ghost_penalty=gp,
-                   gw_e_degree=e_degree)
+                   gw_e_degree=e_degree, interface_continuity=interface_continuity)
     x = ufl.SpatialCoordinate(msh)
     ci = st.ci
     pm = ci.form(exact_ufl(x, c)[1] * ci.dx, follow=False).assemble_scalar() / \

@@ -19,12 +19,12 @@ def _zero(x):
     return np.zeros((2, x.shape[1]))
 
 
-def make(comm=MPI.COMM_WORLD, N=24, G=1e3, eta=1.0, dp=20.0, dt=1e-2, T=0.15):
+def make(comm=MPI.COMM_WORLD, N=24, G=1e3, eta=1.0, dp=20.0, dt=1e-2, T=0.15, **kw):
     sm = rounded_cilium(0.5, T, base=(0.5, 0.0), h=T / 2, comm=MPI.COMM_SELF)
     sp = SolidProblem(sm, G_I=G)
     msh, ft = box_mesh((0, 0), (1, 1), (N, N), comm=comm)
     return MonolithicFSI(msh, sp, eta=eta, dt=dt, dirichlet=(ft, {BOTTOM: _zero, TOP: _zero}),
-                         pressure_bcs=(ft, {LEFT: dp, RIGHT: 0.0}))
+                         pressure_bcs=(ft, {LEFT: dp, RIGHT: 0.0}), **kw)
 
 
 @pytest.fixture(scope="module")
@@ -111,11 +111,34 @@ def test_flux_conservation(stepped):
     assert abs(Q[2] - Q[3]) < 1e-10 * abs(Q[3])
     # it converges to the line flux (measured difference 3e-6 at the outlet, this mesh)
     assert abs(Q[3] - q[2]) < 1e-4 * abs(q[2])
-    # across the beam the difference is exactly the fluid flux through the weakly imposed
-    # interface, int_Gamma u_h . n (the solid's area is conserved only approximately by
-    # the weak kinematic condition and the backward-Euler solid velocity): measured 0.8%
-    # at N = 24; issue 6 reports it
-    assert 1e-4 * abs(Q[3]) < abs(Q[1] - Q[2]) < 2e-2 * abs(Q[3])
+    # across the beam: the continuity equation carries (q, (u - u_s*) . n)_Gamma, so the
+    # difference is int_Gamma u_s* . n, which the geometrically conservative u_s* makes
+    # the change of the (exactly conserved) solid area: zero to the Newton tolerance
+    # (measured 2e-10)
+    assert abs(Q[1] - Q[2]) < 1e-6 * abs(Q[3])
+
+
+@pytest.mark.parametrize("gcl, continuity, lo, hi", [
+    # the thesis scheme: backward-Euler d_dot on the current boundary plus the leak of the
+    # weak condition; measured 0.81-0.97% over the three steps
+    (False, False, 3e-3, 3e-2),
+    # geometric conservation alone: the weak-condition leak int (u_h - u_s*) . n remains,
+    # measured 3.7e-6 .. 1.2e-5 on this coarse mesh (O(h^3))
+    (True, False, 1e-7, 1e-4),
+    # both: measured 1.5e-10, 4.6e-8, 1.2e-9 (Newton tolerance 1e-6 of the residual)
+    (True, True, 0.0, 1e-6)])
+def test_flux_across_beam_every_step(gcl, continuity, lo, hi):
+    """Issue 6 conservation check on the fast mesh: flux left and right of a moving beam."""
+    fsi = make(gcl=gcl, interface_continuity=continuity)
+    sf = None
+    mism = []
+    for k in range(1, 4):
+        fsi.step(k * fsi.dt)
+        sf = sf or SectionFlux(fsi.fluid.W, ["left", 0.2137, 0.8113, "right"])
+        assert sf.valid(fsi.fluid.ci.cell_class) == [True] * 4
+        Q = sf(fsi.fluid.w)
+        mism.append(abs(Q[1] - Q[2]) / abs(Q[3]))
+    assert all(lo <= m < hi for m in mism), mism
 
 
 @pytest.mark.parametrize("G, eta", [(1e3, 1e-3), (1e8, 1e-3), (1e3, 1e1), (1e8, 1e1)])
@@ -131,11 +154,14 @@ def test_extreme_moduli_and_viscosities(G, eta):
 
 @pytest.mark.mpi
 def test_parallel_equals_serial(comm):
-    fsi = make(comm, N=16)
+    # Newton to rtol 1e-10: 1 and 2 ranks then agree to 3.7e-10 (measured); the residual
+    # stalls near 7e-11 of its scale (round-off of the stiff GW terms of small cuts), and at
+    # the default rtol 1e-6 the two stop at different iterates (measured 1.4e-9 apart)
+    fsi = make(comm, N=16, rtol=1e-10)
     fsi.step(fsi.dt)
     tip = fsi.tip_displacement([0.5, 0.5])
     if comm.size > 1:
-        ref = make(MPI.COMM_SELF, N=16)
+        ref = make(MPI.COMM_SELF, N=16, rtol=1e-10)
         ref.step(ref.dt)
         assert np.allclose(tip, ref.tip_displacement([0.5, 0.5]), rtol=0, atol=1e-9 * abs(tip[0]))
     assert tip[0] > 0

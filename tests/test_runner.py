@@ -136,16 +136,21 @@ def test_two_cilia_in_a_box(tmp_path_shared):
     stiff = abs(ts["tip1_x"][-1] - ts["tip1_x"][-2])
     assert soft > 1e-3 and stiff < 1e-2 * soft
     assert 0 < ts["tip1_x"][-1] - 1.0 < 0.25 * (ts["tip_x"][-1] - 0.5)  # 0.005 vs 0.033
-    # closed box: the conservative flux through the no-slip side walls vanishes, and so does
-    # the flux through x = 0.25 (no solid between it and the left wall), to the Newton
-    # tolerance; the scale is the flux between the cilia (measured ratios 2e-15 and 2e-13)
-    scale = np.max(np.abs(ts["Q_x1"]))
-    assert scale > 1e-3
+    # closed box: the net flux through every section no cilium crosses vanishes
+    # (incompressible fluid and solids). Scale: the flow the soft cilium displaces, length x
+    # tip speed (0.5 x 2.9). No-slip side walls: round-off; x = 0.25 (no solid between it
+    # and the left wall): the continuity residual (measured 1e-15 relative); x = 0.75
+    # between the cilia: the interface velocity's flux, zero by geometric conservation, to
+    # the Newton tolerance (rtol 1e-6: measured 8e-7; the thesis' scheme leaks 7e-4 here)
+    scale = 0.5 * np.max(np.abs(ts["tip_u"]))
+    assert scale > 1.0
     for k in ("Q_left", "Q_right"):
         assert np.max(np.abs(ts[k])) <= 1e-12 * scale, k
     assert np.all(ts["Q_x0_free"] == 1.0)
     assert np.max(np.abs(ts["Q_x0"])) <= 1e-9 * scale
+    assert np.max(np.abs(ts["Q_x1"])) <= 1e-5 * scale
     assert s["flux_mismatch_rel"]["Q_x0"] <= 1e-9
+    assert s["flux_mismatch_all_rel"]["Q_x1"] <= 1e-5
     # the blob between the cilia is stretched by the flow and stays in the fluid
     tr = s["tracking"]
     assert tr["stretch_final"] > 1.0

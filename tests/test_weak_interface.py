@@ -18,7 +18,8 @@ import dolfinx.fem as fem
 from fsi_cutfem.coupling.weak_dirichlet import GWLocal, add_cell_matrices, velocity_cell_dofs
 from fsi_cutfem.cut import SolidBoundary
 from fsi_cutfem.forms.fluid import stokes_volume
-from fsi_cutfem.forms.interface import consistency_traction, gw_local_forms, nitsche_terms
+from fsi_cutfem.forms.interface import (consistency_traction, gw_local_forms,
+                                        interface_continuity, nitsche_terms)
 from fsi_cutfem.fluid import CutStokes
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "demos"))
@@ -68,6 +69,12 @@ def test_form_structure():
     assert J.signature() == ufl.algorithms.expand_derivatives(a).signature()
     an, Ln = nitsche_terms(du, dp, vv, qq, 1.0, n, dG, 10.0, ufl.CellDiameter(dom), u_fs=None)
     assert Ln is None and len(an.arguments()) == 2
+    # the interface continuity term: pressure test x velocity trial on the interface
+    # measure, the interface velocity on the right-hand side (none without u_fs)
+    ac, Lc = interface_continuity(qq, du, n, dG, u_fs=n)
+    assert [a.number() for a in ac.arguments()] == [0, 1] and len(Lc.arguments()) == 1
+    assert [i.subdomain_id() for i in ac.integrals()] == [2] and n in Lc.coefficients()
+    assert interface_continuity(qq, du, n, dG)[1] is None
 
 
 @pytest.fixture(scope="module")
@@ -165,6 +172,17 @@ def test_cylinder_convergence_rates(method):
     if method != "nitsche":
         F = e[-1]["force"]
         assert abs(F[0] - 4 * np.pi) < 2e-3 * 4 * np.pi and abs(F[1]) < 2e-3 * 4 * np.pi
+
+
+def test_interface_continuity_keeps_rates():
+    """(q, (u - u_fs) . n)_Gamma in the continuity equation (the FSI default; its volume
+    conservation is tested in test_fsi.py) keeps the optimal rates and the errors."""
+    e0 = [cyl.run_one("gw_modified", n)[1] for n in (32, 64)]
+    e, ru, rp = _rates("gw_modified", [32, 64], interface_continuity=True)
+    assert ru >= 2.8 and rp >= 1.8, (ru, rp, e)
+    # a consistent term: errors within 1.5x of the thesis scheme on the same meshes
+    for a, b in zip(e, e0):
+        assert a["err_u"] < 1.5 * b["err_u"] and a["err_p"] < 1.5 * b["err_p"], (a, b)
 
 
 def test_lagrange_multiplier_baseline_is_first_order():

@@ -43,7 +43,8 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 import dolfinx.fem.petsc as fpetsc
-from fsi_cutfem.coupling.weak_dirichlet import GWLocal, velocity_cell_dofs, pressure_cell_dofs
+from fsi_cutfem.coupling.weak_dirichlet import (SYM_BASIS, GWLocal, pressure_cell_dofs,
+                                                velocity_cell_dofs)
 from fsi_cutfem.cut import SolidBoundary
 from fsi_cutfem.cut.cutter import DegenerateCutError
 from fsi_cutfem.fluid.stokes import CutStokes
@@ -112,13 +113,22 @@ class MonolithicFSI:
             2e-3 s) it cuts the factorisations from 53 to 38 but raises the iterations from
             53 to 79, and the wall time from 10.5 to 11.9 s; worth it only where factorising
             dominates. The predictor alone saves 9 of 62 iterations there.
+        gcl: geometrically conservative interface velocity u_s* = d_dot + alpha n (see
+            :meth:`_interface_velocity_terms`): its flux through the current boundary is
+            the area swept in the step. Default True; False is the thesis' d_dot.
+        interface_continuity: add (q, (u - u_s*) . n)_Gamma to the continuity equation
+            (:func:`fsi_cutfem.forms.interface.interface_continuity`), so the fluid volume
+            balance uses u_s* instead of the weakly imposed trace. Default True; False is
+            the thesis' eq. 4.36. With both, the fluid flux through sections on either side
+            of an incompressible solid agrees to the Newton tolerance at every step.
     """
 
     def __init__(self, fluid_mesh, solid, eta: float, dt: float, kappa: float | None = None,
                  dirichlet=None, pressure_bcs=None, degree: int = 4, rtol: float = 1e-6,
                  max_iterations: int = 25, ghost_penalty="default",
                  max_split_cells: int = 2, periodic=None, pressure_point=None,
-                 predictor: bool = True, chord: bool = False, chord_ratio: float = 0.2):
+                 predictor: bool = True, chord: bool = False, chord_ratio: float = 0.2,
+                 gcl: bool = True, interface_continuity: bool = True):
         if solid.mesh.comm.size != 1:
             raise ValueError("the solid must live on MPI.COMM_SELF (it is replicated on every "
                              "rank and owned by rank 0 in the monolithic system)")
@@ -132,13 +142,15 @@ class MonolithicFSI:
         self.rtol, self.max_iterations = float(rtol), int(max_iterations)
         self.max_split_cells = int(max_split_cells)
         self.t = 0.0
+        self.gcl, self.interface_continuity = bool(gcl), bool(interface_continuity)
         self.solid.dt.value = self.dt
         self._cell_of = np.argsort(np.asarray(solid.mesh.topology.original_cell_index))
         t0 = time.perf_counter()
         b = self._boundary()
         self.fluid = CutStokes(fluid_mesh, b, eta, method="gw_modified", kappa=self.kappa,
                                dirichlet=dirichlet, pressure_bcs=pressure_bcs, degree=degree,
-                               ghost_penalty=ghost_penalty, pressure_point=pressure_point)
+                               ghost_penalty=ghost_penalty, pressure_point=pressure_point,
+                               interface_continuity=self.interface_continuity)
         self.periodic = None
         if periodic is not None:
             from fsi_cutfem.assembly.periodic import PeriodicConstraint
@@ -287,7 +299,91 @@ class MonolithicFSI:
             S_vals.append(v.ravel())
         Tsf = scipy.sparse.csr_matrix((np.concatenate(S_vals), (np.concatenate(S_rows),
                                        np.concatenate(S_cols))), shape=(self.ns, nW))
-        return Hv, Hs, Minv, Tsf
+        Hc, hc, Ps, ps = self._interface_velocity_terms(gw, ok, scell, X, phi, sdofs, Hq,
+                                                        pressure_cell_dofs(W, cells), nW)
+        return Hv, Hs, Minv, Tsf, Hc, hc, Ps, ps
+
+    def _interface_velocity_terms(self, gw, ok, scell, X, phi, sdofs, Hq, pd, nW):
+        """Geometric-conservation correction of the interface velocity and the continuity
+        coupling (both optional, see ``conservative``).
+
+        Backward Euler gives the solid velocity d_dot = (d - d_n) / dt, but the fluid sees
+        it on the *current* boundary, so int_Gamma d_dot . n ds differs from the area the
+        boundary swept in the step by O(|d - d_n|^2) (2e-3 of the flow rate in the first
+        step of the thesis beam, for both XFEM and MBFM). The swept area of a boundary moving
+        linearly from x_n to x_n + Dd is exactly int (Dd / dt) . N(x_t^{n-1/2}) dt along its
+        parameter t (the area is quadratic in the path parameter, so the midpoint rule is
+        exact), N the rotation taking the tangent to the outward normal. The interface
+        velocity becomes u_s* = Dd / dt + alpha n with
+
+            alpha = -(1 / (2 dt)) Dd . N(Dd_t) / |x_t|,
+
+        whose flux through the current boundary is that swept area: for an incompressible
+        solid (area conserved exactly by the P1 pressure constraint) int_Gamma u_s* . n = 0.
+        alpha is O(dt |d_dot|^2 / L): consistent, first order like the time scheme.
+
+        Returns (Hc, hc, Ps, ps): the Jacobian of H(alpha n) with respect to the solid dofs
+        (rows (cell, E index)) and H(alpha n) itself; the Jacobian of the continuity
+        coupling -(q, u_s* . n)_Gamma (pressure rows, solid columns) and its value.
+        """
+        nc, nq = ok.shape
+        ne = gw.ne
+        shp_e, shp_p = (nc * ne, self.ns), (nW, self.ns)
+        if not (self.gcl or self.interface_continuity) or nc == 0:
+            z = scipy.sparse.csr_matrix
+            return z(shp_e), np.zeros(nc * ne), z(shp_p), np.zeros(nW)
+        n = self.fluid.ci.cut.interface.normal
+        dd = (self.solid.w.x.array - self.d_n)[sdofs]  # (nc, nq, 6, 2) increment at dofs
+        Dd = np.einsum("cqa,cqaj->cqj", phi, dd)
+        alpha = np.zeros((nc, nq))
+        dalpha = np.zeros((nc, nq, 6, 2))  # d alpha / d (solid dof (a, beta))
+        if self.gcl:
+            b = self.fluid.ci.boundary
+            r = self.fluid.ci.cut.interface
+            seg = np.where(ok, r.segment, 0)
+            lf = b.local_facet[seg].astype(np.int64)
+            R = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+            dXdt = (R[(lf + 2) % 3] - R[(lf + 1) % 3]) * np.where(b.flip[seg], -1.0, 1.0)[
+                ..., None]
+            dphi = _P2.tabulate(1, X.reshape(-1, 2))[1:3, :, :, 0].reshape(2, nc, nq, 6)
+            phit = np.einsum("rcqa,cqr->cqa", dphi, dXdt)  # d phi_a / dt along the segment
+            Ddt = np.einsum("cqa,cqaj->cqj", phit, dd)
+            xt = b.deriv(seg, np.where(ok, r.t, 0.0))  # current tangent dx/dt
+            lt = np.maximum(np.linalg.norm(xt, axis=-1), 1e-300)
+            tau = xt / lt[..., None]
+
+            def N(v):  # rotation tau -> n, n -> -tau
+                return (np.einsum("cqj,cqj->cq", v, tau)[..., None] * n
+                        - np.einsum("cqj,cqj->cq", v, n)[..., None] * tau)
+
+            f = np.where(ok, -0.5 / (self.dt * lt), 0.0)
+            alpha = f * np.einsum("cqj,cqj->cq", Dd, N(Ddt))
+            # alpha = f Dd . N(Ddt); Dd . N(Ddt) = -N(Dd) . Ddt
+            dalpha = f[..., None, None] * (phi[..., None] * N(Ddt)[:, :, None, :]
+                                           - phit[..., None] * N(Dd)[:, :, None, :])
+        rows_e = np.broadcast_to((np.arange(nc)[:, None] * ne + np.arange(ne))[:, :, None,
+                                 None, None], (nc, ne, nq, 6, 2))
+        cols_e = np.broadcast_to(sdofs[:, None], (nc, ne, nq, 6, 2))
+        hn = np.einsum("ceqj,cqj->ceq", Hq, n)  # H_pts applied to the normal
+        hc = np.einsum("ceq,cq->ce", hn, alpha).reshape(-1)
+        vals = hn[:, :, :, None, None] * dalpha[:, None]
+        Hc = scipy.sparse.csr_matrix((vals.ravel(), (rows_e.ravel(), cols_e.ravel())),
+                                     shape=shp_e)
+        if not self.interface_continuity:
+            return Hc, hc, scipy.sparse.csr_matrix(shp_p), np.zeros(nW)
+        ref = self.fluid.ci.cut.interface.points
+        lam = np.stack([1 - ref[..., 0] - ref[..., 1], ref[..., 0], ref[..., 1]], -1)
+        wq = gw._wi * ok
+        # -(q_i, u_s* . n): u_s* . n = Dd . n / dt + alpha
+        un = np.einsum("cqj,cqj->cq", Dd, n) / self.dt + alpha
+        ps = np.zeros(nW)
+        np.add.at(ps, pd.ravel(), -np.einsum("cq,cqi,cq->ci", wq, lam, un).ravel())
+        dun = phi[..., None] * n[:, :, None, :] / self.dt + dalpha  # (c, q, 6, 2)
+        v = -np.einsum("cq,cqi,cqaj->ciqaj", wq, lam, dun)
+        Ps = scipy.sparse.csr_matrix(
+            (v.ravel(), (np.broadcast_to(pd[:, :, None, None, None], v.shape).ravel(),
+                         np.broadcast_to(sdofs[:, None], v.shape).ravel())), shape=shp_p)
+        return Hc, hc, Ps, ps
 
     def _mat(self, S, row_l2g, col_l2g, rsizes, csizes, row_keep=None):
         """scipy block (local indices) -> PETSc AIJ on the world communicator (entries added
@@ -497,14 +593,16 @@ class MonolithicFSI:
         """Jacobian (MatNest -> AIJ) and residual at the current state and cut."""
         fl, sp = self.fluid, self.solid
         A_ff, b_f = fl.assemble()
-        Hv, Hs, Minv, Tsf = self._coupling()
+        Hv, Hs, Minv, Tsf, Hc, hc, Ps, ps = self._coupling()
         f_l2g, s_l2g, fs, ss = self._layouts()
         fbc = fl._bc_mask
         sbc = self._sbc
         c2 = 2.0 * self.kappa
-        K_fs = -(c2 / self.dt) * (Hv.T @ Minv @ Hs)
+        # H(u_s*) = Hs d_dot + H(alpha n) and its derivative Hs / dt + Hc
+        Hs_d = Hs / self.dt + Hc
+        K_fs = -c2 * (Hv.T @ Minv @ Hs_d) + Ps
         K_sf = Tsf - c2 * (Hs.T @ Minv @ Hv)
-        K_ss = (c2 / self.dt) * (Hs.T @ Minv @ Hs)
+        K_ss = c2 * (Hs.T @ Minv @ Hs_d)
         A_fs = self._mat(K_fs, f_l2g, s_l2g, fs, ss, row_keep=~fbc)
         A_sf = self._mat(K_sf, s_l2g, f_l2g, ss, fs, row_keep=~sbc)
         J_s, R_s = self._solid_residual_and_jacobian()
@@ -522,11 +620,12 @@ class MonolithicFSI:
         r_f = A_ff.createVecLeft()
         A_ff.mult(fl.w.x.petsc_vec, r_f)
         r_f.axpy(-1.0, b_f)
-        cf = -(c2 * (Hv.T @ (Minv @ (Hs @ vel_s))))
+        Hus = Hs @ vel_s + hc  # H(u_s*)
+        cf = -(c2 * (Hv.T @ (Minv @ Hus))) + ps
         cf[fbc] = 0.0
         r_f.setValues(f_l2g.astype(PETSc.IntType), cf, addv=PETSc.InsertMode.ADD_VALUES)
         r_f.assemble()
-        cs = Tsf @ xf - c2 * (Hs.T @ (Minv @ (Hv @ xf - Hs @ vel_s)))
+        cs = Tsf @ xf - c2 * (Hs.T @ (Minv @ (Hv @ xf - Hus)))
         cs[sbc] = 0.0
         cs = self.comm.allreduce(cs, MPI.SUM)
         rs_loc = (R_s.getArray(readonly=True) + cs) if self.comm.rank == 0 else np.zeros(0)
@@ -566,6 +665,20 @@ class MonolithicFSI:
         return Kc, rhs, store, extra
 
     # ------------------------------------------------------------------------ outputs
+    def interface_e_minus_d(self) -> np.ndarray:
+        """E - D(u_h) of the modified GW scheme at the interface points, float[nc, nq, 2, 2]
+        (zero at padding points): the weak traction is t = n . (sigma(u_h, p) + 2 kappa
+        (E - D)) (eq. 4.43), so 2 eta D + 2 kappa (E - D) is the stress the solid sees."""
+        fl = self.fluid
+        cut = fl.ci.cut
+        cells = cut.volume.cells
+        gw = GWLocal(fl.msh, cut.volume, cut.interface, fl.gw_mass_floor, fl.gw_e_degree)
+        Hv, Hs, _, _, _, hc, _, _ = self._coupling()
+        vel_s = (self.solid.w.x.array - self.d_n) / self.dt
+        Hu = (Hv @ fl.w.x.array - Hs @ vel_s - hc).reshape(cells.size, gw.ne)
+        e = gw.e_minus_d(Hu).reshape(cells.size, gw.nb, 3)
+        return np.einsum("cks,cqk,sij->cqij", e, gw._li, SYM_BASIS)
+
     def tip_displacement(self, X_tip) -> np.ndarray:
         """Solid displacement at the reference point X_tip (identical on every rank)."""
         return np.asarray(self.solid.evaluate_displacement(np.atleast_2d(X_tip)))[0]

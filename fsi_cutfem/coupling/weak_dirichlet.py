@@ -31,9 +31,10 @@ from petsc4py import PETSc
 import dolfinx.fem as fem
 from fsi_cutfem.cut.cutter import CellRule, InterfaceRule
 
-__all__ = ["GWLocal", "add_cell_matrices", "velocity_cell_dofs", "pressure_cell_dofs"]
+__all__ = ["SYM_BASIS", "GWLocal", "add_cell_matrices", "velocity_cell_dofs", "pressure_cell_dofs"]
 
-_S = np.array([[[1.0, 0.0], [0.0, 0.0]], [[0.0, 0.0], [0.0, 1.0]],
+#: orthonormal basis S_c of symmetric 2x2 tensors (the E-space tensor part)
+SYM_BASIS = np.array([[[1.0, 0.0], [0.0, 0.0]], [[0.0, 0.0], [0.0, 1.0]],
                [[0.0, 1.0], [1.0, 0.0]]]) / np.array([1.0, 1.0, math.sqrt(2.0)])[:, None, None]
 
 
@@ -108,7 +109,7 @@ class GWLocal:
         wi = interface.weights * self.detJ[:, None]
         li = _tab(ebasis, interface.points)[0]
         psi = _tab(p2, interface.points)[0]  # (nc, nq, 6)
-        Sn = np.einsum("sij,cqi->cqsj", _S, interface.normal)  # (S_s n)_j = S_ij n_i
+        Sn = np.einsum("sij,cqi->cqsj", SYM_BASIS, interface.normal)  # (S_s n)_j = S_ij n_i
         # H[c, k, s, a, alpha] = sum_q w lambda_k psi_a (S_s n)_alpha
         self.H = np.einsum("cq,cqk,cqa,cqsj->cksaj", wi, li, psi, Sn).reshape(
             self.cells.size, self.ne, 12)
@@ -177,9 +178,9 @@ class GWLocal:
         grad = np.einsum("rcqa,cri->cqai", dpsi, self.Jinv)  # physical gradient
         # D(psi_a e_alpha)_ij = (delta_i,alpha d_j psi_a + delta_j,alpha d_i psi_a)/2
         # S_s : D = (S_s)_{alpha j} d_j psi_a  (S symmetric)
-        SD = np.einsum("sAj,cqaj->cqsaA", _S, grad)
+        SD = np.einsum("sAj,cqaj->cqsaA", SYM_BASIS, grad)
         BD = np.einsum("cq,cqk,cqsaA->cksaA", self._wv, self._lv, SD).reshape(nc, self.ne, 12)
-        trS = np.einsum("sii->s", _S)
+        trS = np.einsum("sii->s", SYM_BASIS)
         Bp = np.einsum("cq,cqk,s,cql->cksl", self._wv, self._lv, trS,
                        _p1(self._vpts)).reshape(nc, self.ne, 3)
         R = np.concatenate([2.0 * eta * (BD - self.H), -Bp], axis=2)  # sigma_hat = M^-1 R [u;p]

@@ -35,6 +35,7 @@ from fsi_cutfem.coupling.weak_dirichlet import (GWLocal, add_cell_matrices,
 from fsi_cutfem.cut import SolidBoundary
 from fsi_cutfem.forms.fluid import newtonian_stress, stokes_volume
 from fsi_cutfem.forms.interface import consistency_traction, nitsche_terms
+from fsi_cutfem.forms.interface import interface_continuity as interface_continuity_form
 from fsi_cutfem.forms.stabilization import ghost_penalty as ghost_penalty_form
 from fsi_cutfem.solvers.linear import block_values, nest_to_aij, solve_direct
 
@@ -132,6 +133,10 @@ class CutStokes:
         pressure_bcs: ``(facet_tags, {tag: p})`` traction boundaries t = -p n (a pressure
             drop p1 - p2 between inflow and outflow); untagged outer facets without Dirichlet
             data are stress-free outflows (natural condition).
+        interface_continuity: add (q, (u - u_fs) . n)_Gamma to the continuity equation
+            (:func:`fsi_cutfem.forms.interface.interface_continuity`; GW schemes only). The
+            thesis scheme is without (default); with it the fluid volume balance of every
+            region uses u_fs on Gamma (exact flux conservation across a moving solid).
     """
 
     def __init__(self, msh, boundary: SolidBoundary, eta: float, method: str = "gw_modified",
@@ -140,7 +145,7 @@ class CutStokes:
                  nitsche_gamma: float = 20.0, solver: str = "mumps",
                  ghost_penalty: tuple[float, float] | None | str = "default",
                  pressure_mean: float | None = None, gw_mass_floor: float = 0.0,
-                 gw_e_degree: int = 2, pressure_bcs=None):
+                 gw_e_degree: int = 2, pressure_bcs=None, interface_continuity: bool = False):
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         if not (eta > 0 and np.isfinite(eta)):
@@ -180,6 +185,13 @@ class CutStokes:
             an, L = nitsche_terms(u, p, v, q, eta_c, n, ci.dGamma, nitsche_gamma, h,
                                   u_fs=self._ufs_pd)
             a = a + an
+        if interface_continuity:
+            if method == "nitsche":
+                raise ValueError("interface_continuity is for the GW schemes (symmetric "
+                                 "Nitsche already has its pressure term)")
+            ac, L = interface_continuity_form(q, u, n, ci.dGamma, u_fs=self._ufs_pd)
+            a = a + ac
+        self.interface_continuity = bool(interface_continuity)
         if isinstance(ghost_penalty, str):
             if ghost_penalty != "default":
                 raise ValueError(f"ghost_penalty must be (gamma_u, gamma_p), None or 'default', "

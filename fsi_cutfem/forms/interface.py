@@ -20,7 +20,7 @@ import ufl
 
 from fsi_cutfem.forms.fluid import newtonian_stress
 
-__all__ = ["consistency_traction", "nitsche_terms", "gw_local_forms"]
+__all__ = ["consistency_traction", "interface_continuity", "nitsche_terms", "gw_local_forms"]
 
 
 def consistency_traction(v, u, p, eta, n, dGamma, stress=None):
@@ -31,6 +31,22 @@ def consistency_traction(v, u, p, eta, n, dGamma, stress=None):
     """
     sigma = newtonian_stress(u, p, eta) if stress is None else stress
     return -ufl.inner(v, ufl.dot(sigma, n)) * dGamma
+
+
+def interface_continuity(q, u, n, dGamma, u_fs=None):
+    """(q, (u - u_fs) . n)_Gamma, added to the continuity equation -(q, div u)_{Omega_f} = 0.
+
+    Not in the thesis (its eq. 4.36 has no interface term): a consistent addition (zero for
+    u = u_fs), the transpose of the pressure part (v . n, p)_Gamma of -(v, n . sigma)_Gamma,
+    so the pressure-velocity coupling stays symmetric. With it the continuity equation
+    tested with q = 1 on a region reads int_{dOmega_f} u . n = int_Gamma u_fs . n: the fluid
+    volume balance uses the interface velocity, not the weakly imposed trace u_h, and the
+    O(h^3) leak of the weak condition through Gamma disappears from the section fluxes.
+    Returns (bilinear form, linear form) (linear form None when u_fs is None).
+    """
+    a = q * ufl.dot(u, n) * dGamma
+    L = None if u_fs is None else q * ufl.dot(u_fs, n) * dGamma
+    return a, L
 
 
 def nitsche_terms(u, p, v, q, eta, n, dGamma, gamma, h, u_fs=None):

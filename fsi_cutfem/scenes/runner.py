@@ -180,10 +180,10 @@ class Simulation:
             walls.update({LEFT: _zero, RIGHT: _zero})
         # pressure pin: the top-wall vertex nearest x = W/2 (away from the solid and the
         # periodic sides; the pressure level does not act on the incompressible, clamped
-        # solid). Its continuity equation is not imposed, so it absorbs the discrete volume
-        # leak through the moving interface, int_Gamma u_h . n, as a point sink (small next
-        # to the flow in the scenes run so far; a pin in the top-left corner of a box gave a
-        # larger sink and slower Newton in a scratch trial, so the pin stays here).
+        # solid). Its continuity equation is not imposed; the others sum to -int_Gamma
+        # u_s* . n = 0 (MonolithicFSI's interface continuity term and geometrically
+        # conservative interface velocity), so the pinned one holds as well and the pin is
+        # no sink (with the thesis' scheme it absorbed the leak int_Gamma u_h . n).
         x = self.msh.geometry.x
         top = np.flatnonzero(np.isclose(x[:, 1], H))
         cand = x[top[np.argmin(np.abs(x[top, 0] - 0.5 * W))]] if top.size else np.array([np.inf] * 3)
@@ -591,13 +591,20 @@ class Simulation:
                 cs = {"cycles": 0, "q_per_cycle": [], "mean_flow_rate": None,
                       "periodic_after_cycle": None, "swept_area": None}
             Qr = ts["Q_right"]
-            # flow scale: max |Q_right| in a channel; in a closed box the boundary fluxes
-            # vanish (no-slip), so the largest section flux there
-            cols = [Qr] if self.periodic else [Qr] + [ts[f"Q_x{i}"]
-                                                     for i in range(len(self.sections))]
-            allq = np.abs(np.concatenate(cols))
-            allq = allq[np.isfinite(allq)]
-            scale = max(float(np.max(allq)) if allq.size else 0.0, 1e-300)
+            # flow scale: max |Q_right| in a channel; in a closed box every section that no
+            # cilium crosses carries zero net flux (incompressible fluid and solids), so the
+            # flow a cilium displaces there, its length times its largest tip speed
+            if self.periodic:
+                allq = np.abs(Qr[np.isfinite(Qr)])
+                scale = max(float(np.max(allq)) if allq.size else 0.0, 1e-300)
+            else:
+                scale = 1e-300
+                dtv = np.maximum(ts["dt"][1:], 1e-300)
+                for i, ci in enumerate(self.cilia):
+                    kx, ky = ("tip_x", "tip_y") if i == 0 else (f"tip{i}_x", f"tip{i}_y")
+                    if t.size > 1:
+                        v = np.hypot(np.diff(ts[kx]), np.diff(ts[ky])) / dtv
+                        scale = max(scale, float(ci["length"]) * float(np.max(v)))
             def mismatch(a, b):  # largest |a - b| / flow scale over the steps where both exist
                 d = np.abs(a - b)
                 d = d[np.isfinite(d)]
@@ -609,6 +616,10 @@ class Simulation:
             flux["Q_left"] = mismatch(ts["Q_left"], Qr)
             between = {f"Q_x{i}": int(np.sum(ts[f"Q_x{i}_free"] < 0.5))
                        for i in range(len(self.sections))}
+            # over every step, solid between or not: the interface velocity's flux is the
+            # swept area, zero for an incompressible solid (issue 7's check)
+            flux_all = {f"Q_x{i}": mismatch(ts[f"Q_x{i}"], Qr) for i in range(len(self.sections))}
+            flux_all["Q_left"] = flux["Q_left"]
             flux_line = {f"Q_x{i}_line": mismatch(ts[f"Q_x{i}_line"], ts["Q_right_line"])
                          for i in range(len(self.sections))}
             phases = {p: float(np.sum(ts[f"t_{p}"])) for p in PHASES}
@@ -627,6 +638,7 @@ class Simulation:
                 "flux_mismatch_rel": flux,
                 "flux_mismatch_line_rel": flux_line,
                 "flux_steps_solid_between": between,
+                "flux_mismatch_all_rel": flux_all,
                 "max_split_cells": int(np.max(ts["split_cells"])),
                 **self._tracking_summary(ts),
                 "tip_final": [float(ts["tip_x"][-1]), float(ts["tip_y"][-1])],
