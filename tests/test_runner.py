@@ -270,3 +270,13 @@ def test_replay_reproduces_the_solved_cycle(comm, tmp_path_shared):
     from fsi_cutfem.cli import main
     assert main(["replay", str(out), "--cycles", "-1"]) == 2
     assert main(["replay", str(out / "frames"), "--cycles", "1"]) == 2
+
+
+def test_interface_scheme_option(tmp_path):
+    """fluid.interface_scheme picks the FSI interface scheme (default: conservative)."""
+    cons = Simulation(_scene(), out=tmp_path / "c", progress=False)
+    assert cons.fsi.gcl and cons.fsi.interface_continuity
+    assert cons.fsi.fluid.interface_continuity
+    th = Simulation(_scene(fluid__interface_scheme="thesis"), out=tmp_path / "t", progress=False)
+    assert not th.fsi.gcl and not th.fsi.interface_continuity
+    assert not th.fsi.fluid.interface_continuity

@@ -214,7 +214,8 @@ def test_defaults_filled():
     s = load_scene(BASE)
     assert s["scene"] == {"name": "scene", "description": ""}
     assert s["mesh"]["quadrature_degree"] == 4
-    assert s["fluid"] == {"model": "newtonian", "viscosity": 1.0, "kappa": 1.0, "inertia": False}
+    assert s["fluid"] == {"model": "newtonian", "viscosity": 1.0, "kappa": 1.0, "inertia": False,
+                           "interface_scheme": "conservative"}
     c = s["cilium"][0]
     assert c["tip_radius"] == 0.01 and c["model"] == "neo_hookean" and c["modulus_II"] == 0.0
     assert c["cells_across"] == 3 and c["rigid"] is False

@@ -241,6 +241,11 @@ SCHEMA: tuple[Table, ...] = (
               range="(0, inf)"),
         Field("inertia", "bool", doc="Navier-Stokes inertia", default=False,
               unsupported={True: "not implemented: inertialess Stokes only"}),
+        Field("interface_scheme", "choice", doc="\"conservative\": geometrically conservative "
+              "interface velocity and the interface term in the continuity equation (the "
+              "fluid volume is conserved across the moving cilia to the Newton tolerance); "
+              "\"thesis\": the thesis' d_dot and eq. 4.36 (leaks O(h^3) + O(dt) through the "
+              "interface)", default="conservative", choices=("conservative", "thesis")),
     )),
     Table("cilium", "the cilia ([[cilium]] array of tables, 1 to 8 entries), each standing "
           "on the floor y = 0", array=True, min_items=1, max_items=8, fields=(
