@@ -10,7 +10,12 @@ d_dot = (d - d_n) / dt (backward Euler, 4.37), the residuals are
   solid   R_s(d, p_s; w, r) + (w, t_f)_Gamma,  t_f = n . sigma_f + 2 kappa n . (E - D)
           = ... + (w, n . sigma_f)_Gamma - 2 kappa H(w)^T M^-1 H(u - d_dot)   (4.43)
 
-(see :mod:`fsi_cutfem.forms.interface` for the sign of the kappa term). The fluid traction
+(see :mod:`fsi_cutfem.forms.interface` for the sign of the kappa term). By default two
+consistent additions to the thesis scheme make the fluid volume balance exact across the
+moving solid: d_dot is replaced by the geometrically conservative u_s* = d_dot + alpha n
+(:meth:`MonolithicFSI._interface_velocity_terms`), and the continuity equation gains
+(q, (u - u_s*) . n)_Gamma (:func:`fsi_cutfem.forms.interface.interface_continuity`); the
+thesis scheme is ``gcl=False, interface_continuity=False``. The fluid traction
 enters the solid equation, so the dynamic condition holds weakly and the tractions cancel for
 rigid test motions (momentum conservation). All Gamma integrals use the interface rule of the
 current cut: each interface point carries its solid facet and parameter, i.e. its reference
