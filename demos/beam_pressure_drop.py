@@ -195,8 +195,8 @@ def compare(xf, mb):
 
 
 #: MBFM reference resolution (thesis_mesh sizes divided by it): 3.0 = 562k dofs, h_tip = r / 18.
-#: Its own convergence (``--mbfm-convergence``, measured): tau_xy along Gamma differs by 7.3%
-#: between resolutions 1 and 2 and by 3.1% between 2 and 3; p by 0.7% and 0.2%.
+#: Its own convergence (``--mbfm-convergence``, measured): against it, resolutions 1 and 2
+#: differ in tau_xy along Gamma by 6.7% and 3.4%, in p by 0.8% and 0.2%.
 MBFM_RESOLUTION = 3.0
 
 
