@@ -118,6 +118,22 @@ def test_flux_conservation(stepped):
     assert abs(Q[1] - Q[2]) < 1e-6 * abs(Q[3])
 
 
+def test_section_flux_next_to_cut_cells(stepped):
+    """A section whose ramp cells touch ghost-penalty facets (x = 0.39, next to the beam at
+    0.425): the pressure ghost penalty is part of the continuity rows there, and the flux
+    functional must include it. Without it the section differs from the inlet by 2.6e-5 of
+    the flow (measured), with it by round-off (measured 2.4e-15)."""
+    fsi, _ = stepped
+    secs = ["left", 0.39, "right"]
+    plain = SectionFlux(fsi.fluid.W, secs)
+    full = SectionFlux(fsi.fluid.W, secs, stabilization=fsi.fluid.stabilization_flux_form)
+    assert full.valid(fsi.fluid.ci.cell_class) == [True] * 3
+    Q0, Q = plain(fsi.fluid.w), full(fsi.fluid.w)
+    assert abs(Q0[0] - Q0[1]) > 1e-6 * abs(Q0[2])  # the ramp does touch stabilised facets
+    assert abs(Q[0] - Q[1]) < 1e-12 * abs(Q[2])
+    assert abs(Q[1] - Q[2]) < 1e-6 * abs(Q[2])  # across the beam: Newton tolerance
+
+
 @pytest.mark.parametrize("gcl, continuity, lo, hi", [
     # the thesis scheme: backward-Euler d_dot on the current boundary plus the leak of the
     # weak condition; measured 0.81-0.97% over the three steps

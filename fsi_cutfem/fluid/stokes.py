@@ -37,6 +37,7 @@ from fsi_cutfem.forms.fluid import newtonian_stress, stokes_volume
 from fsi_cutfem.forms.interface import consistency_traction, nitsche_terms
 from fsi_cutfem.forms.interface import interface_continuity as interface_continuity_form
 from fsi_cutfem.forms.stabilization import ghost_penalty as ghost_penalty_form
+from fsi_cutfem.forms.stabilization import pressure_ghost_penalty
 from fsi_cutfem.solvers.linear import block_values, nest_to_aij, solve_direct
 
 __all__ = ["METHODS", "DEFAULT_GHOST_PENALTY", "StokesResult", "CutStokes", "outer_bcs", "taylor_hood_space", "solve_direct"]
@@ -334,6 +335,19 @@ class CutStokes:
             m.destroy()
         return StokesResult(self.w, dict(self.timings), self.W.dofmap.index_map.size_global,
                             reason)
+
+    def stabilization_flux_form(self, psi: fem.Function):
+        """-j_p(p_h, psi) as a compiled functional (updated on every re-cut), or None without
+        a pressure ghost penalty: the stabilisation part of the discrete mass balance tested
+        with psi (see :func:`fsi_cutfem.forms.stabilization.pressure_ghost_penalty`), which
+        :class:`fsi_cutfem.metrics.SectionFlux` adds to keep its fluxes exactly conservative
+        when a section's ramp cells touch ghost-penalty facets."""
+        if self.ghost_penalty is None or self.ghost_penalty[1] == 0:
+            return None
+        ph = ufl.split(self.w)[1]
+        eta_c = fem.Constant(self.msh, self.eta)
+        return self.ci.form(pressure_ghost_penalty(ph, psi, eta_c, self.ci.dS_gp,
+                                                   self.ghost_penalty[1]))
 
     # ------------------------------------------------------------------------------------
     def l2_errors(self, u_exact, p_exact) -> tuple[float, float]:

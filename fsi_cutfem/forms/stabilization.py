@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import ufl
 
-__all__ = ["ghost_penalty"]
+__all__ = ["ghost_penalty", "pressure_ghost_penalty"]
 
 
 def _dn(w, n, order):
@@ -48,6 +48,24 @@ def ghost_penalty(u, p, v, q, eta, dS, gamma_u: float = 0.05, gamma_p: float = 0
         ju = _dn(u("+"), np_, j) - _dn(u("-"), np_, j)
         jv = _dn(v("+"), np_, j) - _dn(v("-"), np_, j)
         form = form + gamma_u * eta * h ** (2 * j - 1) * ufl.inner(ju, jv) * dS
+    if k_p:
+        form = form + pressure_ghost_penalty(p, q, eta, dS, gamma_p, k_p)
+    return form
+
+
+def pressure_ghost_penalty(p, q, eta, dS, gamma_p: float = 0.05, k_p: int = 1):
+    """-j_p(p, q), the pressure part of :func:`ghost_penalty` (it sits in the continuity rows).
+
+    It is also the stabilisation flux of the discrete mass balance: for a pressure test
+    function q, the continuity equation reads -(q, div u) + (q, (u - u_s) . n)_Gamma
+    - j_p(p, q) = rhs, so a flux functional int grad(psi) . u must add -j_p(p_h, psi) to stay
+    exactly conservative where the ramp of psi touches ghost-penalty facets.
+    """
+    msh = dS.ufl_domain()
+    n = ufl.FacetNormal(msh)
+    h = ufl.avg(ufl.CellDiameter(msh))
+    np_ = n("+")
+    form = 0
     for j in range(1, k_p + 1):
         jp = _dn(p("+"), np_, j) - _dn(p("-"), np_, j)
         jq = _dn(q("+"), np_, j) - _dn(q("-"), np_, j)

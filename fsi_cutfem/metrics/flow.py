@@ -106,9 +106,18 @@ class SectionFlux:
         pinned_point: (x, y) of a pinned pressure vertex, or None. Its continuity equation
             is not imposed, so a region around it does not conserve the flux: the cells
             at that vertex count as non-fluid in :meth:`conserved`.
+        stabilization: optional ``callable(psi) -> functional`` (e.g.
+            :meth:`fsi_cutfem.fluid.CutStokes.stabilization_flux_form`): the stabilisation
+            term of the continuity equation tested with the section weight psi_a, added to
+            Q(a). The pressure ghost penalty sits in the continuity rows of cut cells; when
+            a cut cell touches a section's ramp cells, its share is part of the discrete
+            flux across the section (without it two sections differ by j_p(p_h, psi_a -
+            psi_b), measured up to 6e-6 of the flow in the default scene). The
+            functionals read the solution they were compiled with, so call the object with
+            that same function.
     """
 
-    def __init__(self, W: fem.FunctionSpace, sections, pinned_point=None):
+    def __init__(self, W: fem.FunctionSpace, sections, pinned_point=None, stabilization=None):
         import ufl
 
         msh = W.mesh
@@ -123,7 +132,7 @@ class SectionFlux:
         self._nown = imap.size_local * W.dofmap.index_map_bs
         nown_c = msh.topology.index_map(2).size_local
         cdofs = V1.dofmap.list[:nown_c]
-        self._g, self._ramp, self._psi = [], [], []
+        self._g, self._ramp, self._psi, self._psi_fns = [], [], [], []
         self._regions = {}
         self._V1, self._cdofs = V1, cdofs
         self._pin_cells = np.zeros(0, np.int32)
@@ -147,12 +156,17 @@ class SectionFlux:
                     raise ValueError(f"section x = {a} is outside the mesh [{x_min}, {x_max}]")
                 step = lambda x, a=a: (x[0] >= a - tol).astype(float)  # noqa: E731
             psi.interpolate(step)
+            self._psi_fns.append(psi)
             b = fem.assemble_vector(fem.form(ufl.inner(ufl.grad(psi), v) * ufl.dx))
             b.scatter_reverse(la.InsertMode.add)
             self._g.append(b.array[: self._nown].copy())
             vals = psi.x.array[cdofs]
             self._psi.append(psi.x.array.copy())
             self._ramp.append(np.flatnonzero(np.ptp(vals, axis=1) > 0.5).astype(np.int32))
+        self._stab = None
+        if stabilization is not None:
+            forms = [stabilization(p) for p in self._psi_fns]
+            self._stab = None if any(f is None for f in forms) else forms
 
     def ramp_cells(self, i: int) -> np.ndarray:
         """Owned cells (local indices) on which section i's weight varies."""
@@ -196,4 +210,7 @@ class SectionFlux:
         """Fluxes [m^2/s] of the velocity in the mixed function ``w``, one per section."""
         x = w.x.array[: self._nown]
         loc = np.array([g @ x for g in self._g])
-        return self.comm.allreduce(loc, MPI.SUM)
+        out = self.comm.allreduce(loc, MPI.SUM)
+        if self._stab is not None:  # functionals of the current state (summed over ranks)
+            out = out + np.array([f.assemble_scalar() for f in self._stab])
+        return out

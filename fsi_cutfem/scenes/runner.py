@@ -218,7 +218,8 @@ class Simulation:
         # Q_right_line, Q_x{i}_line: line integrals of u_x, which differ from it by the
         # pointwise divergence of the Taylor-Hood velocity (a diagnostic of resolution)
         self._sflux = SectionFlux(self.fsi.fluid.W, ["left", "right", *self.sections],
-                                  pinned_point=(best[1], H))
+                                  pinned_point=(best[1], H),
+                                  stabilization=self.fsi.fluid.stabilization_flux_form)
         self._sflux_warned = set()
         ds = ufl.Measure("ds", domain=self.msh, subdomain_data=self.ft)
         u = ufl.split(self.fsi.fluid.w)[0]
