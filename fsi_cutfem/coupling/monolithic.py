@@ -310,7 +310,7 @@ class MonolithicFSI:
 
     def _interface_velocity_terms(self, gw, ok, scell, X, phi, sdofs, Hq, pd, nW):
         """Geometric-conservation correction of the interface velocity and the continuity
-        coupling (both optional, see ``conservative``).
+        coupling (switched by ``gcl`` and ``interface_continuity``).
 
         Backward Euler gives the solid velocity d_dot = (d - d_n) / dt, but the fluid sees
         it on the *current* boundary, so int_Gamma d_dot . n ds differs from the area the
