@@ -195,12 +195,11 @@ def test_two_ranks_equal_serial(comm, tmp_path_shared, two):
         scale = max(np.max(np.abs(b[k])), 1e-300)
         assert np.max(np.abs(a[k] - b[k])) <= 1e-6 * scale, k
     if two:
-        # the flux between the cilia passes the pressure pin (x = 0.75 on the lid), which
-        # absorbs the interface leak; it carries the continuity residual left by Newton,
-        # so it agrees only to a multiple of the tolerance: measured 2.8e-5 at one step
-        # (1e-10 at the others, same Newton counts)
-        scale = np.max(np.abs(b["Q_x1"]))
-        assert np.max(np.abs(a["Q_x1"] - b["Q_x1"])) <= 1e-4 * scale
+        # the flux between the cilia is zero up to the continuity residual Newton leaves
+        # (~1e-6 of the displaced flow, see test_two_cilia_in_a_box); 1 and 2 ranks agree
+        # on it to the same tolerance, on the displaced-flow scale (measured 1.6e-10)
+        scale = 0.5 * np.max(np.abs(b["tip_u"]))
+        assert np.max(np.abs(a["Q_x1"] - b["Q_x1"])) <= 1e-6 * scale
 
 
 def test_cli_sweep_and_info(tmp_path):

@@ -620,7 +620,7 @@ class Simulation:
             between = {f"Q_x{i}": int(np.sum(ts[f"Q_x{i}_free"] < 0.5))
                        for i in range(len(self.sections))}
             # over every step, solid between or not: the interface velocity's flux is the
-            # swept area, zero for an incompressible solid (issue 7's check)
+            # swept area, zero for an incompressible solid
             flux_all = {f"Q_x{i}": mismatch(ts[f"Q_x{i}"], Qr) for i in range(len(self.sections))}
             flux_all["Q_left"] = flux["Q_left"]
             flux_line = {f"Q_x{i}_line": mismatch(ts[f"Q_x{i}_line"], ts["Q_right_line"])
