@@ -9,7 +9,8 @@ background meshes (modified Gerstenberger-Wall, kappa = eta) against the body-fi
 reference (fsi_cutfem.solvers.mbfm) on a converged mesh; fields compared along Gamma_fs.
 
 Usage:
-    .venv/bin/python demos/beam_pressure_drop.py [--quick] [--slow] [--json PATH]
+    .venv/bin/python demos/beam_pressure_drop.py [--quick] [--slow] [--mbfm-convergence]
+        [--thesis-scheme] [--json PATH]
 
 JSON keys (default results/beam_pressure_drop.json): ``N`` (XFEM resolutions run),
 ``diff_ux``, ``diff_p``, ``diff_tau`` (relative L2 differences along Gamma_fs against MBFM,
@@ -31,7 +32,7 @@ through the weakly imposed interface, int u_h . n, with ``--thesis-scheme``;
 ``mbfm`` (its dofs, wall time and resolution), ``mbfm_convergence`` (with
 ``--mbfm-convergence``: per coarser MBFM resolution its dofs, tip and differences from the
 reference), ``fields_mbfm`` (its interface fields), ``fields_xfem`` (per N: s, ux, p, tau_xy at the
-interface points); PNG ``beam_pressure_drop_fields.png``. ``--reuse`` re-reads the XFEM runs
+interface points); PNG ``<json stem>_fields.png`` beside the JSON. ``--reuse`` re-reads the XFEM runs
 from the JSON and only runs the MBFM reference and the comparison.
 """
 
@@ -251,7 +252,9 @@ def main(argv=None):
     ap.add_argument("--slow", action="store_true", help="also N = 301")
     ap.add_argument("--no-mbfm", action="store_true", help="skip the MBFM reference")
     ap.add_argument("--N", type=int, nargs="*", default=None, help="override the resolutions")
-    ap.add_argument("--json", default="results/beam_pressure_drop.json")
+    ap.add_argument("--json", default=None,
+                    help="results file (default results/beam_pressure_drop.json, "
+                         "results/beam_pressure_drop_thesis_scheme.json with --thesis-scheme)")
     ap.add_argument("--mbfm-convergence", action="store_true",
                     help="also run the MBFM reference at resolutions 1 and 2 and report their "
                          "differences from the reference (its own discretisation error)")
@@ -263,7 +266,8 @@ def main(argv=None):
     a = ap.parse_args(argv)
     Ns = a.N or ([51] if a.quick else [51, 101, 201] + ([301] if a.slow else []))
     nsteps = 2 if a.quick else NSTEPS
-    path = Path(a.json)
+    path = Path(a.json or ("results/beam_pressure_drop_thesis_scheme.json" if a.thesis_scheme
+                           else "results/beam_pressure_drop.json"))
     if a.reuse:
         import json
 
@@ -312,7 +316,7 @@ def main(argv=None):
         data["mbfm_convergence"] = conv
     if MPI.COMM_WORLD.rank == 0:
         path.parent.mkdir(parents=True, exist_ok=True)
-        _plot(path.parent / "beam_pressure_drop_fields.png", {r["N"]: r["fields"] for r in runs},
+        _plot(path.with_name(path.stem + "_fields.png"), {r["N"]: r["fields"] for r in runs},
               None if mb is None else mb["fields"])
     write_json(path, data)
     _log(f"wrote {path}")
