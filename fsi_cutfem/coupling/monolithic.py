@@ -304,11 +304,10 @@ class MonolithicFSI:
             S_vals.append(v.ravel())
         Tsf = scipy.sparse.csr_matrix((np.concatenate(S_vals), (np.concatenate(S_rows),
                                        np.concatenate(S_cols))), shape=(self.ns, nW))
-        Hc, hc, Ps, ps = self._interface_velocity_terms(gw, ok, scell, X, phi, sdofs, Hq,
-                                                        pressure_cell_dofs(W, cells), nW)
+        Hc, hc, Ps, ps = self._interface_velocity_terms(gw, ok, X, phi, sdofs, Hq, lam, pd, nW)
         return Hv, Hs, Minv, Tsf, Hc, hc, Ps, ps
 
-    def _interface_velocity_terms(self, gw, ok, scell, X, phi, sdofs, Hq, pd, nW):
+    def _interface_velocity_terms(self, gw, ok, X, phi, sdofs, Hq, lam, pd, nW):
         """Geometric-conservation correction of the interface velocity and the continuity
         coupling (switched by ``gcl`` and ``interface_continuity``).
 
@@ -376,8 +375,6 @@ class MonolithicFSI:
                                      shape=shp_e)
         if not self.interface_continuity:
             return Hc, hc, scipy.sparse.csr_matrix(shp_p), np.zeros(nW)
-        ref = self.fluid.ci.cut.interface.points
-        lam = np.stack([1 - ref[..., 0] - ref[..., 1], ref[..., 0], ref[..., 1]], -1)
         wq = gw._wi * ok
         # -(q_i, u_s* . n): u_s* . n = Dd . n / dt + alpha
         un = np.einsum("cqj,cqj->cq", Dd, n) / self.dt + alpha
