@@ -56,3 +56,66 @@ def test_orderings_agree(comm):
     A.destroy()
     b.destroy()
     PETSc.garbage_cleanup(comm)
+
+
+@pytest.mark.mpi
+def test_badly_scaled_rows_pass_singular_fails(comm):
+    """Rows 1e12 apart (a stiff solid next to a viscous fluid, exaggerated): round-off of
+    the large rows alone puts |b - A x| / |b| above the 1e-6 bound, though the solution is
+    exact to round-off; the row-equilibrated residual accepts it. A singular matrix still
+    fails."""
+    n, m = 40, 10
+    A = _saddle(comm, n, m)
+    b = A.createVecLeft()
+    r0, r1 = b.getOwnershipRange()
+    # right-hand side 1e-12 in the rows that get scaled by 1e12 below: O(1) after scaling
+    b.setValues(range(r0, r1), [np.sin(i + 1.0) * (1e-12 if i < n // 2 else 1.0)
+                                for i in range(r0, r1)])
+    b.assemble()
+    x_ref = A.createVecRight()
+    lu = DirectSolver(A, "mumps")
+    lu.solve(b, x_ref)
+    lu.destroy()
+    D = A.createVecLeft()
+    D.setValues(range(r0, r1), [1e12 if i < n // 2 else 1.0 for i in range(r0, r1)])
+    D.assemble()
+    A.diagonalScale(D, None)  # rows of D A x = D b: the same solution
+    b.pointwiseMult(D, b)
+    x = A.createVecRight()
+    lu = DirectSolver(A, "mumps")
+    lu.solve(b, x)
+    # measured 5.6e-5 plain (eps x 1e12 x |x| over |b| ~ 1): above the bound ...
+    assert lu.timings["residual"] > 1e-6
+    # ... while the equilibrated rows are at round-off (measured 7e-16)
+    assert lu.timings["residual_row_scaled"] < 1e-13
+    lu.destroy()
+    xr = x_ref.getArray(readonly=True)
+    # the scaled solve reproduces the unscaled one (both backward stable; cond ~ 1e3)
+    assert np.max(np.abs(x.getArray(readonly=True) - xr)) <= 1e-11 * np.max(np.abs(xr))
+    # singular: the last multiplier never appears (zero column) and its row repeats another
+    S = PETSc.Mat().createAIJ(((PETSc.DECIDE, n + m), (PETSc.DECIDE, n + m)), nnz=(12, 12),
+                              comm=comm)
+    s0, s1 = S.getOwnershipRange()
+    for i in range(s0, s1):
+        if i < n:
+            S.setValue(i, i, 2.0)
+            if i > 0:
+                S.setValue(i, i - 1, -1.0)
+            if i < n - 1:
+                S.setValue(i, i + 1, -1.0)
+            S.setValue(i, n + min((i * m) // n, m - 2), 1.0)
+        else:
+            k = min(i - n, m - 2)
+            for j in range(k * n // m, (k + 1) * n // m):
+                S.setValue(i, j, 1.0)
+    S.assemble()
+    y = S.createVecRight()
+    with pytest.raises((RuntimeError, FloatingPointError), match="singular"):
+        lu = DirectSolver(S, "mumps")
+        try:
+            lu.solve(b, y)
+        finally:
+            lu.destroy()
+    for o in (A, S, b, x, x_ref, y, D):
+        o.destroy()
+    PETSc.garbage_cleanup(comm)

@@ -12,7 +12,8 @@ __all__ = ["DirectSolver", "solve_direct", "nest_to_aij", "block_values"]
 
 class DirectSolver:
     """A factorised (MUMPS LU) or preconditioned (GMRES + ILU) operator, reusable for several
-    right-hand sides (chord Newton); every solve is checked (finite, residual <= 1e-6).
+    right-hand sides (chord Newton); every solve is checked (finite, relative residual
+    <= 1e-6, plain or with every row scaled to unit maximum).
 
     Args:
         A: the operator (kept referenced; do not destroy it before :meth:`destroy`).
@@ -24,12 +25,15 @@ class DirectSolver:
     """
 
     ORDERINGS = {"amd": 0, "amf": 2, "scotch": 3, "pord": 4, "metis": 5, "auto": 7}
+    #: largest accepted relative residual |b - A x| / |b| (plain or with equilibrated rows)
+    RESIDUAL_BOUND = 1e-6
 
     def __init__(self, A: PETSc.Mat, solver: str = "mumps", timings: dict | None = None,
                  ordering: str = "amf"):
         if ordering not in self.ORDERINGS:
             raise ValueError(f"ordering must be one of {sorted(self.ORDERINGS)}, got {ordering!r}")
         self.A, self.solver = A, solver
+        self._w = None
         ksp = PETSc.KSP().create(A.getComm())
         ksp.setOperators(A)
         if solver == "mumps":
@@ -74,29 +78,64 @@ class DirectSolver:
         """
         t1 = time.perf_counter()
         self.ksp.solve(b, x)
-        self.timings["solve"] = time.perf_counter() - t1
         reason = self.ksp.getConvergedReason()
         if reason < 0:
+            hint = ("the matrix is singular or MUMPS ran out of pivots: check boundary "
+                    "conditions and the pressure constraint" if self.solver == "mumps" else
+                    "for ill-conditioned cut systems use solver='mumps'")
             raise RuntimeError(f"linear solver ({self.solver}) failed with PETSc reason "
-                               f"{reason}; for ill-conditioned cut systems use solver='mumps'")
+                               f"{reason}; {hint}")
         arr = x.getArray(readonly=True)
         if not np.all(np.isfinite(arr)):
             raise FloatingPointError("linear solve produced non-finite values (singular "
                                      "system? check boundary conditions and the pressure "
                                      "constraint)")
+        # residual check, in two measures: |b - A x| / |b|, and the same with every row
+        # divided by its largest entry. The second is invariant to row scaling: a 1e8 Pa solid
+        # next to a 1 Pa s fluid gives rows 1e8 apart, whose round-off alone can exceed the
+        # bound in the first (tests/test_linear.py); a solve passes when either is below it.
         r = b.duplicate()
         self.A.mult(x, r)
-        r.axpy(-1.0, b)
+        r.aypx(-1.0, b)  # r = b - A x
         rel = r.norm() / max(b.norm(), 1e-300)
+        w = self._row_weights()
+        wb = b.duplicate()
+        wb.pointwiseMult(w, b)
+        wbn = wb.norm()
+        wb.pointwiseMult(w, r)
+        rel_w = wb.norm() / max(wbn, 1e-300)
         r.destroy()
+        wb.destroy()
+        self.timings["solve"] = time.perf_counter() - t1
         self.timings["residual"] = rel
-        if rel > 1e-6:
-            raise RuntimeError(f"linear solve inaccurate: relative residual {rel:.2e} (singular "
-                               "or badly conditioned system: check constraints; for tiny cut "
-                               "cells enable the ghost penalty)")
+        self.timings["residual_row_scaled"] = rel_w
+        if not (min(rel, rel_w) <= self.RESIDUAL_BOUND):
+            raise RuntimeError(
+                f"linear solve inaccurate: relative residual {rel:.2e} ({rel_w:.2e} with "
+                "rows scaled to unit maximum) (singular or badly conditioned system: check "
+                "constraints; for tiny cut cells enable the ghost penalty)")
         return reason
 
+    def _row_weights(self) -> PETSc.Vec:
+        """1 / (largest |entry| of each owned row) (1 for an empty row), cached (the
+        operator does not change while this solver lives)."""
+        if self._w is None:
+            self._w = self.A.createVecLeft()
+            try:
+                ip, _, vals = self.A.getValuesCSR()
+            except PETSc.Error:  # not an AIJ matrix: plain residual only
+                self._w.set(1.0)
+            else:
+                mx = np.zeros(len(ip) - 1)
+                nz = np.diff(ip) > 0
+                if nz.any():
+                    mx[nz] = np.maximum.reduceat(np.abs(vals), ip[:-1][nz])
+                self._w.array[:] = np.where(mx > 0, 1.0 / np.where(mx > 0, mx, 1.0), 1.0)
+        return self._w
+
     def destroy(self) -> None:
+        if self._w is not None:
+            self._w.destroy()
         self.ksp.destroy()
         PETSc.garbage_cleanup(self.A.getComm())  # collective; see the note on F above
 
