@@ -6,12 +6,20 @@ and the actuation period. A fixed step small enough for the start wastes most of
 the default is an adaptive step controlled by
 
 * the interface motion per step: the largest solid-node displacement in a step must stay below
-  ``tolerance x thickness`` (a step that moves more is rejected and repeated with a smaller
-  step; otherwise the next step is scaled by (target / move), limited to [0.5, growth]);
+  ``tolerance x thickness`` (a step that moves more than 1.5 x that is rejected and repeated
+  with a smaller step; otherwise the next step is scaled by 0.9 x target / move, limited to
+  [0.5, growth]);
 * the Newton behaviour: a step that fails to converge is rejected and halved; a step that
   needs more than ``newton_target`` iterations does not let the step grow.
 
 Steps are shortened so that output times (fields, checkpoints) are hit exactly.
+
+Step factors are rounded down to powers of 2^(1/8) (steps ~4 % shorter on average). A factor
+computed from the motion inherits the Newton stopping error of the step (~1e-6 relative);
+unrounded, the step sequence of a run then differs by that much between rank counts (or runs),
+and the results differ by it times the time-discretisation error. Rounded, two runs take the
+same steps unless a factor lies within that error of a level (measured on the default
+scene: serial and 2 ranks take identical steps).
 """
 
 from __future__ import annotations
@@ -19,7 +27,18 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["StepController", "StepTooSmallError"]
+__all__ = ["StepController", "StepTooSmallError", "quantize"]
+
+
+#: step factors are rounded down to integer powers of 2 ** (1 / LEVELS_PER_OCTAVE)
+LEVELS_PER_OCTAVE = 8
+
+
+def quantize(fac: float) -> float:
+    """``fac`` rounded down to an integer power of 2^(1/LEVELS_PER_OCTAVE) (exact levels,
+    e.g. 0.5 and 1, map to themselves)."""
+    k = math.floor(LEVELS_PER_OCTAVE * math.log2(fac) + 1e-9)
+    return 2.0 ** (k / LEVELS_PER_OCTAVE)
 
 
 class StepTooSmallError(RuntimeError):
@@ -80,10 +99,10 @@ class StepController:
         target = self.target
         if move > 1.5 * target and dt_used > self.dt_min * (1 + 1e-12):
             self.rejected += 1
-            self._set(dt_used * max(0.2, 0.9 * target / move))
+            self._set(dt_used * quantize(max(0.2, 0.9 * target / move)))
             return False
         fac = 0.9 * target / max(move, 1e-300)
-        fac = min(max(fac, 0.5), self.growth)
+        fac = quantize(min(max(fac, 0.5), self.growth))
         if iterations > self.newton_target:
             fac = min(fac, 1.0)
         # a step shortened to hit an output time must not shrink the controller's step

@@ -7,21 +7,44 @@ import pytest
 
 from fsi_cutfem.geometry.background import band_map
 from fsi_cutfem.scenes.schema import SceneError, load_scene
-from fsi_cutfem.timestepping import StepController, StepTooSmallError
+from fsi_cutfem.timestepping import StepController, StepTooSmallError, quantize
 
 
 def test_controller_grows_shrinks_rejects():
     c = StepController(dt=1e-3, tolerance=0.5, length_scale=0.02, dt_min=1e-6, dt_max=1e-2)
     target = 0.01
     assert c.accept(move=0.1 * target, iterations=3, dt_used=1e-3)
-    assert math.isclose(c.dt, 1.5e-3)  # growth capped at 1.5
+    # growth capped at 1.5, rounded down to a power of 2^(1/8): 2^(4/8)
+    assert math.isclose(c.dt, 1e-3 * 2 ** 0.5)
     assert c.accept(move=target, iterations=3, dt_used=c.dt)
-    assert math.isclose(c.dt, 1.5e-3 * 0.9)  # 0.9 x target / move
+    assert math.isclose(c.dt, 1e-3 * 2 ** (2 / 8))  # 0.9 x target / move -> 2^(-2/8)
     dt = c.dt
     assert not c.accept(move=2.0 * target, iterations=3, dt_used=dt)  # > 1.5 target: reject
     assert c.dt < dt and c.rejected == 1
     assert c.accept(move=0.1 * target, iterations=9, dt_used=c.dt)  # too many iterations
     assert c.dt <= dt  # ... never grows
+
+
+def test_step_sequence_insensitive_to_newton_noise():
+    """Moves perturbed by 1e-6 relative (the Newton stopping error, different on 1 and 2
+    ranks) give the same steps, bit for bit; without rounding they would differ by 1e-6."""
+    rng = np.random.default_rng(1)
+    moves = 0.01 * rng.uniform(0.2, 1.4, 200)
+    seqs = []
+    for pert in (0.0, 1e-6):
+        c = StepController(dt=1e-3, tolerance=0.5, length_scale=0.02, dt_min=1e-8)
+        seq = []
+        for m in moves * (1 + pert * rng.uniform(-1, 1, moves.size)):
+            dt = c.dt
+            c.accept(move=m * dt / 1e-3, iterations=3, dt_used=dt)
+            seq.append(c.dt)
+        seqs.append(seq)
+    # a 1e-6 perturbation straddles a level (spacing ln2 / 8 = 8.7 %) with probability
+    # ~1e-5 per step: none among these 200 (fixed seed)
+    assert seqs[0] == seqs[1]
+    assert all(x <= y for x, y in zip([quantize(f) for f in (0.51, 0.9, 1.0, 1.49)],
+                                      (0.51, 0.9, 1.0, 1.49)))
+    assert quantize(0.5) == 0.5 and quantize(1.0) == 1.0
 
 
 def test_controller_lands_on_stop_time_and_fails_loudly():
