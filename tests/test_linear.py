@@ -62,7 +62,7 @@ def test_orderings_agree(comm):
 def test_badly_scaled_rows_pass_singular_fails(comm):
     """Rows 1e12 apart (a stiff solid next to a viscous fluid, exaggerated): round-off of
     the large rows alone puts |b - A x| / |b| above the 1e-6 bound, though the solution is
-    exact to round-off; the row-equilibrated residual accepts it. A singular matrix still
+    exact to round-off; the componentwise backward error accepts it. A singular matrix still
     fails."""
     n, m = 40, 10
     A = _saddle(comm, n, m)
@@ -86,8 +86,8 @@ def test_badly_scaled_rows_pass_singular_fails(comm):
     lu.solve(b, x)
     # measured 5.6e-5 plain (eps x 1e12 x |x| over |b| ~ 1): above the bound ...
     assert lu.timings["residual"] > 1e-6
-    # ... while the equilibrated rows are at round-off (measured 7e-16)
-    assert lu.timings["residual_row_scaled"] < 1e-13
+    # ... while the componentwise backward error is at round-off (measured 5e-16)
+    assert lu.timings["backward_error"] < 1e-14
     lu.destroy()
     xr = x_ref.getArray(readonly=True)
     # the scaled solve reproduces the unscaled one (both backward stable; cond ~ 1e3)

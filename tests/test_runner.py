@@ -279,3 +279,24 @@ def test_interface_scheme_option(tmp_path):
     th = Simulation(_scene(fluid__interface_scheme="thesis"), out=tmp_path / "t", progress=False)
     assert not th.fsi.gcl and not th.fsi.interface_continuity
     assert not th.fsi.fluid.interface_continuity
+
+
+def test_stiff_cilium_tiny_first_step(tmp_path):
+    """Step force on a 1e8 Pa cilium with the first step 1e-10 s (t3 / 100 of the step-force
+    scene, section 5.1.1): the fluid carries no load of its own, and its residual stalls at
+    the round-off the stiff solid's motion brings in (measured 4.3e-11, 1.3e-11 of the solid
+    load), above rtol x its own first residual (4e-12). Newton accepts that floor; before, it
+    failed every halving of the step the same way and the run stopped at t = 0."""
+    sets = ["cilium.0.modulus=1e8", "cilium.0.thickness=0.04", "mesh.n=[38,29]",
+            "time.end=2e-10", "time.dt=1e-10", "time.dt_max=1e-10", "time.adaptive=false",
+            "output.plots=false", "output.fields=['u']", "output.field_interval=2e-10",
+            "output.checkpoint_interval=2e-10"]
+    sc = load_scene(ROOT / "scenes" / "step_force.toml", sets)
+    s = Simulation(sc, out=tmp_path / "stiff", progress=False).run()
+    assert s["status"] == "finished", s["status"]
+    ts = read_timeseries(tmp_path / "stiff" / "timeseries.csv")
+    # 2 and 1 iterations measured (quadratic-like); a stall would take all 12 and fail
+    assert ts["newton"][1:].max() <= 3
+    # drag-limited start: ~ f0 T_c L / eta up to the drag coefficient; measured 11.06 m/s
+    # (T_c = 0.02 gives 0.0054 f0 L^2 / eta = 5.4 m/s, results/step_force.json: ~ T_c)
+    assert 8.0 < ts["tip_u"][1] < 14.0

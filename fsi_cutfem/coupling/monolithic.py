@@ -501,7 +501,13 @@ class MonolithicFSI:
             # step (e.g. after rejections) has a tiny residual of its own, and 1e-6 of it lies
             # below the quadrature noise that re-cutting adds (~1e-6 of the run's residual
             # scale when the interface enters new cells; measured on the step-force scene)
-            floors = (1e-14 * self._scales[0], self.solid.atol)
+            # Fluid floor: both blocks are forces per unit depth [N/m]; when a very stiff
+            # solid moves a fluid that has no load of its own (the cilia scenes), the fluid
+            # one stalls at ~1e-11 of the solid's (load) scale (measured 2.3e-11 on the
+            # step-force scene at G = 1e8 Pa, eta = 1 Pa s, for every dt from 1e-10 down to
+            # 4e-13 s), which can lie above rtol x its own largest value
+            floors = (max(1e-14 * self._scales[0], 1e-10 * max(ref[1], self._run_ref[1])),
+                      self.solid.atol)
             if it > 0 and all(v <= max(self.rtol * max(rf, sc, rr), fl) for v, rf, sc, fl, rr
                               in zip(rn, ref, self._scales, floors, self._run_ref)):
                 for m in [J, r, *extra]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from mpi4py import MPI
 from petsc4py import PETSc
 
 __all__ = ["DirectSolver", "solve_direct", "nest_to_aij", "block_values"]
@@ -12,8 +13,8 @@ __all__ = ["DirectSolver", "solve_direct", "nest_to_aij", "block_values"]
 
 class DirectSolver:
     """A factorised (MUMPS LU) or preconditioned (GMRES + ILU) operator, reusable for several
-    right-hand sides (chord Newton); every solve is checked (finite, relative residual
-    <= 1e-6, plain or with every row scaled to unit maximum).
+    right-hand sides (chord Newton); every solve is checked (finite; relative residual
+    <= 1e-6 or componentwise backward error <= 1e-10, see :meth:`solve`).
 
     Args:
         A: the operator (kept referenced; do not destroy it before :meth:`destroy`).
@@ -25,15 +26,18 @@ class DirectSolver:
     """
 
     ORDERINGS = {"amd": 0, "amf": 2, "scotch": 3, "pord": 4, "metis": 5, "auto": 7}
-    #: largest accepted relative residual |b - A x| / |b| (plain or with equilibrated rows)
+    #: accepted: relative residual |b - A x| / |b| below RESIDUAL_BOUND, or componentwise
+    #: backward error below BACKWARD_ERROR_BOUND (after up to REFINEMENTS refinement steps)
     RESIDUAL_BOUND = 1e-6
+    BACKWARD_ERROR_BOUND = 1e-10
+    REFINEMENTS = 2
 
     def __init__(self, A: PETSc.Mat, solver: str = "mumps", timings: dict | None = None,
                  ordering: str = "amf"):
         if ordering not in self.ORDERINGS:
             raise ValueError(f"ordering must be one of {sorted(self.ORDERINGS)}, got {ordering!r}")
         self.A, self.solver = A, solver
-        self._w = None
+        self._absA = None  # |A| entrywise, built on the first componentwise check
         ksp = PETSc.KSP().create(A.getComm())
         ksp.setOperators(A)
         if solver == "mumps":
@@ -90,52 +94,70 @@ class DirectSolver:
             raise FloatingPointError("linear solve produced non-finite values (singular "
                                      "system? check boundary conditions and the pressure "
                                      "constraint)")
-        # residual check, in two measures: |b - A x| / |b|, and the same with every row
-        # divided by its largest entry. The second is invariant to row scaling: a 1e8 Pa solid
-        # next to a 1 Pa s fluid gives rows 1e8 apart, whose round-off alone can exceed the
-        # bound in the first (tests/test_linear.py); a solve passes when either is below it.
+        # residual check. Accepted: |b - A x| / |b| <= 1e-6, or a componentwise backward
+        # error max_i |b - A x|_i / (|A| |x| + |b|)_i <= 1e-10 (x solves a system whose every
+        # entry is within 1e-10 relative of A's: the best a direct solve can promise when
+        # entries span many decades, e.g. a 1e8 Pa solid, or the solid velocity d / dt at
+        # dt = 1e-10 s, next to a 1 Pa s fluid; there round-off alone can exceed the plain
+        # bound). Otherwise up to two steps of iterative refinement with the same
+        # factorisation (x += A^-1 (b - A x)), which restore a small componentwise backward
+        # error after a pivoting-limited solve; a singular system stays above both.
         r = b.duplicate()
-        self.A.mult(x, r)
-        r.aypx(-1.0, b)  # r = b - A x
-        rel = r.norm() / max(b.norm(), 1e-300)
-        w = self._row_weights()
-        wb = b.duplicate()
-        wb.pointwiseMult(w, b)
-        wbn = wb.norm()
-        wb.pointwiseMult(w, r)
-        rel_w = wb.norm() / max(wbn, 1e-300)
-        r.destroy()
-        wb.destroy()
+        dx = x.duplicate()
+        bn = max(b.norm(), 1e-300)
+        self.timings["refinements"] = 0
+        omega = None  # computed only when the plain residual misses its bound
+        try:
+            for k in range(self.REFINEMENTS + 1):
+                self.A.mult(x, r)
+                r.aypx(-1.0, b)  # r = b - A x
+                rel = r.norm() / bn
+                if rel <= self.RESIDUAL_BOUND:
+                    break
+                omega = self._backward_error(x, b, r)
+                if omega <= self.BACKWARD_ERROR_BOUND or k == self.REFINEMENTS:
+                    break
+                self.ksp.solve(r, dx)
+                x.axpy(1.0, dx)
+                self.timings["refinements"] = k + 1
+        finally:
+            r.destroy()
+            dx.destroy()
         self.timings["solve"] = time.perf_counter() - t1
         self.timings["residual"] = rel
-        self.timings["residual_row_scaled"] = rel_w
-        if not (min(rel, rel_w) <= self.RESIDUAL_BOUND):
+        self.timings["backward_error"] = omega
+        if not (rel <= self.RESIDUAL_BOUND or omega <= self.BACKWARD_ERROR_BOUND):
             raise RuntimeError(
-                f"linear solve inaccurate: relative residual {rel:.2e} ({rel_w:.2e} with "
-                "rows scaled to unit maximum) (singular or badly conditioned system: check "
-                "constraints; for tiny cut cells enable the ghost penalty)")
+                f"linear solve inaccurate: relative residual {rel:.2e}, componentwise "
+                f"backward error {omega:.2e} after {self.timings['refinements']} refinement "
+                "steps (singular or badly conditioned system: check constraints; for tiny cut "
+                "cells enable the ghost penalty)")
         return reason
 
-    def _row_weights(self) -> PETSc.Vec:
-        """1 / (largest |entry| of each owned row) (1 for an empty row), cached (the
-        operator does not change while this solver lives)."""
-        if self._w is None:
-            self._w = self.A.createVecLeft()
+    def _backward_error(self, x: PETSc.Vec, b: PETSc.Vec, r: PETSc.Vec) -> float:
+        """max_i |r_i| / (|A| |x| + |b|)_i (0/0 rows count as 0)."""
+        if self._absA is None:
             try:
-                ip, _, vals = self.A.getValuesCSR()
-            except PETSc.Error:  # not an AIJ matrix: plain residual only
-                self._w.set(1.0)
-            else:
-                mx = np.zeros(len(ip) - 1)
-                nz = np.diff(ip) > 0
-                if nz.any():
-                    mx[nz] = np.maximum.reduceat(np.abs(vals), ip[:-1][nz])
-                self._w.array[:] = np.where(mx > 0, 1.0 / np.where(mx > 0, mx, 1.0), 1.0)
-        return self._w
+                ip, jj, vals = self.A.getValuesCSR()
+            except PETSc.Error:  # not an AIJ matrix: no componentwise measure
+                return np.inf
+            self._absA = PETSc.Mat().createAIJ(self.A.getSizes(), csr=(ip, jj, np.abs(vals)),
+                                              comm=self.A.getComm())
+        ax = x.duplicate()
+        ad = x.copy()
+        ad.abs()
+        self._absA.mult(ad, ax)
+        den = ax.getArray(readonly=True) + np.abs(b.getArray(readonly=True))
+        num = np.abs(r.getArray(readonly=True))
+        loc = float(np.max(np.where(den > 0, num / np.where(den > 0, den, 1.0),
+                                    np.where(num > 0, np.inf, 0.0)), initial=0.0))
+        ax.destroy()
+        ad.destroy()
+        return self.A.getComm().tompi4py().allreduce(loc, op=MPI.MAX)
 
     def destroy(self) -> None:
-        if self._w is not None:
-            self._w.destroy()
+        if self._absA is not None:
+            self._absA.destroy()
         self.ksp.destroy()
         PETSc.garbage_cleanup(self.A.getComm())  # collective; see the note on F above
 
