@@ -6,8 +6,13 @@ f0 L^2 / eta and time by eta / (f0 L) (figure 5.2) and by t3 = eta / G_s (figure
 
 * the initial scaled tip velocity (at t = t_ref / 100, t_ref = min(t3, eta / (f0 L))) is
   independent of G_s within 10 %;
-* for 2x changes of eta, f0 and L (L halved: the channel has H = 1; G_s = 1e4 throughout) the
-  scaled start-up curves (t f0 L / eta <= 1) collapse onto the base case within 10 %;
+* for 2x changes of eta, f0 and L (G_s = 1e4 throughout) the scaled start-up curves
+  (t f0 L / eta <= 1) collapse onto the base case within 10 %. L is halved with the scene's
+  geometry, L = 0.5 H and T_c = 0.02 H: H, W and T_c halve with it. ``L_half_fixed_T_H``
+  halves L alone (H = 1, T_c = 0.02 m), which changes the aspect ratios L/T_c and H/L; it is
+  reported (``aspect_ratio_change``), not checked: a slender cilium's drag balances the
+  force per length f0 T_c, so there u ~ f0 T_c L / eta and u eta / (f0 L^2) ~ T_c / L
+  doubles, less the weak (logarithmic) dependence of the drag on the aspect ratio;
 * for G_s >= 1e6 the velocity decay u(t / t3) / u0 collapses within 15 %.
 
 Each case runs to 10 t_ref with adaptive steps (first step t_ref / 100) through
@@ -19,7 +24,9 @@ Usage:
 
 JSON keys: ``cases`` (list of {name, G, eta, f0, L, t3, t_visc, t_ref, steps, wall_time_s,
 t, tip_u, u0_scaled}), ``u0_scaled_spread`` (max/min - 1 over the moduli),
-``failed`` (names and messages of cases that failed), ``collapse_eta_f0_L`` ({name: max relative difference of the scaled curve from the base}),
+``failed`` (names and messages of cases that failed), ``collapse_eta_f0_L`` ({name: max
+relative difference of the scaled curve from the base}), ``aspect_ratio_change`` (the same
+for ``L_half_fixed_T_H``),
 ``decay_collapse_stiff`` (max difference of u/u0 on the t/t3 axis for G >= 1e6, relative to
 u0), ``checks`` ({name: bool}), ``wall_time_s``.
 """
@@ -53,7 +60,7 @@ def _finished(folder: Path, scene: dict):
     return summ if ok else None
 
 
-def run_case(name, G, eta, f0, L, out, ncyc_ref=10.0):
+def run_case(name, G, eta, f0, L, out, ncyc_ref=10.0, geometry=()):
     t3 = eta / G
     t_visc = eta / (f0 * L)
     t_ref = min(t3, t_visc)
@@ -62,7 +69,7 @@ def run_case(name, G, eta, f0, L, out, ncyc_ref=10.0):
             f"cilium.0.length={L}", f"time.end={end}", f"time.dt={t_ref / 100}",
             f"time.dt_min={t_ref / 1e5}", f"time.dt_max={end / 40}",
             f"output.field_interval={end / 4}", f"output.checkpoint_interval={end / 2}",
-            "output.plots=false", "output.fields=['u']"]
+            "output.plots=false", "output.fields=['u']", *geometry]
     sc = load_scene(ROOT / "scenes" / "step_force.toml", sets)
     t0 = time.perf_counter()
     s = _finished(out / name, sc)  # reuse a finished run of the same scene
@@ -83,6 +90,12 @@ def run_case(name, G, eta, f0, L, out, ncyc_ref=10.0):
             "wall_time_s": s.get("wall_time_s", time.perf_counter() - t0), "t": tm.tolist(),
             "tip_u": u.tolist(),
             "u0_scaled": float(u[0] / scale)}
+
+
+#: L halved with the geometry of the scene (L = 0.5 H, T_c = 0.02 H, W = H): H, W and T_c
+#: halve with it, the mesh keeps its cells per H (so per L and per T_c)
+SIMILAR_HALF = ("domain.width=0.5", "domain.height=0.5", "cilium.0.x=0.25",
+                "cilium.0.thickness=0.01", "mesh.band_y=[0.0,0.3,3.0]")
 
 
 def _interp_rel(a, b, x_of, lo, hi):
@@ -106,7 +119,9 @@ def main(argv=None):
     cases = [run_case(f"G{G:.0e}", G, out=out, **base) for G in moduli]
     variants = {}
     if not a.quick:
-        for nm, over in (("eta2", {"eta": 2.0}), ("f0x2", {"f0": 8e3}), ("L_half", {"L": 0.25})):
+        for nm, over in (("eta2", {"eta": 2.0}), ("f0x2", {"f0": 8e3}),
+                         ("L_half", {"L": 0.25, "geometry": SIMILAR_HALF}),
+                         ("L_half_fixed_T_H", {"L": 0.25})):
             p = {**base, **over}
             variants[nm] = run_case(nm, 1e4, out=out, **p)  # one parameter changed at a time
             cases.append(variants[nm])
@@ -123,14 +138,15 @@ def main(argv=None):
         return np.array(c["t"]) / c["t3"], u / u[0]
 
     base_c = next(c for c in ok if c["name"] == "G1e+04")
-    collapse = {}
+    collapse, aspect = {}, {}
     for nm, c in variants.items():
         # compare on the scaled viscous time axis over the window both resolve
         if c["status"] != "finished":
             continue
         # (exact similarity needs the same G/(f0 L), T/L, H/L; the claim is for the start-up,
         # where the force is balanced by drag alone: scaled times t f0 L / eta <= 1)
-        collapse[nm] = _interp_rel(c, base_c, scaled_visc, 0.0, 1.0)
+        (aspect if nm == "L_half_fixed_T_H" else collapse)[nm] = _interp_rel(
+            c, base_c, scaled_visc, 0.0, 1.0)
     stiff = [c for c in ok if c["name"].startswith("G") and c["G"] >= 1e6]
     decay = max((_interp_rel(c, stiff[0], scaled_t3, 0.0, 10.0) for c in stiff[1:]),
                 default=None)
@@ -142,6 +158,7 @@ def main(argv=None):
     res = {"cases": cases, "failed": {c["name"]: c["status"] for c in cases
                                        if c["status"] != "finished"},
            "u0_scaled_spread": spread, "collapse_eta_f0_L": collapse,
+           "aspect_ratio_change": aspect,
            "decay_collapse_stiff": decay, "checks": checks,
            "wall_time_s": time.perf_counter() - t0, "ranks": MPI.COMM_WORLD.size}
     write_json(a.json, res)
