@@ -300,3 +300,17 @@ def test_stiff_cilium_tiny_first_step(tmp_path):
     # drag-limited start: ~ f0 T_c L / eta up to the drag coefficient; measured 11.06 m/s
     # (T_c = 0.02 gives 0.0054 f0 L^2 / eta = 5.4 m/s, results/step_force.json: ~ T_c)
     assert 8.0 < ts["tip_u"][1] < 14.0
+
+
+def test_stopped_run_names_a_collapsing_solid_element(tmp_path):
+    """When the step falls to dt_min, the message says where the solid mesh collapses (a
+    creased fold, section 5.2's thick cilia) and which key to change."""
+    sim = Simulation(_scene(), out=tmp_path / "hint", progress=False)
+    assert sim._solid_hint() == ""  # undeformed: det F = 1
+    sp = sim.sp
+    X = sp.V.tabulate_dof_coordinates()[:, :2]
+    d = np.zeros_like(X)
+    d[:, 1] = -0.49 * (X[:, 1] ** 2) / 0.3  # det F = 1 - 0.98 Y / 0.3: 0.02 at the tip
+    sp.w.x.array[sp._V_to_W] = d.ravel()
+    hint = sim._solid_hint()
+    assert "det F = 0.02" in hint and "cilium.cells_across" in hint, hint

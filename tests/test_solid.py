@@ -499,3 +499,19 @@ def test_per_cilium_moduli_equal_separate_problems():
         SolidProblem(cilia(specs, comm=MPI.COMM_SELF), G_I={SOLID: 1e4})
     with pytest.raises(ValueError, match="G_I\\[2\\]"):
         SolidProblem(cilia(specs, comm=MPI.COMM_SELF), G_I={SOLID: 1e4, SOLID + 1: -1.0})
+
+
+def test_element_quality_finds_the_collapsing_point():
+    """element_quality: det F = 1 undeformed; for d = (0, -c Y^2 / 2) (exact in P2),
+    det F = 1 - c Y, smallest at the tip Y = L, which moves to L - c L^2 / 2."""
+    sp = SolidProblem(_cilium(T / 2, 0.0, MPI.COMM_SELF), 1e4)
+    q, _ = sp.element_quality()
+    assert abs(q - 1.0) < 1e-12
+    c = 0.9 / L
+    X = sp.V.tabulate_dof_coordinates()[:, :2]
+    d = np.zeros_like(X)
+    d[:, 1] = -0.5 * c * X[:, 1] ** 2
+    sp.w.x.array[sp._V_to_W] = d.ravel()
+    q, where = sp.element_quality()
+    assert abs(q - 0.1) < 1e-9  # lattice includes the vertices: the exact minimum
+    assert abs(where[1] - (L - 0.5 * c * L * L)) < 1e-9

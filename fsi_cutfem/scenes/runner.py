@@ -495,7 +495,8 @@ class Simulation:
                     try:
                         self.ctrl.failed(dt)
                     except StepTooSmallError as e2:
-                        raise StepTooSmallError(f"{e2}; last error: {e}") from e
+                        raise StepTooSmallError(f"{e2}; last error: {e}{self._solid_hint()}") \
+                            from e
                     continue
                 if not self.ctrl.accept(rep.max_move, rep.iterations, dt):
                     self.fsi.set_state(state)
@@ -554,6 +555,19 @@ class Simulation:
         if h is not None:
             logging.getLogger("fsi_cutfem").removeHandler(h)
             h.close()
+
+    def _solid_hint(self) -> str:
+        """When the last accepted state has a nearly collapsed solid element, say where."""
+        q, where = self.sp.element_quality()
+        if q >= self.SOLID_QUALITY_HINT:
+            return ""
+        return (f". The solid mesh is collapsing at ({where[0]:.4g}, {where[1]:.4g}) m: "
+                f"det F = {q:.2g} there (1 = undeformed); a tight fold of a thick cilium "
+                "creases on its compressed side at the scale of the solid mesh: raise "
+                "cilium.cells_across (or lower the force)")
+
+    #: det F below which a stopped run names the collapsing solid element
+    SOLID_QUALITY_HINT = 0.05
 
     def _request_stop(self, signum, frame):
         self._stop_requested = True

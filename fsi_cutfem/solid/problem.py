@@ -516,6 +516,44 @@ class SolidProblem:
         u.x.array[:] = self.w.x.array[self._V_to_W]
         return u
 
+    def element_quality(self) -> tuple[float, np.ndarray]:
+        """Smallest det F = det(dx/dX) of the current geometry over a lattice of points in
+        every owned cell (1 undeformed, ~1 incompressible; -> 0 where an element collapses),
+        and the current position of that point.
+
+        A tightly folded incompressible cilium can crease on the compressed side of its fold
+        (a surface instability of the neo-Hookean material) at the scale of the mesh; the
+        element at the crease collapses long before the rest. Used to say so when a run
+        stops (raise ``cilium.cells_across``).
+        """
+        msh = self.mesh
+        gdm = msh.geometry.dofmaps[0]
+        if getattr(self, "_quality_tab", None) is None:
+            deg = msh.geometry.cmaps[0].degree
+            el = basix.create_element(basix.ElementFamily.P, basix.CellType.triangle, deg,
+                                      basix.LagrangeVariant.equispaced)
+            pts = basix.create_lattice(basix.CellType.triangle, 6, basix.LatticeType.equispaced,
+                                       True)
+            tab = el.tabulate(1, pts)[:, :, :, 0]  # (3, npts, ndofs)
+            X = msh.geometry.x[:, :2][gdm]
+            J0 = np.einsum("dpk,ckj->cpjd", tab[1:], X)
+            self._quality_tab = (tab, J0[..., 0, 0] * J0[..., 1, 1] - J0[..., 0, 1] * J0[..., 1, 0])
+        tab, det0 = self._quality_tab
+        d = self.displacement()
+        bs = d.function_space.dofmap.index_map_bs
+        x = msh.geometry.x[:, :2].copy()
+        dofs = d.function_space.dofmap.list
+        x[gdm.ravel()] += d.x.array.reshape(-1, bs)[dofs.ravel(), :2]
+        xc = x[gdm]
+        J = np.einsum("dpk,ckj->cpjd", tab[1:], xc)
+        ratio = (J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]) / det0
+        nown = msh.topology.index_map(2).size_local
+        ratio = ratio[:nown]
+        if ratio.size == 0:
+            return math.inf, np.full(2, np.nan)
+        c, q = np.unravel_index(np.argmin(ratio), ratio.shape)
+        return float(ratio[c, q]), np.einsum("k,kj->j", tab[0, q], xc[c])
+
     def pressure(self) -> fem.Function:
         """Solid pressure p_s (Pa) on the P1 space ``Q`` (mixed formulation only)."""
         if self.Q is None:
