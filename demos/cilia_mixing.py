@@ -25,7 +25,8 @@ Finished cases (same scene, status finished) are reused, so the study can be run
 
 JSON keys: ``cases`` ({case: {table, right_modulus_f0L, right_thickness_L, R4, status,
 stretch_final, stretch_max, points_final, exponential_fit, steps, wall_time_s,
-wall_time_per_cycle_s, tracking_time_s, dofs, cycles_run, max_points_in_solid}}),
+wall_time_per_cycle_s, tracking_time_s, dofs, ranks (of that case's run: wall times on
+different rank counts do not compare), cycles_run, max_points_in_solid}}),
 ``trends`` ({"thickness_R4_3e-4": bool or None (A1 < B2 < B3), "thickness_R4_1e-3": ...
 (C1 < C2 < C3), "lower_at_1e-3": ... (C_i < B_i, B1 = A1), and the pairs "B3_gt_A1",
 "C3_gt_C1", "C1_lt_A1", "C3_lt_B3"}: None while a case is missing), ``not_finished``
@@ -115,7 +116,7 @@ def _entry(case: str, summ: dict) -> dict:
             "steps": summ.get("steps"), "wall_time_s": summ.get("wall_time_s"),
             "wall_time_per_cycle_s": (summ["wall_time_s"] / cyc) if cyc else None,
             "tracking_time_s": tr.get("time_s"), "dofs": summ.get("dofs"),
-            "cycles_run": cyc}
+            "ranks": summ.get("ranks"), "cycles_run": cyc}
 
 
 def _increasing(vals):
