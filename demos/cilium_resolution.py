@@ -52,10 +52,9 @@ def _finished(folder: Path, scene: dict):
         summ = json.loads((folder / "summary.json").read_text())
     except (OSError, ValueError):
         return None
-    try:
-        old = load_scene(old)  # re-validated: fills keys added to the schema since
-    except Exception:  # noqa: BLE001
-        return None
+    # compared as written, not re-validated: a key added to the schema since (e.g.
+    # fluid.interface_scheme) would be filled with today's default and make a run of the old
+    # method look like one of the new
     keys = ("domain", "mesh", "fluid", "cilium", "actuation", "time")
     done = summ.get("status") == "finished" or str(summ.get("status")).startswith("failed")
     if done and all(old[k] == scene[k] for k in keys):
