@@ -216,3 +216,19 @@ def test_geometry_failure_of_an_iterate_is_a_failed_step(where, monkeypatch):
     fsi.set_state(st)  # the runner's recovery: restore and retry (here the same step)
     rep = fsi.step(2 * fsi.dt)
     assert rep.iterations >= 1
+
+
+def test_final_correction_reduces_the_newton_error():
+    """The back-substitution after convergence (final_correction, default) brings the state
+    closer to the tightly converged one: measured 3.9e-8 -> 1.0e-9 of the tip displacement
+    after two steps at the default rtol 1e-6 (reference: rtol 1e-10)."""
+    tips = {}
+    for name, kw in (("off", {"final_correction": False}), ("on", {}),
+                     ("tight", {"rtol": 1e-10, "max_iterations": 40})):
+        f = make(MPI.COMM_SELF, N=16, **kw)
+        f.step(f.dt)
+        f.step(2 * f.dt)
+        tips[name] = f.tip_displacement([0.5, 0.5])
+    err = {k: np.abs(tips[k] - tips["tight"]).max() / abs(tips["tight"][0]) for k in ("off", "on")}
+    assert err["off"] > 1e-8  # the stopping error the correction removes (measured 3.9e-8)
+    assert err["on"] < 5e-9  # measured 1.0e-9; the rtol 1e-10 reference itself is ~4e-10 off

@@ -118,6 +118,10 @@ class MonolithicFSI:
             2e-3 s) it cuts the factorisations from 53 to 38 but raises the iterations from
             53 to 79, and the wall time from 10.5 to 11.9 s; worth it only where factorising
             dominates. The predictor alone saves 9 of 62 iterations there.
+        final_correction: after the convergence test passes, apply one more update with
+            the factors at hand (a back-substitution; default True): the state's Newton
+            stopping error, which differs between rank counts, drops by the iteration's
+            contraction (see :meth:`_final_correction`).
         gcl: geometrically conservative interface velocity u_s* = d_dot + alpha n (see
             :meth:`_interface_velocity_terms`): its flux through the current boundary is
             the area swept in the step. Default True; False is the thesis' d_dot.
@@ -133,6 +137,7 @@ class MonolithicFSI:
                  max_iterations: int = 25, ghost_penalty="default",
                  max_split_cells: int = 2, periodic=None, pressure_point=None,
                  predictor: bool = True, chord: bool = False, chord_ratio: float = 0.2,
+                 final_correction: bool = True,
                  gcl: bool = True, interface_continuity: bool = True):
         if solid.mesh.comm.size != 1:
             raise ValueError("the solid must live on MPI.COMM_SELF (it is replicated on every "
@@ -174,6 +179,7 @@ class MonolithicFSI:
         self.d_n = np.zeros(self.ns)  # solid state at the previous time (W-vector)
         self.predictor = bool(predictor)
         self.chord, self.chord_ratio = bool(chord), float(chord_ratio)
+        self.final_correction = bool(final_correction)
         self._rate = None  # (fluid, solid) rate of the last step for the predictor
         self._run_ref = [0.0, 0.0]  # largest residual per block over the run (convergence)
 
@@ -510,6 +516,8 @@ class MonolithicFSI:
                       self.solid.atol)
             if it > 0 and all(v <= max(self.rtol * max(rf, sc, rr), fl) for v, rf, sc, fl, rr
                               in zip(rn, ref, self._scales, floors, self._run_ref)):
+                if self.final_correction and lu is not None:
+                    self._final_correction(lu, r, store, tim)
                 for m in [J, r, *extra]:
                     m.destroy()
                 break
@@ -568,6 +576,24 @@ class MonolithicFSI:
         self.t = t_new
         rep.timings = tim
         return rep
+
+    @staticmethod
+    def _final_correction(lu, r, store, tim):
+        """One more Newton update with the factors at hand (a back-substitution, no
+        assembly): the converged residual is reduced by the iteration's contraction once
+        more, so the state's Newton stopping error (what differs between rank counts) drops
+        with it. Skipped if that solve fails its check (a residual at round-off)."""
+        dx = lu.A.createVecRight()
+        r.scale(-1.0)
+        try:
+            lu.solve(r, dx)
+        except (RuntimeError, FloatingPointError) as e:
+            _log.debug("final correction skipped: %s", e)
+        else:
+            tim["solve"] += lu.timings["solve"]
+            store(dx)
+        finally:
+            dx.destroy()
 
     @staticmethod
     def _release(lu, kept):
