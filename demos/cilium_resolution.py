@@ -10,7 +10,7 @@ the relative change of q between the two finest settings of each is reported (ta
 
 Usage:
     .venv/bin/mpiexec -n 2 .venv/bin/python demos/cilium_resolution.py [--R4 3e-4] [--cycles 2]
-        [--cases T/1.5:0.75,T/2:0.75] [--quick] [--json PATH] [--out DIR]
+        [--cases T/1.5:0.75,T/2:0.75 | none] [--quick] [--json PATH] [--out DIR]
 
 ``--quick``: R4 = 1e-2 (period 0.01 s, small motion), one cycle, (T/1.5, 1.0) only.
 A case folder that already holds a finished run of the same scene (up to output settings) is
@@ -73,8 +73,9 @@ def main(argv=None):
     a = ap.parse_args(argv)
     R4, cycles = (1e-2, 1.0) if a.quick else (a.R4, a.cycles)
     cases = [("T/1.5", 1.0)] if a.quick else CASES
-    if a.cases:
-        want = [(c.split(":")[0], float(c.split(":")[1])) for c in a.cases.split(",")]
+    if a.cases:  # "none": collect finished runs only
+        want = [(c.split(":")[0], float(c.split(":")[1])) for c in a.cases.split(",")
+                if c.strip() and c.strip() != "none"]
         bad = [c for c in want if c[0] not in MESHES]
         if bad:
             raise SystemExit(f"unknown meshes {bad}; choose from {list(MESHES)}")
