@@ -74,8 +74,16 @@ def main(argv=None):
     R4, cycles = (1e-2, 1.0) if a.quick else (a.R4, a.cycles)
     cases = [("T/1.5", 1.0)] if a.quick else CASES
     if a.cases:  # "none": collect finished runs only
-        want = [(c.split(":")[0], float(c.split(":")[1])) for c in a.cases.split(",")
-                if c.strip() and c.strip() != "none"]
+        want = []
+        for c in a.cases.split(","):
+            c = c.strip()
+            if c and c != "none":
+                try:
+                    mesh, tol = c.split(":")
+                    want.append((mesh, float(tol)))
+                except ValueError:
+                    raise SystemExit(f"--cases: expected MESH:TOLERANCE (e.g. T/2:0.75), got "
+                                     f"{c!r}") from None
         bad = [c for c in want if c[0] not in MESHES]
         if bad:
             raise SystemExit(f"unknown meshes {bad}; choose from {list(MESHES)}")

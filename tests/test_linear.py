@@ -8,10 +8,13 @@ from petsc4py import PETSc
 from fsi_cutfem.solvers.linear import DirectSolver
 
 
-def _saddle(comm, n=40, m=10):
+def _saddle(comm, n=40, m=10, singular=False):
     """[[K, B^T], [B, 0]] with K the 1D Laplacian (n) and B a (m x n) averaging operator:
-    indefinite, zero diagonal block, as in the Stokes/FSI systems (pivoting is needed)."""
+    indefinite, zero diagonal block, as in the Stokes/FSI systems (pivoting is needed).
+    ``singular``: the last multiplier never appears (zero column) and its row repeats the
+    one before."""
     N = n + m
+    top = m - 2 if singular else m - 1
     A = PETSc.Mat().createAIJ(((PETSc.DECIDE, N), (PETSc.DECIDE, N)), nnz=(12, 12), comm=comm)
     r0, r1 = A.getOwnershipRange()
     for i in range(r0, r1):
@@ -21,9 +24,9 @@ def _saddle(comm, n=40, m=10):
                 A.setValue(i, i - 1, -1.0)
             if i < n - 1:
                 A.setValue(i, i + 1, -1.0)
-            A.setValue(i, n + (i * m) // n, 1.0)
+            A.setValue(i, n + min((i * m) // n, top), 1.0)
         else:
-            k = i - n
+            k = min(i - n, top)
             for j in range(k * n // m, (k + 1) * n // m):
                 A.setValue(i, j, 1.0)
     A.assemble()
@@ -92,23 +95,7 @@ def test_badly_scaled_rows_pass_singular_fails(comm):
     xr = x_ref.getArray(readonly=True)
     # the scaled solve reproduces the unscaled one (both backward stable; cond ~ 1e3)
     assert np.max(np.abs(x.getArray(readonly=True) - xr)) <= 1e-11 * np.max(np.abs(xr))
-    # singular: the last multiplier never appears (zero column) and its row repeats another
-    S = PETSc.Mat().createAIJ(((PETSc.DECIDE, n + m), (PETSc.DECIDE, n + m)), nnz=(12, 12),
-                              comm=comm)
-    s0, s1 = S.getOwnershipRange()
-    for i in range(s0, s1):
-        if i < n:
-            S.setValue(i, i, 2.0)
-            if i > 0:
-                S.setValue(i, i - 1, -1.0)
-            if i < n - 1:
-                S.setValue(i, i + 1, -1.0)
-            S.setValue(i, n + min((i * m) // n, m - 2), 1.0)
-        else:
-            k = min(i - n, m - 2)
-            for j in range(k * n // m, (k + 1) * n // m):
-                S.setValue(i, j, 1.0)
-    S.assemble()
+    S = _saddle(comm, n, m, singular=True)
     y = S.createVecRight()
     with pytest.raises((RuntimeError, FloatingPointError), match="singular"):
         lu = DirectSolver(S, "mumps")
