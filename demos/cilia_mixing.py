@@ -46,7 +46,7 @@ import fsi_cutfem  # noqa: F401
 from mpi4py import MPI
 
 from fsi_cutfem.io import plot_stretch, read_timeseries, write_json
-from fsi_cutfem.scenes.runner import Simulation
+from fsi_cutfem.scenes.runner import Simulation, stored_run
 from fsi_cutfem.scenes.schema import load_scene
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -68,30 +68,14 @@ ORDER = ["A1", "C1", "C3", "B3", "C2", "B2", "A2", "A3", "A4"]  # trend question
 _KEYS = ("domain", "mesh", "fluid", "cilium", "actuation", "time", "tracking")
 
 
-def _same_scene(folder: Path, scene: dict) -> bool:
-    try:
-        old = json.loads((folder / "scene.json").read_text())
-    except (OSError, ValueError):
-        return False
-    return all(old.get(k) == scene.get(k) for k in _KEYS)
-
-
-def _finished(folder: Path, scene: dict):
-    try:
-        summ = json.loads((folder / "summary.json").read_text())
-    except (OSError, ValueError):
-        return None
-    return summ if summ.get("status") == "finished" and _same_scene(folder, scene) else None
-
-
 def run_case(case: str, out: Path, quick: bool, comm) -> dict:
     overrides = ["time.cycles=0.02"] if quick else []
     scene = load_scene(ROOT / "scenes" / f"mixing_{case}.toml", overrides)
     folder = out / case
-    summ = _finished(folder, scene)
-    if summ is None:
+    state, summ, resumable = stored_run(folder, scene, _KEYS, comm=comm)
+    if state != "finished":
         # an interrupted or failed run of the same scene continues from its checkpoint
-        resume = (folder / "checkpoint" / "meta.json").exists() and _same_scene(folder, scene)
+        resume = state in ("stopped", "failed") and resumable
         if comm.rank == 0:
             print(f"[cilia_mixing] {'resuming' if resume else 'running'} {case} -> {folder}",
                   flush=True)
@@ -155,16 +139,13 @@ def main(argv=None):
     for case in CASES:
         overrides = ["time.cycles=0.02"] if quick else []
         scene = load_scene(ROOT / "scenes" / f"mixing_{case}.toml", overrides)
-        summ = _finished(out / case, scene)
-        if summ is None and _same_scene(out / case, scene):
-            try:  # a failed or interrupted run: report how far it got (kept results)
-                summ = json.loads((out / case / "summary.json").read_text())
+        state, summ, _ = stored_run(out / case, scene, _KEYS)
+        if state in ("failed", "stopped"):  # report how far it got (kept results)
+            if summ is not None:
                 failed[case] = {"status": summ.get("status"),
                                 "t_reached": summ.get("t_end_reached"),
                                 "stretch_at_stop": (summ.get("tracking") or {}).get(
                                     "stretch_final")}
-            except (OSError, ValueError):
-                pass
             summ = None
         if summ is not None:
             res[case] = _entry(case, summ)

@@ -33,7 +33,7 @@ import fsi_cutfem  # noqa: F401
 from mpi4py import MPI
 
 from fsi_cutfem.io import write_json
-from fsi_cutfem.scenes.runner import Simulation
+from fsi_cutfem.scenes.runner import Simulation, stored_run
 from fsi_cutfem.scenes.schema import load_scene
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,22 +44,9 @@ MESHES = {"T/1.5": ([76, 58], [0.0, 0.6, 3.0]),   # h = 0.0132 = T/1.5 (the defa
 CASES = [("T/1.5", 0.75), ("T/1.5", 0.5), ("T/2", 0.75)]
 
 
-def _finished(folder: Path, scene: dict):
-    """The summary of a finished (or failed) run in ``folder`` whose physics and numerics equal
-    ``scene`` (outputs may differ), else None: lets the study reuse e.g. the default run."""
-    try:
-        old = json.loads((folder / "scene.json").read_text())
-        summ = json.loads((folder / "summary.json").read_text())
-    except (OSError, ValueError):
-        return None
-    # compared as written, not re-validated: a key added to the schema since (e.g.
-    # fluid.interface_scheme) would be filled with today's default and make a run of the old
-    # method look like one of the new
-    keys = ("domain", "mesh", "fluid", "cilium", "actuation", "time")
-    done = summ.get("status") == "finished" or str(summ.get("status")).startswith("failed")
-    if done and all(old[k] == scene[k] for k in keys):
-        return summ  # finished or failed: both are results of the study
-    return None
+#: a stored run counts if these scene sections equal the case's (outputs may differ: lets the
+#: study reuse e.g. the default run)
+_KEYS = ("domain", "mesh", "fluid", "cilium", "actuation", "time")
 
 
 def main(argv=None):
@@ -97,7 +84,9 @@ def main(argv=None):
                 "output.fields=['u', 'p']"]
         sc = load_scene(ROOT / "scenes" / "default.toml", sets)
         case = f"mesh{n[0]}x{n[1]}_tol{tol}"
-        done = _finished(Path(a.out) / case, sc)
+        state, done, _ = stored_run(Path(a.out) / case, sc, _KEYS)
+        if state not in ("finished", "failed"):  # finished or failed: both are results
+            done = None
         if done is None and (name, tol) not in want:
             continue  # another call runs it
         try:

@@ -1,7 +1,7 @@
 """``fsi-cutfem``: run, sweep, resume and inspect cilia scenes.
 
     fsi-cutfem run SCENE.toml [--set key=value ...] [--out DIR]
-    fsi-cutfem sweep SCENE.toml --param key=v1,v2,... [--set ...] [--out DIR]
+    fsi-cutfem sweep SCENE.toml --param key=v1,v2,... [--set ...] [--out DIR] [--fresh]
     fsi-cutfem resume DIR
     fsi-cutfem replay DIR --cycles N [--cycle-start A] [--start-time T0] [--out OUT]
     fsi-cutfem info SCENE.toml [--set ...]
@@ -10,6 +10,11 @@ Parallel: ``.venv/bin/mpiexec -n 2 .venv/bin/fsi-cutfem run SCENE.toml``. Scenes
 validated before anything is built (see ``scenes/README.md`` for the keys). Exit codes: 0 done,
 2 bad scene / arguments, 3 numerical failure (results up to the failure are kept),
 130 interrupted (a checkpoint is written; continue with ``fsi-cutfem resume DIR``).
+
+A sweep started again with the same arguments reuses its finished cases and resumes the
+interrupted ones from their checkpoints, so a sweep of many hours can be stopped and continued;
+two sweeps over disjoint value lists into the same OUT use two cores, and one more run with the
+full list then only collects the table.
 """
 
 from __future__ import annotations
@@ -107,7 +112,7 @@ def _parse_values(text: str):
 
 def _cmd_sweep(a) -> int:
     from fsi_cutfem.io import plot_sweep, write_json
-    from fsi_cutfem.scenes.runner import Simulation
+    from fsi_cutfem.scenes.runner import Simulation, stored_run
     key, _, vals = a.param.partition("=")
     if not vals:
         raise ValueError(f"--param must be key=v1,v2,..., got {a.param!r}")
@@ -123,17 +128,26 @@ def _cmd_sweep(a) -> int:
         sc = copy.deepcopy(sc)
         sc["scene"]["name"] = f"{sc['scene']['name']}[{name}]"
         case_out = out / name
-        _print(f"--- case {name}")
         t0 = time.perf_counter()
+        # the whole scene decides a case (a sweep's cases come from one file)
+        state, s, resumable = (("fresh", None, False) if a.fresh else
+                               stored_run(case_out, sc, keys=tuple(sc)))
+        if state != "finished":  # a failed case runs again: the code may have changed since
+            state = "resume" if state == "stopped" and resumable else "fresh"
+        _print(f"--- case {name}" + {"fresh": "", "finished": " (finished before: reused)",
+                                      "resume": " (resumed from its checkpoint)"}[state])
         try:
-            s = Simulation(sc, out=case_out).run()
+            if state != "finished":
+                s = Simulation(sc, out=case_out).run(resume=state == "resume")
         except Exception as e:  # a failed case is reported, the sweep goes on
             s = {"status": f"failed: {type(e).__name__}: {e}"}
             summ = case_out / "summary.json"
             if summ.exists():
                 s = json.loads(summ.read_text())
-        entries.append({"param": key, "value": v, "dir": str(case_out),
-                        "wall_time_s": time.perf_counter() - t0, "summary": s})
+        # the run's own wall time (over all its invocations), else this attempt's
+        entries.append({"param": key, "value": v, "dir": str(case_out), "started_as": state,
+                        "wall_time_s": s.get("wall_time_s", time.perf_counter() - t0),
+                        "summary": s})
         write_json(out / "sweep.json", {"param": key, "values": values, "cases": entries})
     metrics = {}
     for m in ("q_per_cycle", "mean_flow_rate", "swept_area", "periodic_after_cycle"):
@@ -208,6 +222,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--param", required=True, metavar="KEY=V1,V2,...")
     p.add_argument("--set", action="append", metavar="KEY=VALUE")
     p.add_argument("--out")
+    p.add_argument("--fresh", action="store_true",
+                   help="run every case from t = 0 (default: reuse finished cases of the same "
+                        "scene in OUT and resume interrupted ones from their checkpoint)")
     p.set_defaults(fn=_cmd_sweep)
     p = sub.add_parser("resume", help="continue a run from its last checkpoint")
     p.add_argument("dir")

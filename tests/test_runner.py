@@ -223,6 +223,15 @@ def test_cli_sweep_and_info(tmp_path):
     assert all(c["summary"]["status"] == "finished" for c in sw["cases"])
     assert abs(tips[1] / tips[0] - 2.0) < 0.1
     assert (tmp_path / "sw" / "sweep.csv").exists()
+    # the same sweep again reuses both finished cases (no step is taken) with their numbers
+    r = subprocess.run([exe, "sweep", str(path), "--param", "actuation.f0=2000,4000",
+                        "--out", str(tmp_path / "sw")], capture_output=True, text=True,
+                       env=_clean_env(), timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.count("finished before: reused") == 2, r.stdout
+    again = json.loads((tmp_path / "sw" / "sweep.json").read_text())
+    assert [c["started_as"] for c in again["cases"]] == ["finished", "finished"]
+    assert [c["summary"] for c in again["cases"]] == [c["summary"] for c in sw["cases"]]
     r = subprocess.run([exe, "info", str(path), "--out", str(tmp_path / "info")],
                        capture_output=True, text=True, env=_clean_env(), timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
@@ -314,3 +323,64 @@ def test_stopped_run_names_a_collapsing_solid_element(tmp_path):
     sp.w.x.array[sp._V_to_W] = d.ravel()
     hint = sim._solid_hint()
     assert "det F = 0.02" in hint and "cilium.cells_across" in hint, hint
+
+
+def test_stored_run_states(tmp_path):
+    """What a run folder holds for a scene decides reuse / resume / fresh start (sweep, demos):
+    only a folder whose stored scene equals this one (compared as written) counts."""
+    from fsi_cutfem.scenes.runner import RESULT_KEYS, stored_run
+    sc = load_scene(json.loads(json.dumps(SMALL)))
+    folder = tmp_path / "case"
+    assert stored_run(folder, sc, comm=MPI.COMM_SELF) == ("fresh", None, False)
+    folder.mkdir()
+    (folder / "scene.json").write_text(json.dumps(sc))
+    assert stored_run(folder, sc, comm=MPI.COMM_SELF) == ("stopped", None, False)  # killed
+    (folder / "checkpoint").mkdir()
+    meta = folder / "checkpoint" / "meta.json"
+    meta.write_text(json.dumps({"ranks": 2}))
+    assert stored_run(folder, sc, comm=MPI.COMM_SELF)[2] is False  # written by 2 ranks
+    meta.write_text(json.dumps({"ranks": 1}))
+    assert stored_run(folder, sc, comm=MPI.COMM_SELF) == ("stopped", None, True)
+    for status, state in (("interrupted", "stopped"), ("failed: StepTooSmallError: x", "failed"),
+                          ("finished", "finished")):
+        (folder / "summary.json").write_text(json.dumps({"status": status, "q": 1.5}))
+        st, summ, _ = stored_run(folder, sc, comm=MPI.COMM_SELF)
+        assert (st, summ) == (state, {"status": status, "q": 1.5})
+    # another modulus is another run; a section outside the compared keys does not matter
+    other = json.loads(json.dumps(sc))
+    other["cilium"][0]["modulus"] *= 2
+    assert stored_run(folder, other, comm=MPI.COMM_SELF)[0] == "fresh"
+    other = json.loads(json.dumps(sc))
+    other["output"]["plots"] = not other["output"]["plots"]
+    assert "output" not in RESULT_KEYS
+    assert stored_run(folder, other, comm=MPI.COMM_SELF)[0] == "finished"
+    assert stored_run(folder, other, keys=tuple(other), comm=MPI.COMM_SELF)[0] == "fresh"
+    # a stored scene lacking a key that today's schema fills in is not this scene
+    old = json.loads(json.dumps(sc))
+    del old["fluid"]["interface_scheme"]
+    (folder / "scene.json").write_text(json.dumps(old))
+    assert stored_run(folder, sc, comm=MPI.COMM_SELF)[0] == "fresh"
+
+
+def test_r4_sweep_report_checks():
+    """The R4-sweep checks (demos/r4_sweep.py): q must fall with R4, and the flow rate's
+    maximum must lie inside [1e-4, 1e-3] with a lower value on both sides."""
+    import importlib.util
+    path = Path(__file__).resolve().parents[1] / "demos" / "r4_sweep.py"
+    spec = importlib.util.spec_from_file_location("r4_sweep", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+
+    def cases(r4, q, status=None):
+        return [{"R4": r, "q_last": v, "mean_flow_rate": v * r * 1e4,
+                 "status": (status or {}).get(r, "finished")} for r, v in zip(r4, q)]
+    r4 = [1e-4, 3e-4, 1e-3, 3e-3]
+    ck = mod.checks(cases(r4, [1.0, 0.9, 0.2, 0.01]))  # rates 1, 2.7, 2, 0.3 (x 1e-4 1e4)
+    assert ck["q_decreasing"] and ck["R4_max_flow_rate"] == 3e-4 and ck["max_flow_rate_inside"]
+    ck = mod.checks(cases(r4, [1.0, 0.2, 0.01, 0.001]))  # rate falls from the first value on
+    assert ck["R4_max_flow_rate"] == 1e-4 and not ck["max_flow_rate_inside"]
+    ck = mod.checks(cases(r4, [1.0, 1.1, 0.2, 0.01]))
+    assert not ck["q_decreasing"]
+    # unfinished cases do not count; fewer than three finished: no verdict
+    ck = mod.checks(cases(r4, [1.0, 0.9, 0.2, 0.01], {3e-4: "interrupted", 1e-3: "failed: x"}))
+    assert ck["q_decreasing"] is None and ck["max_flow_rate_inside"] is None

@@ -57,11 +57,47 @@ from fsi_cutfem.tracking.mixing import max_mixing_entropy
 
 _log = get_logger(__name__)
 
-__all__ = ["Simulation", "RunInterrupted"]
+__all__ = ["Simulation", "RunInterrupted", "stored_run", "RESULT_KEYS"]
 
 COLUMNS_BASE = ["step", "t", "dt", "newton", "tip_x", "tip_y", "tip_u", "tip_v", "fx", "fy",
                 "max_move", "split_cells", "Q_left", "Q_right", "Q_right_line"]
 PHASES = ["cut", "assemble", "factor", "solve"]
+
+
+#: the scene sections that decide a run's numbers (``scene`` names it, ``output`` says what is
+#: written and when)
+RESULT_KEYS = ("domain", "mesh", "fluid", "cilium", "actuation", "time", "tracking", "metrics")
+
+
+def stored_run(folder: str | Path, scene: dict, keys: tuple[str, ...] = RESULT_KEYS,
+               comm=MPI.COMM_WORLD) -> tuple[str, dict | None, bool]:
+    """What an existing run folder holds for ``scene``: ``(state, summary, resumable)``.
+
+    ``state`` is ``"finished"``, ``"failed"`` (a run of this scene that ended so; its summary),
+    ``"stopped"`` (interrupted, or killed before it wrote a summary) or ``"fresh"`` (no run of
+    this scene there). ``resumable``: a checkpoint written by ``comm.size`` ranks is present.
+    The folder's ``scene.json`` must equal ``scene`` in the sections ``keys``, compared as
+    written: re-validating a stored scene would fill keys added to the schema since with today's
+    defaults (e.g. ``fluid.interface_scheme``) and let a run of an older method pass for one of
+    today's. Collective; rank 0 reads.
+    """
+    folder = Path(folder)
+    res = ("fresh", None, False)
+    if comm.rank == 0:
+        def read(path):
+            try:
+                return json.loads(path.read_text())
+            except (OSError, ValueError):
+                return None
+        old = read(folder / "scene.json")
+        ref = json.loads(json.dumps(scene))  # as it would be written
+        if old is not None and all(old.get(k) == ref.get(k) for k in keys):
+            summ, meta = read(folder / "summary.json"), read(folder / "checkpoint" / "meta.json")
+            status = str((summ or {}).get("status"))
+            state = ("finished" if status == "finished" else
+                     "failed" if status.startswith("failed") else "stopped")
+            res = (state, summ, meta is not None and meta.get("ranks") == comm.size)
+    return comm.bcast(res, root=0)
 
 
 class RunInterrupted(KeyboardInterrupt):
