@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from fsi_cutfem.io.plots import plot_field, plot_flow_rate, plot_sweep, plot_tip_path
+from fsi_cutfem.io.plots import (plot_field, plot_flow_rate, plot_sweep, plot_tip_path,
+                                 plot_tip_paths)
 from fsi_cutfem.io.timeseries import TimeSeriesWriter, read_timeseries
 
 COLS = ["t", "dt", "Q", "tip_x", "step"]
@@ -119,6 +120,12 @@ def test_plots(tmp_path):
     # all forcing to the right: no blue line
     assert not _has(_png(plot_tip_path(tip, np.abs(fx) + 1, tmp_path / "red.png")),
                     (0, 0, 1))
+    # one panel per case (figure 5.4): all forcing to the right in every panel: no blue
+    grid = [{"tip_xy": tip * a, "fx": np.abs(fx) + 1, "title": f"a = {a}"} for a in (1, 2, 3)]
+    img = _png(plot_tip_paths(grid, tmp_path / "paths.png", columns=2))
+    assert _has(img, (1, 0, 0)) and not _has(img, (0, 0, 1))
+    with pytest.raises(ValueError, match="at least one"):
+        plot_tip_paths([], tmp_path / "none.png")
     _png(plot_flow_rate(t, {"x=1": np.sin(w * t), "x=2": (t[::2], np.cos(w * t[::2]))},
                         tmp_path / "Q.png", period=T))
     xs, ys = np.meshgrid(np.linspace(0, 2, 9), np.linspace(0, 1, 5))

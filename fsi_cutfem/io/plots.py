@@ -21,7 +21,7 @@ from mpl_toolkits.axes_grid1 import make_axes_locatable
 
 from fsi_cutfem.metrics.cycles import cycle_boundaries
 
-__all__ = ["plot_tip_path", "plot_flow_rate", "plot_field", "plot_sweep", "plot_stretch"]
+__all__ = ["plot_tip_path", "plot_tip_paths", "plot_flow_rate", "plot_field", "plot_sweep", "plot_stretch"]
 
 RED, BLUE, GREY = "#ff0000", "#0000ff", "#808080"
 
@@ -34,24 +34,11 @@ def _save(fig: Figure, path) -> Path:
     return path
 
 
-def plot_tip_path(tip_xy, fx, path, base=None, title=None) -> Path:
-    """Tip path, red where the horizontal forcing component ``fx > 0`` and blue where
-    ``fx < 0`` (thesis figure 5.5: red while the rotating force points to the right).
-
-    Args:
-        tip_xy: tip positions ``(m, 2)`` in time order.
-        fx: horizontal force component at the same samples ``(m,)``; segment i is coloured
-            by the sign of ``fx[i] + fx[i+1]`` (grey where it is 0).
-        path: PNG file.
-        base: optional anchor point ``(x, y)`` of the cilium, drawn as a black square.
-        title: optional title.
-    """
+def _draw_tip_path(ax, tip_xy, fx, base=None, title=None, legend=True) -> None:
     P = np.asarray(tip_xy, dtype=float)
     f = np.asarray(fx, dtype=float)
     if P.ndim != 2 or P.shape[1] != 2 or f.shape != (P.shape[0],):
         raise ValueError(f"need tip_xy (m, 2) and fx (m,), got {P.shape} and {f.shape}")
-    fig = Figure(figsize=(5.0, 5.0), dpi=100)
-    ax = fig.add_subplot()
     s = np.sign(f[:-1] + f[1:])
     if P.shape[0] >= 2:
         colors = np.where(s > 0, RED, np.where(s < 0, BLUE, GREY))
@@ -75,12 +62,44 @@ def plot_tip_path(tip_xy, fx, path, base=None, title=None) -> Path:
         handles.append(Line2D([], [], color=BLUE, lw=2, label="$f_x < 0$"))
     if base is not None:
         handles.append(Line2D([], [], color="k", marker="s", ls="none", label="base"))
-    if handles:
+    if handles and legend:
         ax.legend(handles=handles, loc="best", fontsize=8)
     ax.set_xlabel("x")
     ax.set_ylabel("y")
     if title:
         ax.set_title(title)
+
+
+def plot_tip_path(tip_xy, fx, path, base=None, title=None) -> Path:
+    """Tip path, red where the horizontal forcing component ``fx > 0`` and blue where
+    ``fx < 0`` (thesis figure 5.5: red while the rotating force points to the right).
+
+    Args:
+        tip_xy: tip positions ``(m, 2)`` in time order.
+        fx: horizontal force component at the same samples ``(m,)``; segment i is coloured
+            by the sign of ``fx[i] + fx[i+1]`` (grey where it is 0).
+        path: PNG file.
+        base: optional anchor point ``(x, y)`` of the cilium, drawn as a black square.
+        title: optional title.
+    """
+    fig = Figure(figsize=(5.0, 5.0), dpi=100)
+    _draw_tip_path(fig.add_subplot(), tip_xy, fx, base, title)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_tip_paths(paths: list[dict], path, columns: int = 4) -> Path:
+    """Several tip paths side by side (thesis figure 5.4: one panel per R4), each as
+    :func:`plot_tip_path`; ``paths`` holds dicts with ``tip_xy``, ``fx`` and optional
+    ``base`` and ``title``."""
+    if not paths:
+        raise ValueError("plot_tip_paths needs at least one path")
+    cols = min(columns, len(paths))
+    rows = -(-len(paths) // cols)
+    fig = Figure(figsize=(3.2 * cols, 3.2 * rows), dpi=100)
+    for k, e in enumerate(paths):
+        _draw_tip_path(fig.add_subplot(rows, cols, k + 1), e["tip_xy"], e["fx"], e.get("base"),
+                       e.get("title"), legend=k == 0)
     fig.tight_layout()
     return _save(fig, path)
 

@@ -1,0 +1,130 @@
+"""Report of the rotating-force R4 sweep (thesis section 5.1.2, figures 5.4, 5.7, 5.8).
+
+Reads the case folders that ``fsi-cutfem sweep scenes/rotating_sweep.toml --param
+actuation.R4=...`` wrote (one per R4, finished or not) and evaluates the checks of the
+transport scenes:
+
+* the flow per cycle q (last complete cycle) decreases with R4 (figure 5.7);
+* the mean flow rate q omega has its maximum inside [1e-4, 1e-3], at an R4 with a lower
+  value on both sides (the thesis finds 3e-4, figure 5.8);
+* the cycles needed to become periodic (tip path change per cycle below
+  ``metrics.periodicity_tolerance``) versus R4.
+
+Only finished cases enter the checks; the others are listed with how far they got.
+
+Usage:
+    .venv/bin/python demos/r4_sweep.py [--dir output/sweep_R4] [--json results/r4_sweep.json]
+
+JSON: ``cases`` (per R4, ascending: ``R4``, ``omega``, ``status``, ``t_reached``, ``cycles``,
+``q_per_cycle``, ``q_last``, ``mean_flow_rate``, ``periodicity_change``,
+``periodic_after_cycle``, ``swept_area``, ``steps``, ``newton_mean``, ``wall_time_s``,
+``ranks``, ``dofs``), ``finished`` (R4 of the finished cases), ``checks``
+(``q_decreasing``, ``R4_max_flow_rate``, ``max_flow_rate_inside`` with ``thesis_R4_max`` =
+3e-4; None while fewer than three cases are finished), ``missing``. PNGs beside the JSON:
+``<stem>_tip_paths.png`` (one panel per R4, red while f_x > 0) and ``<stem>.png`` (q, q omega
+and the cycles to periodicity versus R4).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import fsi_cutfem  # noqa: F401
+import numpy as np
+
+from fsi_cutfem.io import plot_sweep, plot_tip_paths, read_timeseries, write_json
+
+THESIS_R4_MAX = 3e-4
+INTERVAL = (1e-4, 1e-3)
+
+
+def _case(folder: Path) -> dict | None:
+    try:
+        scene = json.loads((folder / "scene.json").read_text())
+    except (OSError, ValueError):
+        return None
+    try:
+        s = json.loads((folder / "summary.json").read_text())
+    except (OSError, ValueError):
+        s = {"status": "running or killed (no summary yet)"}
+    q = s.get("q_per_cycle") or []
+    return {"R4": float(scene["actuation"]["R4"]),
+            "omega": float(scene["actuation"]["R4"]) * scene["cilium"][0]["modulus"]
+            / scene["fluid"]["viscosity"],
+            "dir": str(folder), "status": s.get("status"), "t_reached": s.get("t_end_reached"),
+            "t_end": scene["time"]["end"], "cycles": s.get("cycles"), "q_per_cycle": q,
+            "q_last": q[-1] if q else None, "mean_flow_rate": s.get("mean_flow_rate"),
+            "periodicity_change": s.get("periodicity_change"),
+            "periodic_after_cycle": s.get("periodic_after_cycle"),
+            "swept_area": s.get("swept_area"), "steps": s.get("steps"),
+            "newton_mean": s.get("newton_iterations_mean"), "wall_time_s": s.get("wall_time_s"),
+            "ranks": s.get("ranks"), "dofs": s.get("dofs"),
+            "base": [scene["cilium"][0]["x"], 0.0]}
+
+
+def checks(cases: list[dict]) -> dict:
+    """The sweep's checks on the finished cases (ascending R4)."""
+    fin = [c for c in cases if c["status"] == "finished" and c["q_last"] is not None]
+    out = {"q_decreasing": None, "R4_max_flow_rate": None, "max_flow_rate_inside": None,
+           "interval": list(INTERVAL), "thesis_R4_max": THESIS_R4_MAX}
+    if len(fin) < 3:
+        return out
+    r4 = np.array([c["R4"] for c in fin])
+    q = np.array([c["q_last"] for c in fin])
+    rate = np.array([c["mean_flow_rate"] for c in fin])
+    out["q_decreasing"] = bool(np.all(np.diff(q) < 0))
+    k = int(np.argmax(rate))
+    out["R4_max_flow_rate"] = float(r4[k])
+    # a maximum needs a lower flow rate on both sides
+    interior = 0 < k < len(fin) - 1
+    out["max_flow_rate_inside"] = bool(interior and INTERVAL[0] <= r4[k] <= INTERVAL[1])
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--dir", default="output/sweep_R4", help="the sweep's --out folder")
+    ap.add_argument("--json", default="results/r4_sweep.json")
+    a = ap.parse_args(argv)
+    root = Path(a.dir)
+    cases = sorted((c for c in map(_case, sorted(root.glob("actuation_R4=*"))) if c),
+                   key=lambda c: c["R4"])
+    if not cases:
+        raise SystemExit(f"no sweep cases in {root}: run 'fsi-cutfem sweep "
+                         f"scenes/rotating_sweep.toml --param actuation.R4=... --out {root}'")
+    data = {"cases": cases, "finished": [c["R4"] for c in cases if c["status"] == "finished"],
+            "missing": [{"R4": c["R4"], "status": c["status"], "t_reached": c["t_reached"],
+                         "t_end": c["t_end"]} for c in cases if c["status"] != "finished"],
+            "checks": checks(cases)}
+    path = Path(a.json)
+    panels = []
+    for c in cases:
+        try:
+            ts = read_timeseries(Path(c["dir"]) / "timeseries.csv")
+        except (OSError, ValueError):
+            continue
+        panels.append({"tip_xy": np.c_[ts["tip_x"], ts["tip_y"]], "fx": ts["fx"],
+                       "base": c["base"],
+                       "title": f"R4 = {c['R4']:g}" + ("" if c["status"] == "finished" else
+                                                       f" (t = {ts['t'][-1]:.3g} s)")})
+    if panels:
+        plot_tip_paths(panels, path.with_name(path.stem + "_tip_paths.png"))
+    fin = [c for c in cases if c["status"] == "finished"]
+    if fin:
+        plot_sweep([c["R4"] for c in fin],
+                   {"q (last cycle) [m$^2$]": [c["q_last"] for c in fin],
+                    r"q $\omega$ [m$^2$/s]": [c["mean_flow_rate"] for c in fin],
+                    "periodic after cycle": [c["periodic_after_cycle"] for c in fin]},
+                   path.with_name(path.stem + ".png"), xlabel="$R_4 = \\omega t_3$")
+    write_json(path, data)
+    ck = data["checks"]
+    print(f"{len(fin)} of {len(cases)} cases finished; q decreasing: {ck['q_decreasing']}; "
+          f"max of q omega at R4 = {ck['R4_max_flow_rate']} (inside {list(INTERVAL)}: "
+          f"{ck['max_flow_rate_inside']}; thesis {THESIS_R4_MAX}); wrote {path}")
+    return data
+
+
+if __name__ == "__main__":
+    main()
