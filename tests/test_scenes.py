@@ -330,6 +330,15 @@ def test_shipped_scenes_present():
     assert {"default.toml", "step_force.toml", "rotating_sweep.toml"} | mixing <= names
     d = load_scene(ROOT / "scenes" / "default.toml")
     assert d["actuation"]["omega"] == 3.0 and d["time"]["end"] == pytest.approx(2 / 3)
+    # the R4 sweep's base is the default scene run for 4 cycles: same mesh, physics and step
+    # control (an unset step tolerance once fell back to the schema default, 15x smaller)
+    sw = load_scene(ROOT / "scenes" / "rotating_sweep.toml")
+    for key in ("domain", "mesh", "fluid", "cilium", "actuation", "boundary"):
+        assert sw.get(key) == d.get(key), key
+    strip = ("cycles", "end")
+    assert ({k: v for k, v in sw["time"].items() if k not in strip}
+            == {k: v for k, v in d["time"].items() if k not in strip})
+    assert sw["time"]["cycles"] == 4
     st = load_scene(ROOT / "scenes" / "step_force.toml")
     assert st["time"]["end"] == pytest.approx(20 * 1.0 / (4e3 * 0.5), rel=1e-12)
     # thesis tables 5.1-5.3: moduli in f0 L (f0 L = 4e3 Pa), thicknesses in L, R4 from the
