@@ -5,12 +5,13 @@ Domain: square channel of height H = 1 cm (length W = H), beam of length 0.5 H a
 eta = 1 mPa s, pressure drop 10 Pa through traction boundaries (p1 = 10 Pa left, p2 = 0
 right), no-slip top and bottom. Solid: incompressible neo-Hookean, modulus G_s = 1 MPa,
 quasi-static. Time: ten backward-Euler steps of 1e-4 s to t = 1e-3 s. XFEM on N x N
-background meshes (modified Gerstenberger-Wall, kappa = eta) against the body-fitted ALE
-reference (fsi_cutfem.solvers.mbfm) on a converged mesh; fields compared along Gamma_fs.
+background meshes, graded towards the beam (GRADING) or uniform (modified Gerstenberger-Wall,
+kappa = eta), against the body-fitted ALE reference (fsi_cutfem.solvers.mbfm) on a converged
+mesh; fields compared along Gamma_fs.
 
 Usage:
     .venv/bin/python demos/beam_pressure_drop.py [--quick] [--slow] [--mbfm-convergence]
-        [--thesis-scheme] [--json PATH]
+        [--thesis-scheme] [--mesh graded|uniform] [--mbfm-json PATH] [--json PATH]
 
 JSON keys (default results/beam_pressure_drop.json): ``N`` (XFEM resolutions run),
 ``diff_ux``, ``diff_p``, ``diff_tau`` (relative L2 differences along Gamma_fs against MBFM,
@@ -18,7 +19,8 @@ one per N; u_x on Gamma is the solid velocity, ~0 once the beam has settled, so
 ``diff_ux_over_U0`` also gives the rms difference over the channel velocity scale U0), ``tip_xfem`` [[dx, dy] per N], ``tip_mbfm`` [dx, dy], ``newton_iterations``
 (per N: list per step), ``step_time_s`` (per N: mean wall time per step), ``phase_time_s``
 (per N: {cut, assemble, factor, solve} summed over the run), ``dofs`` (per N),
-``split_cells`` (per N: cells with fluid on both sides of the tip), ``flux_mismatch`` (per N:
+``mesh`` (the grading, default, or ``{"kind": "uniform"}`` with ``--mesh uniform``, whose
+default JSON is ``results/beam_pressure_drop_uniform.json``), ``split_cells`` (per N: cells with fluid on both sides of the tip), ``flux_mismatch`` (per N:
 max over steps of |Q_left - Q_outlet| / |Q_outlet| and |Q_right - Q_outlet| / |Q_outlet|,
 Q_left/Q_right the line fluxes at x = 0.2137 H / 0.7863 H), ``flux_conservative`` (per N,
 the same with the conservative section flux of :class:`fsi_cutfem.metrics.SectionFlux`:
@@ -70,11 +72,20 @@ def _zero(x):
     return np.zeros((2, x.shape[1]))
 
 
-def run_xfem(N, nsteps=NSTEPS, out=None, thesis_scheme=False):
+#: ``--mesh graded`` (default): the N x N cells of the uniform mesh, 3x finer in x over
+#: [0.47, 0.57] H (the beam and its tip excursion, 0.49 ... 0.554 H) and in y over
+#: [0.43, 0.55] H (the tip), with ramps of 0.1 H; there h = H / (2.1 N), away from the bands
+#: H / (0.7 N). The difference from MBFM sits at the tip (on the uniform meshes all of the
+#: tau_xy and p error lies on the 20% of Gamma around it), where the uniform N = 201 mesh has
+#: 2 cells per tip radius. Same dofs as uniform; a step costs 1.85x (more cut cells).
+GRADING = {"x": ("band", 0.47 * H, 0.57 * H, 3.0), "y": ("band", 0.43 * H, 0.55 * H, 3.0)}
+
+
+def run_xfem(N, nsteps=NSTEPS, out=None, thesis_scheme=False, graded=False):
     comm = MPI.COMM_WORLD
     sm = rounded_cilium(L, T, tip_radius=R_TIP, base=(0.5 * H, 0.0), h=T / 3, comm=MPI.COMM_SELF)
     sp = SolidProblem(sm, G_I=G_S)
-    msh, ft = box_mesh((0, 0), (H, H), (N, N), comm=comm)
+    msh, ft = box_mesh((0, 0), (H, H), (N, N), comm=comm, grading=GRADING if graded else None)
     t0 = time.perf_counter()
     fsi = MonolithicFSI(msh, sp, eta=ETA, dt=DT, dirichlet=(ft, {BOTTOM: _zero, TOP: _zero}),
                         pressure_bcs=(ft, {LEFT: DP, RIGHT: 0.0}),
@@ -107,12 +118,13 @@ def run_xfem(N, nsteps=NSTEPS, out=None, thesis_scheme=False):
     if out is not None:
         u = fsi.fluid.w.sub(0).collapse()
         u.name = "u"
-        with FieldWriter(comm, Path(out) / f"xfem_N{N}_fluid", [u]) as w:
+        tag = f"xfem_N{N}{'_graded' if graded else ''}"
+        with FieldWriter(comm, Path(out) / f"{tag}_fluid", [u]) as w:
             w.write(fsi.t)
         d = sp.displacement()
         d.name = "d"
         if comm.rank == 0:
-            with FieldWriter(MPI.COMM_SELF, Path(out) / f"xfem_N{N}_solid", [d]) as w:
+            with FieldWriter(MPI.COMM_SELF, Path(out) / f"{tag}_solid", [d]) as w:
                 w.write(fsi.t)
     return dict(N=N, tip=list(map(float, fsi.tip_displacement([0.5 * H, L]))), iterations=iters,
                 step_time=float(np.mean(times)), phases=phases, setup_s=setup,
@@ -253,8 +265,8 @@ def main(argv=None):
     ap.add_argument("--no-mbfm", action="store_true", help="skip the MBFM reference")
     ap.add_argument("--N", type=int, nargs="*", default=None, help="override the resolutions")
     ap.add_argument("--json", default=None,
-                    help="results file (default results/beam_pressure_drop.json, "
-                         "results/beam_pressure_drop_thesis_scheme.json with --thesis-scheme)")
+                    help="results file (default results/beam_pressure_drop[_thesis_scheme]"
+                         "[_uniform].json)")
     ap.add_argument("--mbfm-convergence", action="store_true",
                     help="also run the MBFM reference at resolutions 1 and 2 and report their "
                          "differences from the reference (its own discretisation error)")
@@ -263,11 +275,18 @@ def main(argv=None):
                          "(no geometric-conservation correction, no interface term)")
     ap.add_argument("--reuse", action="store_true",
                     help="take the XFEM runs from an existing JSON (only run MBFM and compare)")
+    ap.add_argument("--mesh", choices=("graded", "uniform"), default="graded",
+                    help="N x N background cells graded towards the beam and its tip "
+                         "(GRADING, default) or uniform (the thesis' meshes)")
+    ap.add_argument("--mbfm-json", default=None, metavar="PATH",
+                    help="take the MBFM reference (tip, interface fields) from this results "
+                         "JSON instead of solving it again")
     a = ap.parse_args(argv)
     Ns = a.N or ([51] if a.quick else [51, 101, 201] + ([301] if a.slow else []))
     nsteps = 2 if a.quick else NSTEPS
-    path = Path(a.json or ("results/beam_pressure_drop_thesis_scheme.json" if a.thesis_scheme
-                           else "results/beam_pressure_drop.json"))
+    graded = a.mesh == "graded"
+    stem = "results/beam_pressure_drop" + ("_thesis_scheme" if a.thesis_scheme else "")
+    path = Path(a.json or (stem + ("" if graded else "_uniform") + ".json"))
     if a.reuse:
         import json
 
@@ -282,8 +301,20 @@ def main(argv=None):
         Ns, nsteps = old["N"], old["steps"]
     else:
         runs = [run_xfem(N, nsteps, out="output/beam_pressure_drop",
-                         thesis_scheme=a.thesis_scheme) for N in Ns]
-    mb = None if a.no_mbfm else run_mbfm(a.quick)
+                         thesis_scheme=a.thesis_scheme, graded=graded) for N in Ns]
+    if a.no_mbfm:
+        mb = None
+    elif a.mbfm_json:
+        import json
+
+        ref = json.loads(Path(a.mbfm_json).read_text())
+        if "fields_mbfm" not in ref or ref.get("steps") != nsteps:
+            raise SystemExit(f"{a.mbfm_json} holds no MBFM reference of {nsteps} steps")
+        mb = dict(tip=ref["tip_mbfm"], dofs=ref["mbfm"]["dofs"], time_s=ref["mbfm"]["time_s"],
+                  resolution=ref["mbfm"]["resolution"], source=str(a.mbfm_json),
+                  fields={k: np.asarray(v) for k, v in ref["fields_mbfm"].items()})
+    else:
+        mb = run_mbfm(a.quick)
     data = dict(N=Ns, tip_xfem=[r["tip"] for r in runs],
                 newton_iterations=[r["iterations"] for r in runs],
                 step_time_s=[r["step_time"] for r in runs],
@@ -292,6 +323,9 @@ def main(argv=None):
                 flux_mismatch=[r["flux_mismatch"] for r in runs],
                 flux_conservative=[r.get("flux_conservative") for r in runs], steps=nsteps,
                 scheme="thesis" if a.thesis_scheme else "conservative",
+                mesh=({"kind": "graded", "grading": {k: [g[0], *map(float, g[1:])]
+                                                     for k, g in GRADING.items()}}
+                      if graded else {"kind": "uniform"}),
                 fields_xfem=[{k: np.asarray(v).tolist() for k, v in r["fields"].items()}
                              for r in runs])
     if mb is not None:
@@ -302,7 +336,7 @@ def main(argv=None):
                     diff_tau=[d["tau_xy"] for d in diffs],
                     diff_tau_E=[d.get("tau_xy_E") for d in diffs], tip_mbfm=mb["tip"],
                     mbfm=dict(dofs=mb["dofs"], time_s=mb["time_s"],
-                              resolution=mb["resolution"]),
+                              resolution=mb["resolution"], source=mb.get("source", "solved")),
                     fields_mbfm={k: np.asarray(v).tolist() for k, v in mb["fields"].items()})
     if mb is not None and a.mbfm_convergence and not a.quick:
         conv = []
