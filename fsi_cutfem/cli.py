@@ -138,7 +138,8 @@ def _cmd_sweep(a) -> int:
                                       "resume": " (resumed from its checkpoint)"}[state])
         try:
             if state != "finished":
-                s = Simulation(sc, out=case_out).run(resume=state == "resume")
+                s = Simulation(sc, out=case_out, stop_after=a.stop_after).run(
+                    resume=state == "resume")
         except Exception as e:  # a failed case is reported, the sweep goes on
             s = {"status": f"failed: {type(e).__name__}: {e}"}
             summ = case_out / "summary.json"
@@ -149,6 +150,10 @@ def _cmd_sweep(a) -> int:
                         "wall_time_s": s.get("wall_time_s", time.perf_counter() - t0),
                         "summary": s})
         write_json(out / "sweep.json", {"param": key, "values": values, "cases": entries})
+        if s.get("status") == "interrupted":  # Ctrl-C / SIGTERM stops the sweep, not the case
+            _print(f"sweep interrupted in case {name} (checkpoint written); the same command "
+                   "continues it")
+            return 130
     metrics = {}
     for m in ("q_per_cycle", "mean_flow_rate", "swept_area", "periodic_after_cycle"):
         col = []
@@ -225,6 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--fresh", action="store_true",
                    help="run every case from t = 0 (default: reuse finished cases of the same "
                         "scene in OUT and resume interrupted ones from their checkpoint)")
+    p.add_argument("--stop-after", type=int, default=None, help=argparse.SUPPRESS)
     p.set_defaults(fn=_cmd_sweep)
     p = sub.add_parser("resume", help="continue a run from its last checkpoint")
     p.add_argument("dir")

@@ -210,11 +210,19 @@ def test_cli_sweep_and_info(tmp_path):
     path = tmp_path / "small.json"
     path.write_text(json.dumps(sc))
     exe = str(Path(sys.executable).parent / "fsi-cutfem")
-    r = subprocess.run([exe, "sweep", str(path), "--param", "actuation.f0=2000,4000",
-                        "--out", str(tmp_path / "sw")], capture_output=True, text=True,
+    cmd = [exe, "sweep", str(path), "--param", "actuation.f0=2000,4000", "--out",
+           str(tmp_path / "sw")]
+    # interrupted in its first case (as by Ctrl-C after one step): the sweep stops there
+    r = subprocess.run(cmd + ["--stop-after", "1"], capture_output=True, text=True,
                        env=_clean_env(), timeout=600)
+    assert r.returncode == 130, r.stderr[-2000:]
+    assert not (tmp_path / "sw" / "actuation_f0=4000").exists()
+    # the same command continues: the first case from its checkpoint, the second fresh
+    r = subprocess.run(cmd, capture_output=True, text=True, env=_clean_env(), timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.count("resumed from its checkpoint") == 1, r.stdout
     sw = json.loads((tmp_path / "sw" / "sweep.json").read_text())
+    assert [c["started_as"] for c in sw["cases"]] == ["resume", "fresh"]
     assert [c["value"] for c in sw["cases"]] == [2000, 4000]
     tips = [c["summary"]["tip_final"][0] - 0.5 for c in sw["cases"]]
     # inertialess start-up: the tip displacement is nearly linear in the force (small motion
@@ -224,9 +232,7 @@ def test_cli_sweep_and_info(tmp_path):
     assert abs(tips[1] / tips[0] - 2.0) < 0.1
     assert (tmp_path / "sw" / "sweep.csv").exists()
     # the same sweep again reuses both finished cases (no step is taken) with their numbers
-    r = subprocess.run([exe, "sweep", str(path), "--param", "actuation.f0=2000,4000",
-                        "--out", str(tmp_path / "sw")], capture_output=True, text=True,
-                       env=_clean_env(), timeout=600)
+    r = subprocess.run(cmd, capture_output=True, text=True, env=_clean_env(), timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.count("finished before: reused") == 2, r.stdout
     again = json.loads((tmp_path / "sw" / "sweep.json").read_text())
