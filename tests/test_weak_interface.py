@@ -118,11 +118,14 @@ def test_gw_elimination_matches_ufl_local_forms(small_problem):
     assert np.abs(K_np - K_ufl).max() < 1e-11 * scale
 
 
-def test_kappa_eta_reproduces_original_gw(small_problem):
-    """Modified GW with kappa = eta == original GW (eliminated) for a Newtonian fluid."""
-    st = small_problem
-    A1, b1 = st.assemble()
+def test_kappa_eta_reproduces_original_gw():
+    """Modified GW with kappa = eta == original GW (eliminated) for a Newtonian fluid, with
+    the thesis' exact local mass (no floor: the floor enters only the modified scheme's E
+    mass, and moves it by floor / cut fraction, 1e-5 here)."""
+    st = cyl.make("gw_modified", 8, (0.013, -0.021), gp=None)
     orig = cyl.make("gw_original", 8, (0.013, -0.021), gp=None)
+    st.gw_mass_floor = orig.gw_mass_floor = 0.0
+    A1, b1 = st.assemble()
     A2, b2 = orig.assemble()
     D1, D2 = _dense(A1), _dense(A2)
     assert np.abs(D1 - D2).max() < 1e-11 * np.abs(D1).max()  # same matrix up to round-off
@@ -259,3 +262,46 @@ def test_singular_local_mass_is_a_collective_error(comm):
         w[0] = 0.0  # the first cut cell of rank 0 only
     with pytest.raises(DegenerateCutError, match="singular local Gerstenberger-Wall mass"):
         GWLocal(st.msh, replace(vol, weights=w), st.ci.cut.interface)
+
+
+def test_mass_floor_bounds_the_penalty_of_a_sliver(small_problem):
+    """A cut whose fluid part shrinks like a corner sliver (area e^2, interface length e) keeps
+    an O(1) GW penalty without a mass floor, however small e (the stall of the cilium scene's
+    Newton iteration, see fluid.stokes.GW_MASS_FLOOR); the default floor 1e-6 fades it out,
+    and leaves an ordinary cut's matrix within 1e-6 / fraction of the thesis' scheme."""
+    from dataclasses import replace
+
+    from fsi_cutfem.fluid.stokes import GW_MASS_FLOOR
+    st = small_problem
+    vol, itf = st.ci.cut.volume, st.ci.cut.interface
+    k = 0  # shrink the first cut cell's fluid part by e in length
+    w, wi = vol.weights.copy(), itf.weights.copy()
+    frac = w[k].sum() / 0.5  # fluid fraction of that cell (reference weights)
+    norms = {}
+    for e in (1.0, 1e-3, 1e-5):
+        w[k], wi[k] = vol.weights[k] * e**2, itf.weights[k] * e
+        for floor in (0.0, GW_MASS_FLOOR):
+            gw = GWLocal(st.msh, replace(vol, weights=w), replace(itf, weights=wi), floor)
+            norms[e, floor] = np.linalg.norm(gw.modified(1.0)[0][k])
+    # thesis' scheme: the scaled sliver's penalty does not decay (it is scale invariant)
+    assert norms[1e-5, 0.0] == pytest.approx(norms[1.0, 0.0], rel=1e-3)
+    # with the floor it decays like e^2 / floor once e^2 frac << floor
+    assert norms[1e-5, GW_MASS_FLOOR] < 1e-3 * norms[1.0, GW_MASS_FLOOR]
+    # an ordinary cut (fraction frac ~ 0.1 here) moves by about floor / frac
+    assert frac > 1e-2
+    assert abs(norms[1.0, GW_MASS_FLOOR] / norms[1.0, 0.0] - 1) < 10 * GW_MASS_FLOOR / frac
+
+
+def test_recut_zeroes_the_dofs_the_solid_covers():
+    """Dofs left without fluid by a re-cut get their constrained value 0 at once (their
+    constraint rows would otherwise show their old velocity as a residual); active dofs keep
+    their values."""
+    st = cyl.make("gw_modified", 32, (0.013, -0.021), gp=None)  # cells inside the disk
+    rng = np.random.default_rng(3)
+    st.w.x.array[:] = rng.normal(size=st.w.x.array.size)
+    before = st.w.x.array.copy()
+    st.recut(SolidBoundary.circle((0.2, -0.021), cyl.R))  # the disk moves right by 0.187
+    inactive = np.asarray(st.inactive)
+    active = np.setdiff1d(np.arange(before.size), inactive)
+    assert inactive.size > 0 and np.all(st.w.x.array[inactive] == 0.0)
+    assert np.array_equal(st.w.x.array[active], before[active])

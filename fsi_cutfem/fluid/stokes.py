@@ -40,13 +40,23 @@ from fsi_cutfem.forms.stabilization import ghost_penalty as ghost_penalty_form
 from fsi_cutfem.forms.stabilization import pressure_ghost_penalty
 from fsi_cutfem.solvers.linear import block_values, nest_to_aij, solve_direct
 
-__all__ = ["METHODS", "DEFAULT_GHOST_PENALTY", "StokesResult", "CutStokes", "outer_bcs", "taylor_hood_space", "solve_direct"]
+__all__ = ["METHODS", "DEFAULT_GHOST_PENALTY", "GW_MASS_FLOOR", "StokesResult", "CutStokes", "outer_bcs", "taylor_hood_space", "solve_direct"]
 
 METHODS = ("gw_modified", "gw_original", "nitsche")
 #: ghost-penalty constants (gamma_u, gamma_p) per method, chosen from the small-cut and
 #: convergence studies of demos/cylinder.py
 DEFAULT_GHOST_PENALTY = {"gw_modified": (1e-3, 1e-3), "gw_original": (1e-3, 1e-3),
                          "nitsche": (5e-2, 5e-2)}
+
+
+#: default floor delta of the local GW mass M(K_f) + delta M(K). The E space (discontinuous
+#: P2) on a corner sliver of the fluid (fraction 1e-7 ... 1e-5 of the cell) has a nearly
+#: singular mass, so with delta = 0 its penalty is O(1) however small the sliver and jumps with
+#: the sliver's shape; the geometry-frozen Newton Jacobian cannot follow and stalls (default
+#: cilium scene, the step to t = 1/6 s: 8 iterations, residual 1e-2 ... 8e-2 for four of them;
+#: with delta = 1e-6: 3 iterations). The scheme stays consistent for any delta; 1e-6 changes
+#: the mass of a cut with fraction f by 1e-6 / f (< 0.1% for f > 1e-3).
+GW_MASS_FLOOR = 1e-6
 
 
 def taylor_hood_space(msh: dolfinx.mesh.Mesh) -> fem.FunctionSpace:
@@ -126,6 +136,7 @@ class CutStokes:
             small-cuts and convergence.
         gw_mass_floor: delta in M(K_f) + delta M(K) for the local GW mass (see
             :class:`~fsi_cutfem.coupling.weak_dirichlet.GWLocal`); 0 is the thesis' scheme.
+            Default :data:`GW_MASS_FLOOR`.
         gw_e_degree: degree of the discontinuous E space (1 or 2). Default 2: like the
             thesis' Q2-discontinuous E it contains the velocity shape functions, and it keeps
             the error flatter in kappa (h = 1/16: err_u 1.2e-3 vs 2.4e-3 for degree 1 at
@@ -145,7 +156,7 @@ class CutStokes:
                  dirichlet=None, pressure_point=None, degree: int = 4,
                  nitsche_gamma: float = 20.0, solver: str = "mumps",
                  ghost_penalty: tuple[float, float] | None | str = "default",
-                 pressure_mean: float | None = None, gw_mass_floor: float = 0.0,
+                 pressure_mean: float | None = None, gw_mass_floor: float = GW_MASS_FLOOR,
                  gw_e_degree: int = 2, pressure_bcs=None, interface_continuity: bool = False):
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
@@ -234,6 +245,12 @@ class CutStokes:
 
     def _refresh_inactive(self):
         self.inactive = inactive_dofs(self.W, self.ci.cell_class)
+        # dofs without fluid take their constrained value 0 now: a dof that the solid covered
+        # between two Newton iterations still held its velocity (about the solid's), and its
+        # constraint row showed that as a fluid residual of its size (measured 7.5 against a
+        # converged 3e-3 on the default scene), costing iterations; the fluid does not see
+        # these values (their columns are eliminated), so this changes no solution
+        self.w.x.array[self.inactive] = 0.0
         zero = fem.Function(self.W)
         self.bcs = self._outer_bcs + [fem.dirichletbc(zero, self.inactive)]
         nloc = self.W.dofmap.index_map.size_local + self.W.dofmap.index_map.num_ghosts
