@@ -247,9 +247,12 @@ class CutStokes:
         self.inactive = inactive_dofs(self.W, self.ci.cell_class)
         # dofs without fluid take their constrained value 0 now: a dof that the solid covered
         # between two Newton iterations still held its velocity (about the solid's), and its
-        # constraint row showed that as a fluid residual of its size (measured 7.5 against a
-        # converged 3e-3 on the default scene), costing iterations; the fluid does not see
-        # these values (their columns are eliminated), so this changes no solution
+        # constraint row showed that as a fluid residual of its size (7.5 at one iteration
+        # of the default scene's step to t = 1/6 s, against a converged 3e-3). Such values
+        # also entered the step's reference residual and so loosened the convergence test:
+        # beam demo, graded N = 51, 10 steps: 29 Newton iterations with them, 35 without, the
+        # tip the same to 4e-11 relative. The fluid does not see these values (their columns
+        # are eliminated), so this changes no solution, only what the residual reports
         self.w.x.array[self.inactive] = 0.0
         zero = fem.Function(self.W)
         self.bcs = self._outer_bcs + [fem.dirichletbc(zero, self.inactive)]
