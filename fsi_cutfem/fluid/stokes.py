@@ -54,8 +54,8 @@ DEFAULT_GHOST_PENALTY = {"gw_modified": (1e-3, 1e-3), "gw_original": (1e-3, 1e-3
 #: singular mass, so with delta = 0 its penalty is O(1) however small the sliver and jumps with
 #: the sliver's shape; the geometry-frozen Newton Jacobian cannot follow and stalls (default
 #: cilium scene, the step to t = 1/6 s: 8 iterations, residual 1e-2 ... 8e-2 for four of them;
-#: with delta = 1e-6: 3 iterations). The scheme stays consistent for any delta; 1e-6 changes
-#: the mass of a cut with fraction f by 1e-6 / f (< 0.1% for f > 1e-3).
+#: repeated from the same state with delta = 1e-6: 3). The scheme stays consistent for any
+#: delta; 1e-6 changes the mass of a cut with fraction f by 1e-6 / f (< 0.1% for f > 1e-3).
 GW_MASS_FLOOR = 1e-6
 
 
