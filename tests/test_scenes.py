@@ -331,11 +331,15 @@ def test_shipped_scenes_present():
     d = load_scene(ROOT / "scenes" / "default.toml")
     assert d["actuation"]["omega"] == 3.0 and d["time"]["end"] == pytest.approx(2 / 3)
     # the R4 sweep's base is the default scene run for 4 cycles: same mesh, physics and step
-    # control (an unset step tolerance once fell back to the schema default, 15x smaller)
+    # control (an unset step tolerance once fell back to the schema default, 15x smaller); only
+    # its first step is 1e-4 s instead of 2e-4 s, so that it stays below period/100 up to
+    # R4 = 1e-2 (dt_min follows it)
     sw = load_scene(ROOT / "scenes" / "rotating_sweep.toml")
     for key in ("domain", "mesh", "fluid", "cilium", "actuation", "boundary"):
         assert sw.get(key) == d.get(key), key
-    strip = ("cycles", "end")
+    assert sw["time"]["dt"] == 1e-4
+    load_scene(ROOT / "scenes" / "rotating_sweep.toml", ["actuation.R4=1e-2"])  # valid
+    strip = ("cycles", "end", "dt", "dt_min")
     assert ({k: v for k, v in sw["time"].items() if k not in strip}
             == {k: v for k, v in d["time"].items() if k not in strip})
     assert sw["time"]["cycles"] == 4
