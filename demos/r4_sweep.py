@@ -94,10 +94,6 @@ def main(argv=None):
     if not cases:
         raise SystemExit(f"no sweep cases in {root}: run 'fsi-cutfem sweep "
                          f"scenes/rotating_sweep.toml --param actuation.R4=... --out {root}'")
-    data = {"cases": cases, "finished": [c["R4"] for c in cases if c["status"] == "finished"],
-            "missing": [{"R4": c["R4"], "status": c["status"], "t_reached": c["t_reached"],
-                         "t_end": c["t_end"]} for c in cases if c["status"] != "finished"],
-            "checks": checks(cases)}
     path = Path(a.json)
     panels = []
     for c in cases:
@@ -105,12 +101,18 @@ def main(argv=None):
             ts = read_timeseries(Path(c["dir"]) / "timeseries.csv")
         except (OSError, ValueError):
             continue
+        if c["t_reached"] is None:  # still running (or killed): how far its record goes
+            c["t_reached"] = float(ts["t"][-1])
         panels.append({"tip_xy": np.c_[ts["tip_x"], ts["tip_y"]], "fx": ts["fx"],
                        "base": c["base"],
                        "title": f"R4 = {c['R4']:g}" + ("" if c["status"] == "finished" else
                                                        f" (t = {ts['t'][-1]:.3g} s)")})
     if panels:
         plot_tip_paths(panels, path.with_name(path.stem + "_tip_paths.png"))
+    data = {"cases": cases, "finished": [c["R4"] for c in cases if c["status"] == "finished"],
+            "missing": [{"R4": c["R4"], "status": c["status"], "t_reached": c["t_reached"],
+                         "t_end": c["t_end"]} for c in cases if c["status"] != "finished"],
+            "checks": checks(cases)}
     fin = [c for c in cases if c["status"] == "finished"]
     if fin:
         plot_sweep([c["R4"] for c in fin],
