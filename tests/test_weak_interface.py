@@ -287,7 +287,8 @@ def test_mass_floor_bounds_the_penalty_of_a_sliver(small_problem):
     assert norms[1e-5, 0.0] == pytest.approx(norms[1.0, 0.0], rel=1e-3)
     # with the floor it decays like e^2 / floor once e^2 frac << floor
     assert norms[1e-5, GW_MASS_FLOOR] < 1e-3 * norms[1.0, GW_MASS_FLOOR]
-    # an ordinary cut (fraction frac ~ 0.1 here) moves by about floor / frac
+    # an ordinary cut (fraction frac = 0.73 here) moves by about floor / frac (measured 2e-6;
+    # 10x headroom)
     assert frac > 1e-2
     assert abs(norms[1.0, GW_MASS_FLOOR] / norms[1.0, 0.0] - 1) < 10 * GW_MASS_FLOOR / frac
 
