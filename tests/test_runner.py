@@ -390,3 +390,25 @@ def test_r4_sweep_report_checks():
     # unfinished cases do not count; fewer than three finished: no verdict
     ck = mod.checks(cases(r4, [1.0, 0.9, 0.2, 0.01], {3e-4: "interrupted", 1e-3: "failed: x"}))
     assert ck["q_decreasing"] is None and ck["max_flow_rate_inside"] is None
+
+
+@pytest.mark.mpi
+def test_stored_run_is_the_same_on_every_rank(comm, tmp_path_shared):
+    """stored_run is collective: rank 0 reads, every rank gets its answer; a checkpoint counts
+    as resumable only when it was written by this many ranks."""
+    from fsi_cutfem.scenes.runner import stored_run
+    sc = load_scene(json.loads(json.dumps(SMALL)))
+    folder = tmp_path_shared / "case"
+    if comm.rank == 0:
+        (folder / "checkpoint").mkdir(parents=True)
+        (folder / "scene.json").write_text(json.dumps(sc))
+        (folder / "summary.json").write_text(json.dumps({"status": "interrupted"}))
+        (folder / "checkpoint" / "meta.json").write_text(json.dumps({"ranks": comm.size}))
+    comm.barrier()
+    res = stored_run(folder, sc, comm=comm)
+    assert res == ("stopped", {"status": "interrupted"}, True)
+    assert comm.allgather(res) == [res] * comm.size
+    if comm.rank == 0:
+        (folder / "checkpoint" / "meta.json").write_text(json.dumps({"ranks": comm.size + 1}))
+    comm.barrier()
+    assert stored_run(folder, sc, comm=comm)[2] is False
