@@ -285,6 +285,8 @@ def main(argv=None):
     Ns = a.N or ([51] if a.quick else [51, 101, 201] + ([301] if a.slow else []))
     nsteps = 2 if a.quick else NSTEPS
     graded = a.mesh == "graded"
+    if a.mbfm_json and not Path(a.mbfm_json).is_file():  # before the XFEM runs, not after
+        raise SystemExit(f"--mbfm-json {a.mbfm_json}: no such file")
     stem = "results/beam_pressure_drop" + ("_thesis_scheme" if a.thesis_scheme else "")
     path = Path(a.json or (stem + ("" if graded else "_uniform") + ".json"))
     if a.reuse:
@@ -307,7 +309,10 @@ def main(argv=None):
     elif a.mbfm_json:
         import json
 
-        ref = json.loads(Path(a.mbfm_json).read_text())
+        try:
+            ref = json.loads(Path(a.mbfm_json).read_text())
+        except (OSError, ValueError) as e:
+            raise SystemExit(f"--mbfm-json {a.mbfm_json}: cannot read a results JSON ({e})")
         if "fields_mbfm" not in ref or ref.get("steps") != nsteps:
             raise SystemExit(f"{a.mbfm_json} holds no MBFM reference of {nsteps} steps")
         mb = dict(tip=ref["tip_mbfm"], dofs=ref["mbfm"]["dofs"], time_s=ref["mbfm"]["time_s"],
