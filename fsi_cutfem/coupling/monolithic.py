@@ -182,6 +182,7 @@ class MonolithicFSI:
         self.final_correction = bool(final_correction)
         self._rate = None  # (fluid, solid) rate of the last step for the predictor
         self._run_ref = [0.0, 0.0]  # largest residual per block over the run (convergence)
+        self._ptap, self._ptap_version = None, -1  # persistent P^T A_ff P (periodic)
 
     # ------------------------------------------------------------------------ geometry
     def _boundary(self) -> SolidBoundary:
@@ -626,7 +627,8 @@ class MonolithicFSI:
     def _system(self):
         """Jacobian (MatNest -> AIJ) and residual at the current state and cut."""
         fl, sp = self.fluid, self.solid
-        A_ff, b_f = fl.assemble()
+        # the fluid's persistent matrix (one sparsity over the Newton loop; not destroyed here)
+        A_ff, b_f = fl.assemble(reuse=True)
         Hv, Hs, Minv, Tsf, Hc, hc, Ps, ps = self._coupling()
         f_l2g, s_l2g, fs, ss = self._layouts()
         fbc = fl._bc_mask
@@ -669,9 +671,18 @@ class MonolithicFSI:
             self._scales = (max(b_f.norm(), 1e-300), 0.0)
         pc = self.periodic
         if pc is not None:  # reduce the fluid blocks with the periodic constraint operator
-            full = [A_ff, A_fs, A_sf, r_f]
-            A_ff, A_fs, A_sf = A_ff.ptap(pc.P), pc.P.transposeMatMult(A_fs), A_sf.matMult(pc.P)
-            r_f = pc.reduce_vector(full[3])
+            full = [A_fs, A_sf, r_f]
+            # P^T A_ff P into a persistent product: its symbolic phase (the larger part of its
+            # cost) is redone only when the fluid's sparsity grows
+            if self._ptap is None or self._ptap_version != fl.pattern_version:
+                if self._ptap is not None:
+                    self._ptap.destroy()
+                self._ptap = A_ff.ptap(pc.P)
+                self._ptap_version = fl.pattern_version
+            else:
+                A_ff.ptap(pc.P, result=self._ptap)
+            A_ff, A_fs, A_sf = self._ptap, pc.P.transposeMatMult(A_fs), A_sf.matMult(pc.P)
+            r_f = pc.reduce_vector(full[2])
             self._block_norms = (r_f.norm(), self._block_norms[1])
         Kc, rhs, isr, K = nest_to_aij([[A_ff, A_fs], [A_sf, A_ss]],
                                       [r_f.getArray(readonly=True), rs_loc], self.comm)
@@ -693,7 +704,7 @@ class MonolithicFSI:
             ds = self.comm.bcast(ds if self.comm.rank == 0 else None, root=0)
             sp.w.x.array[: self.ns] += ds
             sp.w.x.scatter_forward()
-        extra = [A_ff, b_f, A_fs, A_sf, A_ss, J_s, R_s, r_f, K]
+        extra = [b_f, A_fs, A_sf, A_ss, J_s, R_s, r_f, K]  # A_ff is persistent
         if pc is not None:
             extra += full
         return Kc, rhs, store, extra

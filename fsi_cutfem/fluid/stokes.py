@@ -27,6 +27,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 import dolfinx.fem as fem
+import dolfinx.fem.petsc
 import dolfinx.mesh
 from fsi_cutfem.assembly import inactive_dofs
 from fsi_cutfem.assembly.integration import CutIntegration
@@ -232,6 +233,9 @@ class CutStokes:
             self._mean_form = ci.form(q * ci.dx)
             self._area_form = ci.form(fem.Constant(msh, 1.0) * ci.dx)
         self._setup_bcs()
+        self._pattern = None  # persistent matrix of assemble(reuse=True), see _reusable_matrix
+        self._pattern_facets = np.zeros(0, np.int32)
+        self.pattern_version = 0
 
     # ------------------------------------------------------------------------------------
     def _ufs_values(self, x, n, seg, t):
@@ -286,10 +290,61 @@ class CutStokes:
         v[r.weights == 0] = 0.0
         return v
 
-    def assemble(self):
-        """Assemble the system matrix and right-hand side (with all constraints)."""
+    def _reusable_matrix(self) -> PETSc.Mat:
+        """The persistent matrix of :meth:`assemble` with ``reuse=True`` (collective).
+
+        Its sparsity holds every coupling any cut can create: all background cells (every
+        cut-cell, interface and GW term is cell-local, so a cut only removes couplings; the
+        dofs inside the solid keep their unit diagonal) and the ghost-penalty facets of every
+        cut seen so far. It grows (a new matrix, ``pattern_version`` + 1) only when a cut has
+        ghost-penalty facets outside it, so a Newton loop keeps one sparsity: no pattern is
+        rebuilt per iteration and products with it (the periodic P^T A P) can reuse their
+        symbolic phase. Pattern entries that a cut does not use are explicit zeros.
+        """
+        gp = (self.ci.ghost_penalty_facets if self.ghost_penalty is not None
+              else np.zeros(0, np.int32))
+        new = np.setdiff1d(gp, self._pattern_facets)
+        if self._pattern is not None and self.msh.comm.allreduce(new.size, MPI.SUM) == 0:
+            return self._pattern
+        if self._pattern is not None:
+            self._pattern.destroy()
+        self._pattern_facets = np.union1d(self._pattern_facets, gp).astype(np.int32)
+        u, _ = ufl.TrialFunctions(self.W)
+        v, _ = ufl.TestFunctions(self.W)
+        # a dolfinx sparsity pattern couples all dofs of a cell (facet: of both cells),
+        # whatever blocks of the mixed element the integrand uses
+        form = ufl.inner(u, v) * ufl.dx
+        subdomains = {}  # dx: all owned cells (dolfinx's default for the unmarked integral)
+        if self.ghost_penalty is not None:
+            tdim = self.msh.topology.dim
+            self.msh.topology.create_connectivity(tdim - 1, tdim)
+            ents = fem.compute_integration_domains(fem.IntegralType.interior_facet,
+                                                   self.msh.topology, self._pattern_facets)
+            form = form + ufl.inner(ufl.jump(u), ufl.jump(v)) * ufl.dS(1)
+            subdomains[fem.IntegralType.interior_facet] = [(1, np.asarray(ents, np.int32))]
+        if getattr(self, "_pattern_compiled", None) is None:
+            self._pattern_compiled = fem.compile_form(self.msh.comm, form)
+        pf = fem.create_form(self._pattern_compiled, [self.W, self.W], self.msh, subdomains,
+                             {}, {})
+        self._pattern = fem.petsc.create_matrix(pf)
+        # insert the whole pattern once: PETSc's first final assembly squeezes out
+        # preallocated entries that were never set, and a later cut using them would then
+        # fail as a new nonzero (the element matrices carry explicit zeros for unused blocks)
+        fem.petsc.assemble_matrix(self._pattern, pf)
+        self._pattern.assemble()
+        self.pattern_version += 1
+        return self._pattern
+
+    def assemble(self, reuse: bool = False):
+        """Assemble the system matrix and right-hand side (with all constraints).
+
+        Args:
+            reuse: assemble into the persistent matrix of :meth:`_reusable_matrix` (same
+                object and sparsity from call to call; the caller must not destroy it)
+                instead of a new matrix with this cut's sparsity.
+        """
         t0 = time.perf_counter()
-        A = self.a.assemble_matrix(bcs=self.bcs)
+        A = self.a.assemble_matrix(bcs=self.bcs, A=self._reusable_matrix() if reuse else None)
         b = self.L.assemble_vector(bcs=self.bcs, a=self.a)
         if self.method in ("gw_modified", "gw_original"):
             gw = self._gw()
