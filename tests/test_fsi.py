@@ -232,3 +232,32 @@ def test_final_correction_reduces_the_newton_error():
     err = {k: np.abs(tips[k] - tips["tight"]).max() / abs(tips["tight"][0]) for k in ("off", "on")}
     assert err["off"] > 1e-8  # the stopping error the correction removes (measured 3.9e-8)
     assert err["on"] < 5e-9  # measured 1.0e-9; the rtol 1e-10 reference itself is ~4e-10 off
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_predictor_extrapolation(order):
+    """The Newton start x_n + dt * rate is the quadratic extrapolation through the last three
+    time levels (exact, to round-off, for a state quadratic in time, with three different
+    step sizes), and the linear one with ``predictor_order`` 1 or one level of history."""
+    fsi = object.__new__(MonolithicFSI)  # only the predictor's state is needed
+    rng = np.random.default_rng(1)
+    a, b, c = rng.normal(size=(3, 7))
+
+    def x(t):
+        return a + b * t + c * t ** 2
+
+    t0, hp, h, dt = 0.3, 0.02, 0.035, 0.05
+    t1, t2 = t0 + hp, t0 + hp + h
+    r_prev, r = (x(t1) - x(t0)) / hp, (x(t2) - x(t1)) / h
+    fsi.predictor_order, fsi._h, fsi._h_prev = order, h, hp
+    fsi._rate, fsi._rate_prev = (r, 2 * r), (r_prev, 2 * r_prev)
+    rf, rs = fsi._predictor_rates(dt)
+    linear = x(t2) + dt * r
+    want = x(t2 + dt) if order == 2 else linear
+    # round-off of differences of O(1) values divided by steps of O(0.01): ~1e-13
+    assert np.abs(x(t2) + dt * rf - want).max() <= 1e-12
+    assert np.allclose(rs, 2 * rf, rtol=1e-14, atol=0)
+    # the quadratic term matters here: the linear start is off by c dt (h + dt) ~ 0.004
+    assert np.abs(linear - x(t2 + dt)).max() > 1e-3
+    fsi._rate_prev = None  # first step after a start or an old checkpoint: linear
+    assert np.array_equal(fsi._predictor_rates(dt)[0], r)

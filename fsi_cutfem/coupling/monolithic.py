@@ -110,8 +110,14 @@ class MonolithicFSI:
         pressure_point: ``((x, y), value)``: a mesh vertex where the pressure is fixed (needed
             when no pressure boundary makes it unique, e.g. a periodic channel). Choose an
             interior vertex away from the solid: a pin on a periodic side is one-sided.
-        predictor: start each step's Newton iteration from the linear extrapolation of the
-            last two time levels (default True).
+        predictor: start each step's Newton iteration from the extrapolation of the last
+            time levels (default True): quadratic through the last three once they exist
+            (``predictor_order`` 2), else linear through the last two.
+        predictor_order: 2 (default) or 1 (linear only). Default scene, first 30 steps
+            (serial): 3.13 -> 2.17 Newton iterations per step with 2 instead of 1 (the step
+            sequence the same, the tip at step 30 the same to 1.5e-8 relative, within the
+            Newton tolerance), 17% less wall time: a linear predictor's O(dt^2) error needs a
+            third Newton update at rtol = 1e-6, the quadratic one's O(dt^3) does not.
         chord, chord_ratio: reuse the LU factors of the step's first iteration as long as the
             fluid residual drops by at least ``chord_ratio`` per iteration. Off by default:
             measured by benchmarks/fsi_newton_options.py (2k-cell channel, 15 steps of
@@ -136,7 +142,8 @@ class MonolithicFSI:
                  dirichlet=None, pressure_bcs=None, degree: int = 4, rtol: float = 1e-6,
                  max_iterations: int = 25, ghost_penalty="default",
                  max_split_cells: int = 2, periodic=None, pressure_point=None,
-                 predictor: bool = True, chord: bool = False, chord_ratio: float = 0.2,
+                 predictor: bool = True, predictor_order: int = 2, chord: bool = False,
+                 chord_ratio: float = 0.2,
                  final_correction: bool = True,
                  gcl: bool = True, interface_continuity: bool = True):
         if solid.mesh.comm.size != 1:
@@ -178,9 +185,14 @@ class MonolithicFSI:
             self._sbc[bc.dof_indices()[0]] = True
         self.d_n = np.zeros(self.ns)  # solid state at the previous time (W-vector)
         self.predictor = bool(predictor)
+        if predictor_order not in (1, 2):
+            raise ValueError(f"predictor_order must be 1 or 2, got {predictor_order}")
+        self.predictor_order = int(predictor_order)
         self.chord, self.chord_ratio = bool(chord), float(chord_ratio)
         self.final_correction = bool(final_correction)
         self._rate = None  # (fluid, solid) rate of the last step for the predictor
+        self._rate_prev = None  # ... and of the step before (quadratic predictor)
+        self._h = self._h_prev = None  # their step sizes
         self._run_ref = [0.0, 0.0]  # largest residual per block over the run (convergence)
         self._ptap, self._ptap_version = None, -1  # persistent P^T A_ff P (periodic)
 
@@ -450,8 +462,9 @@ class MonolithicFSI:
         rep = StepReport(t=t_new, iterations=0)
         tim = {"cut": 0.0, "assemble": 0.0, "factor": 0.0, "solve": 0.0}
         if self.predictor and self._rate is not None:
-            self.solid.w.x.array[:] += dt * self._rate[1]
-            self.fluid.w.x.array[:] += dt * self._rate[0]
+            rate_f, rate_s = self._predictor_rates(dt)
+            self.solid.w.x.array[:] += dt * rate_s
+            self.fluid.w.x.array[:] += dt * rate_f
         ref = None
         split = 0
         lu, kept = None, []
@@ -571,12 +584,26 @@ class MonolithicFSI:
         self.split_cells = split
         # parallel petsc4py objects that Python collected are destroyed only here (collective)
         PETSc.garbage_cleanup(self.comm)
+        self._rate_prev, self._h_prev = self._rate, self._h
         self._rate = ((self.fluid.w.x.array - xf_n) / dt, (self.solid.w.x.array - self.d_n) / dt)
+        self._h = dt
         dd = (self.solid.w.x.array - self.d_n)[self._solid_vd.reshape(-1, 2)]
         rep.max_move = float(np.sqrt((dd ** 2).sum(axis=1)).max())
         self.t = t_new
         rep.timings = tim
         return rep
+
+    def _predictor_rates(self, dt: float):
+        """Mean rates over the coming step of the extrapolated state (fluid, solid).
+
+        Linear: the last step's rate r. Quadratic through the last three levels (steps h_prev,
+        h; rates r_prev, r): x(t_n + dt) = x_n + dt (r + (r - r_prev) (h + dt) / (h + h_prev)).
+        """
+        r = self._rate
+        if self.predictor_order == 1 or self._rate_prev is None or self._h_prev is None:
+            return r
+        c = (self._h + dt) / (self._h + self._h_prev)
+        return tuple(a + c * (a - b) for a, b in zip(r, self._rate_prev))
 
     @staticmethod
     def _final_correction(lu, r, store, tim):
@@ -610,7 +637,10 @@ class MonolithicFSI:
                 "fluid": self.fluid.w.x.array.copy(),
                 "solid": self.solid.w.x.array.copy(),
                 "rate_fluid": None if self._rate is None else self._rate[0].copy(),
-                "rate_solid": None if self._rate is None else self._rate[1].copy()}
+                "rate_solid": None if self._rate is None else self._rate[1].copy(),
+                "rate_prev_fluid": None if self._rate_prev is None else self._rate_prev[0].copy(),
+                "rate_prev_solid": None if self._rate_prev is None else self._rate_prev[1].copy(),
+                "h": self._h, "h_prev": self._h_prev}
 
     def set_state(self, st: dict) -> None:
         """Restore a state from :meth:`get_state` (re-cuts the fluid mesh)."""
@@ -620,6 +650,11 @@ class MonolithicFSI:
         self.solid.w.x.array[:] = st["solid"]
         self._rate = None if st["rate_fluid"] is None else (st["rate_fluid"].copy(),
                                                            st["rate_solid"].copy())
+        # states without the previous rate (older checkpoints) continue with a linear
+        # predictor for one step
+        prev = st.get("rate_prev_fluid")
+        self._rate_prev = None if prev is None else (prev.copy(), st["rate_prev_solid"].copy())
+        self._h, self._h_prev = st.get("h", self.dt), st.get("h_prev")
         self.solid.set_time(self.t)
         self.fluid.recut(self._boundary())
         self._check_thin()

@@ -425,7 +425,9 @@ class Simulation:
         self.comm.barrier()
         meta = {"t": st["t"], "dt": st["dt"], "run_ref": st["run_ref"], "step": step,
                 "ranks": self.comm.size,
-                "has_rate": st["rate_fluid"] is not None, "controller": self.ctrl.state(),
+                "has_rate": st["rate_fluid"] is not None,
+                "has_rate_prev": st["rate_prev_fluid"] is not None,
+                "h": st["h"], "h_prev": st["h_prev"], "controller": self.ctrl.state(),
                 "tip_prev": None if tip_prev is None else list(map(float, tip_prev)),
                 "next_out": next_out, "next_ckpt": next_ckpt,
                 "fluid_frames": self._fframes.entries,
@@ -453,7 +455,11 @@ class Simulation:
         st = {"t": meta["t"], "dt": meta["dt"], "run_ref": meta["run_ref"],
               "fluid": data["fluid"], "solid": data["solid"],
               "rate_fluid": data["rate_fluid"] if meta["has_rate"] else None,
-              "rate_solid": data["rate_solid"] if meta["has_rate"] else None}
+              "rate_solid": data["rate_solid"] if meta["has_rate"] else None,
+              "h": meta.get("h", meta["dt"]), "h_prev": meta.get("h_prev")}
+        if meta.get("has_rate_prev"):
+            st["rate_prev_fluid"] = data["rate_prev_fluid"]
+            st["rate_prev_solid"] = data["rate_prev_solid"]
         self.fsi.set_state(st)
         self.ctrl.load(meta["controller"])
         if self.tracking is not None:
