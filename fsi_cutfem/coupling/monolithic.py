@@ -83,6 +83,12 @@ _P2 = basix.create_element(basix.ElementFamily.P, basix.CellType.triangle, 2,
                            basix.LagrangeVariant.gll_warped)
 
 
+def _sum_groups(agg, v: np.ndarray) -> np.ndarray:
+    """Per-point values v[point, ...] summed over the point groups of ``agg``."""
+    rest = v.shape[1:]
+    return (agg @ v.reshape(v.shape[0], int(np.prod(rest)))).reshape(agg.shape[0], *rest)
+
+
 class MonolithicFSI:
     """Inertialess FSI: cut-cell Stokes fluid + incompressible hyperelastic solid.
 
@@ -123,7 +129,7 @@ class MonolithicFSI:
             measured by benchmarks/fsi_newton_options.py (2k-cell channel, 15 steps of
             2e-3 s) it cuts the factorisations from 53 to 38 but raises the iterations from
             53 to 79, and the wall time from 10.5 to 11.9 s; worth it only where factorising
-            dominates. The predictor alone saves 9 of 62 iterations there.
+            dominates. The (linear) predictor alone saves 9 of 62 iterations there.
         final_correction: after the convergence test passes, apply one more update with
             the factors at hand (a back-substitution; default True): the state's Newton
             stopping error, which differs between rank counts, drops by the iteration's
@@ -258,6 +264,24 @@ class MonolithicFSI:
         X = (1 - s)[..., None] * R[(lf + 1) % 3] + s[..., None] * R[(lf + 2) % 3]
         return ok, cell, X
 
+    def _point_groups(self, ok, scell):
+        """Interface points grouped by (fluid cut cell, solid cell): the points of a group
+        share the 12 solid velocity dofs, so operators with solid rows or columns are summed
+        over a group's points before they become sparse entries (about 6x fewer entries,
+        the Gauss points of an interface piece, than one per point).
+
+        Returns (agg, gc, gdofs): the aggregation matrix (groups x valid points, the points
+        in ``ok.ravel()`` order), the cut-cell index of each group and its solid dofs
+        int[G, 6, 2].
+        """
+        pts = np.flatnonzero(ok.ravel())
+        nsc = self._solid_vd.shape[0]
+        key = (pts // ok.shape[1]) * nsc + scell.ravel()[pts]
+        uk, g = np.unique(key, return_inverse=True)
+        agg = scipy.sparse.csr_matrix((np.ones(pts.size), (g.ravel(), np.arange(pts.size))),
+                                      shape=(uk.size, pts.size))
+        return agg, uk // nsc, self._solid_vd[uk % nsc]
+
     # ------------------------------------------------------------------------ operators
     def _coupling(self):
         """Per-rank sparse operators on this rank's cut cells (scipy, local fluid dofs)."""
@@ -273,14 +297,16 @@ class MonolithicFSI:
         # evaluation of the solid displacement basis at the points: Q[(c,q,alpha), solid dof]
         phi = _P2.tabulate(0, X.reshape(-1, 2))[0, :, :, 0].reshape(nc, nq, 6)
         sdofs = self._solid_vd[scell]  # (nc, nq, 6, 2)
-        # H_pts[(c,e), (c,q,alpha)] = w lambda_e (S n)_alpha  -> H_s = H_pts Q
+        agg, gc, gdofs = self._point_groups(ok, scell)
+        # H_pts[(c,e), (c,q,alpha)] = w lambda_e (S n)_alpha  -> H_s = H_pts Q, summed over
+        # the points of each (cut cell, solid cell) group
         Hq = np.einsum("cq,cqk,cqsj->cksqj", gw._wi, gw._li, gw._Sn).reshape(nc, ne, nq, 2)
-        rows = np.broadcast_to((np.arange(nc)[:, None] * ne + np.arange(ne))[:, :, None, None, None],
-                               (nc, ne, nq, 6, 2))
-        vals = Hq[:, :, :, None, :] * phi[:, None, :, :, None]
-        cols = np.broadcast_to(sdofs[:, None], (nc, ne, nq, 6, 2))
-        m = np.broadcast_to(ok[:, None, :, None, None], vals.shape)
-        Hs = scipy.sparse.csr_matrix((vals[m], (rows[m], cols[m])), shape=(nc * ne, self.ns))
+        vals = np.einsum("ceqj,cqa->cqeaj", Hq, phi)[ok]  # (valid point, e, a, j)
+        vals = _sum_groups(agg, vals)
+        rows = np.broadcast_to((gc[:, None] * ne + np.arange(ne))[:, :, None, None], vals.shape)
+        cols = np.broadcast_to(gdofs[:, None], vals.shape)
+        Hs = scipy.sparse.csr_matrix((vals.ravel(), (rows.ravel(), cols.ravel())),
+                                     shape=(nc * ne, self.ns))
         vd = velocity_cell_dofs(W, cells).reshape(nc, 12)
         rows = np.broadcast_to((np.arange(nc)[:, None] * ne + np.arange(ne))[:, :, None],
                                (nc, ne, 12))
@@ -317,16 +343,18 @@ class MonolithicFSI:
         # solid rows: sum_q w_q phi_(b,alpha)(X_q) T[q, alpha, :]
         S_rows, S_cols, S_vals = [], [], []
         for blk, dofs in ((Tu, vd), (Tp, pd)):
-            v = np.einsum("cq,cqb,cqjk->cqbjk", wq, phi, blk)  # (c,q,6,2,k)
-            S_rows.append(np.broadcast_to(sdofs[..., None], v.shape).ravel())
-            S_cols.append(np.broadcast_to(dofs[:, None, None, None, :], v.shape).ravel())
+            v = np.einsum("cq,cqb,cqjk->cqbjk", wq, phi, blk)[ok]  # (valid point, 6, 2, k)
+            v = _sum_groups(agg, v)
+            S_rows.append(np.broadcast_to(gdofs[..., None], v.shape).ravel())
+            S_cols.append(np.broadcast_to(dofs[gc][:, None, None, :], v.shape).ravel())
             S_vals.append(v.ravel())
         Tsf = scipy.sparse.csr_matrix((np.concatenate(S_vals), (np.concatenate(S_rows),
                                        np.concatenate(S_cols))), shape=(self.ns, nW))
-        Hc, hc, Ps, ps = self._interface_velocity_terms(gw, ok, X, phi, sdofs, Hq, lam, pd, nW)
+        Hc, hc, Ps, ps = self._interface_velocity_terms(gw, ok, X, phi, sdofs, Hq, lam, pd, nW,
+                                                        (agg, gc, gdofs))
         return Hv, Hs, Minv, Tsf, Hc, hc, Ps, ps
 
-    def _interface_velocity_terms(self, gw, ok, X, phi, sdofs, Hq, lam, pd, nW):
+    def _interface_velocity_terms(self, gw, ok, X, phi, sdofs, Hq, lam, pd, nW, groups):
         """Geometric-conservation correction of the interface velocity and the continuity
         coupling (switched by ``gcl`` and ``interface_continuity``).
 
@@ -384,12 +412,13 @@ class MonolithicFSI:
             # alpha = f Dd . N(Ddt); Dd . N(Ddt) = -N(Dd) . Ddt
             dalpha = f[..., None, None] * (phi[..., None] * N(Ddt)[:, :, None, :]
                                            - phit[..., None] * N(Dd)[:, :, None, :])
-        rows_e = np.broadcast_to((np.arange(nc)[:, None] * ne + np.arange(ne))[:, :, None,
-                                 None, None], (nc, ne, nq, 6, 2))
-        cols_e = np.broadcast_to(sdofs[:, None], (nc, ne, nq, 6, 2))
+        agg, gc, gdofs = groups  # see _point_groups
         hn = np.einsum("ceqj,cqj->ceq", Hq, n)  # H_pts applied to the normal
         hc = np.einsum("ceq,cq->ce", hn, alpha).reshape(-1)
-        vals = hn[:, :, :, None, None] * dalpha[:, None]
+        vals = np.einsum("ceq,cqaj->cqeaj", hn, dalpha)[ok]
+        vals = _sum_groups(agg, vals)
+        rows_e = np.broadcast_to((gc[:, None] * ne + np.arange(ne))[:, :, None, None], vals.shape)
+        cols_e = np.broadcast_to(gdofs[:, None], vals.shape)
         Hc = scipy.sparse.csr_matrix((vals.ravel(), (rows_e.ravel(), cols_e.ravel())),
                                      shape=shp_e)
         if not self.interface_continuity:
@@ -400,10 +429,11 @@ class MonolithicFSI:
         ps = np.zeros(nW)
         np.add.at(ps, pd.ravel(), -np.einsum("cq,cqi,cq->ci", wq, lam, un).ravel())
         dun = phi[..., None] * n[:, :, None, :] / self.dt + dalpha  # (c, q, 6, 2)
-        v = -np.einsum("cq,cqi,cqaj->ciqaj", wq, lam, dun)
+        v = -np.einsum("cq,cqi,cqaj->cqiaj", wq, lam, dun)[ok]
+        v = _sum_groups(agg, v)
         Ps = scipy.sparse.csr_matrix(
-            (v.ravel(), (np.broadcast_to(pd[:, :, None, None, None], v.shape).ravel(),
-                         np.broadcast_to(sdofs[:, None], v.shape).ravel())), shape=shp_p)
+            (v.ravel(), (np.broadcast_to(pd[gc][:, :, None, None], v.shape).ravel(),
+                         np.broadcast_to(gdofs[:, None], v.shape).ravel())), shape=shp_p)
         return Hc, hc, Ps, ps
 
     def _mat(self, S, row_l2g, col_l2g, rsizes, csizes, row_keep=None):
