@@ -306,3 +306,34 @@ def test_recut_zeroes_the_dofs_the_solid_covers():
     active = np.setdiff1d(np.arange(before.size), inactive)
     assert inactive.size > 0 and np.all(st.w.x.array[inactive] == 0.0)
     assert np.array_equal(st.w.x.array[active], before[active])
+
+
+@pytest.mark.parametrize("gp", [None, "default"])
+def test_reused_matrix_equals_fresh_assembly(gp):
+    """assemble(reuse=True) fills one persistent matrix whose sparsity covers every cut (all
+    cells plus the ghost-penalty facets seen so far): its entries equal a fresh assembly's for
+    each of three cuts, and it is replaced only when a cut brings ghost-penalty facets
+    outside its pattern (moving back to the first cut does not)."""
+    kw = {} if gp == "default" else {"gp": None}
+    st = cyl.make("gw_modified", 32, (0.013, -0.021), **kw)
+    versions = []
+    for k, centre in enumerate([(0.013, -0.021), (0.2, -0.021), (0.013, -0.021)]):
+        if k:
+            st.recut(SolidBoundary.circle(centre, cyl.R))
+        A0, b0 = st.assemble()
+        A1, b1 = st.assemble(reuse=True)
+        assert A1 is st._reusable_matrix()
+        versions.append(st.pattern_version)
+        D = A1.copy()
+        D.axpy(-1.0, A0, structure=PETSc.Mat.Structure.DIFFERENT_NONZERO_PATTERN)
+        # the same element matrices added in the same order: equal to round-off
+        assert D.norm() <= 1e-13 * A0.norm()
+        b1.axpy(-1.0, b0)
+        assert b1.norm() <= 1e-13 * b0.norm()
+        for m in (A0, b0, b1, D):
+            m.destroy()
+    assert versions[2] == versions[1]
+    if gp is None:  # nothing to grow: one pattern for all cuts
+        assert versions == [1, 1, 1]
+    else:  # the moved disk has ghost-penalty facets of its own
+        assert versions[1] == 2
