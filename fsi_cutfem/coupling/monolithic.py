@@ -120,10 +120,11 @@ class MonolithicFSI:
             time levels (default True): quadratic through the last three once they exist
             (``predictor_order`` 2), else linear through the last two.
         predictor_order: 2 (default) or 1 (linear only). Default scene, first 30 steps
-            (serial): 3.13 -> 2.17 Newton iterations per step with 2 instead of 1 (the step
-            sequence the same, the tip at step 30 the same to 1.5e-8 relative, within the
-            Newton tolerance), 17% less wall time: a linear predictor's O(dt^2) error needs a
-            third Newton update at rtol = 1e-6, the quadratic one's O(dt^3) does not.
+            (serial, benchmarks/predictor_order.py -> results/predictor_order_np1.json):
+            3.13 -> 2.17 Newton iterations per step and 86 -> 60 s with 2 instead of 1, the
+            same step sequence, the tips 2.7e-8 apart (the Newton tolerance): a linear
+            predictor's O(dt^2) error needs a third Newton update at rtol = 1e-6, the
+            quadratic one's O(dt^3) does not.
         chord, chord_ratio: reuse the LU factors of the step's first iteration as long as the
             fluid residual drops by at least ``chord_ratio`` per iteration. Off by default:
             measured by benchmarks/fsi_newton_options.py (2k-cell channel, 15 steps of
