@@ -56,6 +56,8 @@ def main(argv=None):
     a = ap.parse_args(argv)
     if a.quick:
         a.steps = 8
+    if a.steps < 3:  # the quadratic start needs three time levels
+        ap.error(f"--steps must be at least 3, got {a.steps}")
     comm = MPI.COMM_WORLD
     cases = [run(order, a.steps, comm) for order in (1, 2)]
     tip = [np.array(c["tip"]) for c in cases]

@@ -261,3 +261,8 @@ def test_predictor_extrapolation(order):
     assert np.abs(linear - x(t2 + dt)).max() > 1e-3
     fsi._rate_prev = None  # first step after a start or an old checkpoint: linear
     assert np.array_equal(fsi._predictor_rates(dt)[0], r)
+
+
+def test_predictor_order_is_checked():
+    with pytest.raises(ValueError, match="predictor_order must be 1 or 2, got 3"):
+        make(MPI.COMM_SELF, N=8, predictor_order=3)

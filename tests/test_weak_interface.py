@@ -308,14 +308,16 @@ def test_recut_zeroes_the_dofs_the_solid_covers():
     assert np.array_equal(st.w.x.array[active], before[active])
 
 
+@pytest.mark.mpi
 @pytest.mark.parametrize("gp", [None, "default"])
-def test_reused_matrix_equals_fresh_assembly(gp):
+def test_reused_matrix_equals_fresh_assembly(comm, gp):
     """assemble(reuse=True) fills one persistent matrix whose sparsity covers every cut (all
     cells plus the ghost-penalty facets seen so far): its entries equal a fresh assembly's for
     each of three cuts, and it is replaced only when a cut brings ghost-penalty facets
-    outside its pattern (moving back to the first cut does not)."""
+    outside its pattern (moving back to the first cut does not). On 2 ranks the decision to
+    grow is collective (a rank without new facets grows with the others)."""
     kw = {} if gp == "default" else {"gp": None}
-    st = cyl.make("gw_modified", 32, (0.013, -0.021), **kw)
+    st = cyl.make("gw_modified", 32, (0.013, -0.021), comm=comm, **kw)
     versions = []
     for k, centre in enumerate([(0.013, -0.021), (0.2, -0.021), (0.013, -0.021)]):
         if k:

@@ -234,6 +234,7 @@ class CutStokes:
             self._area_form = ci.form(fem.Constant(msh, 1.0) * ci.dx)
         self._setup_bcs()
         self._pattern = None  # persistent matrix of assemble(reuse=True), see _reusable_matrix
+        self._pattern_compiled = None  # its (data-independent) compiled pattern form
         self._pattern_facets = np.zeros(0, np.int32)
         self.pattern_version = 0
 
@@ -322,7 +323,7 @@ class CutStokes:
                                                    self.msh.topology, self._pattern_facets)
             form = form + ufl.inner(ufl.jump(u), ufl.jump(v)) * ufl.dS(1)
             subdomains[fem.IntegralType.interior_facet] = [(1, np.asarray(ents, np.int32))]
-        if getattr(self, "_pattern_compiled", None) is None:
+        if self._pattern_compiled is None:
             self._pattern_compiled = fem.compile_form(self.msh.comm, form)
         pf = fem.create_form(self._pattern_compiled, [self.W, self.W], self.msh, subdomains,
                              {}, {})
