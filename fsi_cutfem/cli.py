@@ -2,7 +2,7 @@
 
     fsi-cutfem run SCENE.toml [--set key=value ...] [--out DIR]
     fsi-cutfem sweep SCENE.toml --param key=v1,v2,... [--set ...] [--out DIR] [--fresh]
-    fsi-cutfem resume DIR
+    fsi-cutfem resume DIR [--cycles N | --end T]
     fsi-cutfem replay DIR --cycles N [--cycle-start A] [--start-time T0] [--out OUT]
     fsi-cutfem info SCENE.toml [--set ...]
 
@@ -70,15 +70,24 @@ def _report(s, out) -> int:
 
 
 def _cmd_resume(a) -> int:
-    from fsi_cutfem.scenes.runner import Simulation
+    from fsi_cutfem.scenes.runner import Simulation, extended_scene
     from fsi_cutfem.scenes.schema import load_scene
     out = Path(a.dir)
-    sj = out / "scene.json"
-    if not sj.exists():
-        raise FileNotFoundError(f"{sj} not found: '{out}' is not a run folder")
-    scene = load_scene(json.loads(sj.read_text()))
+    extend = a.cycles is not None or a.end is not None
+    if extend:
+        try:
+            scene = extended_scene(out, cycles=a.cycles, end=a.end)
+        except ValueError as e:
+            _print(f"fsi-cutfem resume: {e}", file=sys.stderr)
+            return 2
+        _print(f"fsi-cutfem: continuing {out} to t = {scene['time']['end']:.6g} s")
+    else:
+        sj = out / "scene.json"
+        if not sj.exists():
+            raise FileNotFoundError(f"{sj} not found: '{out}' is not a run folder")
+        scene = load_scene(json.loads(sj.read_text()))
     sim = Simulation(scene, out=out, stop_after=a.stop_after)
-    s = sim.run(resume=True)
+    s = sim.run(resume=True, extended=extend)
     return _report(s, out)
 
 
@@ -232,8 +241,13 @@ def main(argv: list[str] | None = None) -> int:
                         "scene in OUT and resume interrupted ones from their checkpoint)")
     p.add_argument("--stop-after", type=int, default=None, help=argparse.SUPPRESS)
     p.set_defaults(fn=_cmd_sweep)
-    p = sub.add_parser("resume", help="continue a run from its last checkpoint")
+    p = sub.add_parser("resume", help="continue a run from its last checkpoint (also past "
+                       "its end: --cycles / --end)")
     p.add_argument("dir")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--cycles", type=float, default=None,
+                   help="continue to this many actuation periods from t = 0 (a later end)")
+    g.add_argument("--end", type=float, default=None, help="continue to this end time [s]")
     p.add_argument("--stop-after", type=int, default=None, help=argparse.SUPPRESS)
     p.set_defaults(fn=_cmd_resume)
     p = sub.add_parser("replay", help="track a run's line/particles for more cycles in a "

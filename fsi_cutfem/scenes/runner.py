@@ -57,7 +57,7 @@ from fsi_cutfem.tracking.mixing import max_mixing_entropy
 
 _log = get_logger(__name__)
 
-__all__ = ["Simulation", "RunInterrupted", "stored_run", "RESULT_KEYS"]
+__all__ = ["Simulation", "RunInterrupted", "stored_run", "extended_scene", "RESULT_KEYS"]
 
 COLUMNS_BASE = ["step", "t", "dt", "newton", "tip_x", "tip_y", "tip_u", "tip_v", "fx", "fy",
                 "max_move", "split_cells", "Q_left", "Q_right", "Q_right_line"]
@@ -98,6 +98,45 @@ def stored_run(folder: str | Path, scene: dict, keys: tuple[str, ...] = RESULT_K
                      "failed" if status.startswith("failed") else "stopped")
             res = (state, summ, meta is not None and meta.get("ranks") == comm.size)
     return comm.bcast(res, root=0)
+
+
+def extended_scene(folder: str | Path, cycles: float | None = None,
+                   end: float | None = None) -> dict:
+    """The scene of run folder ``folder`` with a later end time, to continue the run past the
+    end it was started with (``fsi-cutfem resume DIR --cycles N`` / ``--end T``).
+
+    Give exactly one of ``cycles`` (actuation periods from t = 0; needs a periodic actuation)
+    and ``end`` (s). Only the end time changes: every other value, including those derived
+    when the run started (``time.dt_max``, ``output.field_interval`` of a scene without a
+    period), keeps its stored value, so the continued run steps exactly as one started with
+    the new end (the end of the first run is an output time, where both runs end a step).
+
+    Raises:
+        FileNotFoundError: no ``scene.json`` or no checkpoint in ``folder``.
+        ValueError: not exactly one of cycles/end, or the new end is not after the last
+            checkpoint.
+        SceneError: the new value is invalid for the scene (e.g. cycles without a period).
+    """
+    from fsi_cutfem.scenes.schema import load_scene
+    folder = Path(folder)
+    if (cycles is None) == (end is None):
+        raise ValueError("give exactly one of --cycles and --end")
+    sj, mj = folder / "scene.json", folder / "checkpoint" / "meta.json"
+    for f in (sj, mj):
+        if not f.exists():
+            raise FileNotFoundError(f"{f} not found: '{folder}' is not a run folder with a "
+                                    "checkpoint")
+    stored = json.loads(sj.read_text())
+    key = f"time.cycles={cycles!r}" if cycles is not None else f"time.end={end!r}"
+    scene = load_scene(stored, overrides=[key])
+    t_ck = float(json.loads(mj.read_text())["t"])
+    new_end = float(scene["time"]["end"])
+    if new_end <= t_ck * (1 + 1e-12):
+        what = (f"{cycles!r} cycles end at t = {new_end:.6g} s" if cycles is not None
+                else f"end = {new_end:.6g} s")
+        raise ValueError(f"{what}, not after the last checkpoint of '{folder}' at "
+                         f"t = {t_ck:.6g} s: give a later end to continue the run")
+    return scene
 
 
 class RunInterrupted(KeyboardInterrupt):
@@ -476,8 +515,12 @@ class Simulation:
         logging.getLogger("fsi_cutfem").addHandler(h)
         self._log_handler = h
 
-    def run(self, resume: bool = False) -> dict:
-        """Run (or resume) to the end time; returns the summary dict (also on failure)."""
+    def run(self, resume: bool = False, extended: bool = False) -> dict:
+        """Run (or resume) to the end time; returns the summary dict (also on failure).
+
+        ``extended``: the scene is the folder's with a later end (:func:`extended_scene`);
+        it replaces the folder's ``scene.json`` once the checkpoint is loaded.
+        """
         from fsi_cutfem.io.timeseries import TimeSeriesWriter
         comm = self.comm
         if comm.rank == 0:
@@ -502,7 +545,10 @@ class Simulation:
                                     meta["solid_frames"])
             self.ts = TimeSeriesWriter(self.out / "timeseries.csv", self.columns, comm=comm,
                                        resume_from=self.fsi.t)
-            _log.info("resumed %s at t = %.6g s (step %d)", self.out, self.fsi.t, step)
+            if extended and comm.rank == 0:
+                (self.out / "scene.json").write_text(json.dumps(self.scene, indent=2) + "\n")
+            _log.info("resumed %s at t = %.6g s (step %d)%s", self.out, self.fsi.t, step,
+                      f", end extended to {self.t_end:.6g} s" if extended else "")
         else:
             step, tip_prev = 0, None
             self._fframes = _Frames(comm, self.out, "fluid", self._fluid_fields)
