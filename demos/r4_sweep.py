@@ -12,8 +12,17 @@ transport scenes:
 
 Only finished cases enter the checks; the others are listed with how far they got.
 
+Cases whose beat is not periodic within the sweep's cycles can be continued to more cycles
+(``--continue-to N``): each is copied to ``--long`` (default ``<dir>_long``) and continued there
+with ``fsi-cutfem resume COPY --cycles N`` (serial), so the sweep's own folders (and its
+``sweep.json``) stay as they are. A finished continuation replaces the sweep's case of the same
+R4 in the report; one already finished with N cycles is reused, a stopped one resumed.
+``--values`` restricts the continuation to some R4 (two invocations over disjoint values use
+two cores).
+
 Usage:
     .venv/bin/python demos/r4_sweep.py [--dir output/sweep_R4] [--json results/r4_sweep.json]
+    .venv/bin/python demos/r4_sweep.py --continue-to 10 [--values 5e-4,1e-3] [--long DIR]
 
 JSON: ``cases`` (per R4, ascending: ``R4``, ``omega``, ``status``, ``t_reached``, ``cycles``,
 ``q_per_cycle``, ``q_last``, ``mean_flow_rate``, ``periodicity_change``,
@@ -29,6 +38,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import fsi_cutfem  # noqa: F401
@@ -83,17 +95,71 @@ def checks(cases: list[dict]) -> dict:
     return out
 
 
+def _cases(root: Path) -> list[dict]:
+    return sorted((c for c in map(_case, sorted(root.glob("actuation_R4=*"))) if c),
+                  key=lambda c: c["R4"])
+
+
+def continue_cases(cases: list[dict], long: Path, cycles: float, values=None) -> None:
+    """Continue the finished, not periodic cases to ``cycles`` cycles in copies under ``long``
+    (``fsi-cutfem resume COPY --cycles N``, one serial process after the other)."""
+    exe = Path(sys.executable).parent / "fsi-cutfem"
+    for c in cases:
+        if values is not None and not any(abs(c["R4"] - v) <= 1e-9 * v for v in values):
+            continue
+        if c["status"] != "finished" or c["periodic_after_cycle"] is not None:
+            continue
+        src = Path(c["dir"])
+        dst = long / src.name
+        old = _case(dst) if dst.exists() else None
+        if old is None:
+            print(f"--- R4 = {c['R4']:g}: copying {src} -> {dst}", flush=True)
+            shutil.copytree(src, dst, dirs_exist_ok=False)
+        elif old["status"] == "finished" and old["cycles"] is not None \
+                and old["cycles"] >= cycles:
+            print(f"--- R4 = {c['R4']:g}: {dst} has {old['cycles']} cycles (reused)", flush=True)
+            continue
+        # a finished copy is extended; a stopped one (Ctrl-C, killed) continues its extension
+        ext = old is None or old["status"] == "finished"
+        cmd = [str(exe), "resume", str(dst)] + (["--cycles", f"{cycles:g}"] if ext else [])
+        print(f"--- R4 = {c['R4']:g}: {' '.join(cmd)}", flush=True)
+        r = subprocess.run(cmd)
+        if r.returncode not in (0, 130):
+            print(f"    exit code {r.returncode}; see {dst}/run.log", flush=True)
+        if r.returncode == 130:
+            raise SystemExit(130)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dir", default="output/sweep_R4", help="the sweep's --out folder")
     ap.add_argument("--json", default="results/r4_sweep.json")
+    ap.add_argument("--long", default=None,
+                    help="folder of the continued cases (default <dir>_long)")
+    ap.add_argument("--continue-to", type=float, default=None, metavar="N",
+                    help="continue the finished cases that are not periodic to N cycles")
+    ap.add_argument("--values", default=None,
+                    help="with --continue-to: only these R4 (comma separated)")
     a = ap.parse_args(argv)
     root = Path(a.dir)
-    cases = sorted((c for c in map(_case, sorted(root.glob("actuation_R4=*"))) if c),
-                   key=lambda c: c["R4"])
+    long = Path(a.long) if a.long else root.with_name(root.name + "_long")
+    cases = _cases(root)
     if not cases:
         raise SystemExit(f"no sweep cases in {root}: run 'fsi-cutfem sweep "
                          f"scenes/rotating_sweep.toml --param actuation.R4=... --out {root}'")
+    if a.continue_to is not None:
+        if a.continue_to <= 0:
+            raise SystemExit(f"--continue-to must be positive, got {a.continue_to}")
+        vals = None if a.values is None else [float(v) for v in a.values.split(",")]
+        long.mkdir(parents=True, exist_ok=True)
+        continue_cases(cases, long, a.continue_to, vals)
+    # a finished continuation replaces the sweep's case of the same R4
+    if long.is_dir():
+        cont = {c["R4"]: c for c in _cases(long) if c["status"] == "finished"}
+        for i, c in enumerate(cases):
+            if c["R4"] in cont:
+                cases[i] = dict(cont[c["R4"]], sweep_cycles=c["cycles"],
+                                sweep_q_per_cycle=c["q_per_cycle"])
     path = Path(a.json)
     panels = []
     for c in cases:
