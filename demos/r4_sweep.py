@@ -27,7 +27,10 @@ Usage:
 JSON: ``cases`` (per R4, ascending: ``R4``, ``omega``, ``status``, ``t_reached``, ``cycles``,
 ``q_per_cycle``, ``q_last``, ``mean_flow_rate``, ``periodicity_change``,
 ``periodic_after_cycle``, ``swept_area``, ``steps``, ``newton_mean``, ``wall_time_s``,
-``ranks``, ``dofs``), ``finished`` (R4 of the finished cases), ``checks``
+``ranks``, ``dofs``; and the stricter periodicity readings of :func:`relative_periodicity`:
+``path_size``, ``periodicity_change_rel``, ``periodic_after_cycle_rel``, ``q_change_rel``,
+``q_periodic_after_cycle``; a continued case also has ``sweep_cycles`` and
+``sweep_q_per_cycle``), ``finished`` (R4 of the finished cases), ``checks``
 (``q_decreasing``, ``R4_max_flow_rate``, ``max_flow_rate_inside`` with ``thesis_R4_max`` =
 3e-4; None while fewer than three cases are finished), ``missing``. PNGs beside the JSON:
 ``<stem>_tip_paths.png`` (one panel per R4, red while f_x > 0) and ``<stem>.png`` (q, q omega
@@ -47,6 +50,7 @@ import fsi_cutfem  # noqa: F401
 import numpy as np
 
 from fsi_cutfem.io import plot_sweep, plot_tip_paths, read_timeseries, write_json
+from fsi_cutfem.metrics.cycles import flow_per_cycle, periodicity, resample_cycle
 
 THESIS_R4_MAX = 3e-4
 INTERVAL = (1e-4, 1e-3)
@@ -61,6 +65,9 @@ def _case(folder: Path) -> dict | None:
         s = json.loads((folder / "summary.json").read_text())
     except (OSError, ValueError):
         s = {"status": "running or killed (no summary yet)"}
+    if s.get("status") == "finished" and (s.get("t_end_reached") or 0.0) \
+            < float(scene["time"]["end"]) * (1 - 1e-9):  # continued past its end, not done
+        s = {"status": "running or stopped (continued past its first end)"}
     q = s.get("q_per_cycle") or []
     return {"R4": float(scene["actuation"]["R4"]),
             "omega": float(scene["actuation"]["R4"]) * scene["cilium"][0]["modulus"]
@@ -73,7 +80,37 @@ def _case(folder: Path) -> dict | None:
             "swept_area": s.get("swept_area"), "steps": s.get("steps"),
             "newton_mean": s.get("newton_iterations_mean"), "wall_time_s": s.get("wall_time_s"),
             "ranks": s.get("ranks"), "dofs": s.get("dofs"),
-            "base": [scene["cilium"][0]["x"], 0.0]}
+            "base": [scene["cilium"][0]["x"], 0.0],
+            "periodicity_tolerance": float(scene["metrics"]["periodicity_tolerance"])}
+
+
+def relative_periodicity(ts: dict, period: float, tol: float) -> dict:
+    """Two stricter readings of "periodic" than the run's (tip path change / L < tol), for a
+    cilium that hardly moves (high R4: a 1% of L change is then most of the path):
+
+    * ``path_size``: the diagonal of the box around the last complete cycle's tip path;
+      ``periodicity_change_rel``, ``periodic_after_cycle_rel``: the tip path change per
+      cycle relative to it (:func:`periodicity` with that scale);
+    * ``q_change_rel``: |q_k - q_(k-1)| / |q_k|, ``q_periodic_after_cycle``: the first cycle
+      k where it is below ``tol`` (the thesis notes the flow may repeat before the motion).
+    """
+    t, xy = ts["t"], np.c_[ts["tip_x"], ts["tip_y"]]
+    out = {"path_size": None, "periodicity_change_rel": [], "periodic_after_cycle_rel": None,
+           "q_change_rel": [], "q_periodic_after_cycle": None}
+    if t[-1] < 2 * period * (1 - 1e-9):
+        return out
+    last = resample_cycle(t, xy, period, -1, 256)
+    size = float(np.linalg.norm(last.max(axis=0) - last.min(axis=0)))
+    out["path_size"] = size
+    per = periodicity(t, xy, period, size, tol)
+    out["periodicity_change_rel"] = per["change"]
+    out["periodic_after_cycle_rel"] = per["periodic_after_cycle"]
+    q = flow_per_cycle(t, ts["Q_right"], period)
+    dq = [float(abs(q[k] - q[k - 1]) / abs(q[k])) for k in range(1, q.size)]
+    out["q_change_rel"] = dq
+    below = [k for k, d in enumerate(dq) if d < tol]
+    out["q_periodic_after_cycle"] = below[0] + 2 if below else None
+    return out
 
 
 def checks(cases: list[dict]) -> dict:
@@ -169,6 +206,7 @@ def main(argv=None):
             continue
         if c["t_reached"] is None:  # still running (or killed): how far its record goes
             c["t_reached"] = float(ts["t"][-1])
+        c.update(relative_periodicity(ts, 1.0 / c["omega"], c["periodicity_tolerance"]))
         panels.append({"tip_xy": np.c_[ts["tip_x"], ts["tip_y"]], "fx": ts["fx"],
                        "base": c["base"],
                        "title": f"R4 = {c['R4']:g}" + ("" if c["status"] == "finished" else
@@ -184,7 +222,16 @@ def main(argv=None):
         plot_sweep([c["R4"] for c in fin],
                    {"q (last cycle) [m$^2$]": [c["q_last"] for c in fin],
                     r"q $\omega$ [m$^2$/s]": [c["mean_flow_rate"] for c in fin],
-                    "periodic after cycle": [c["periodic_after_cycle"] for c in fin]},
+                    "periodic after cycle": {
+                        "tip path change / L": [c["periodic_after_cycle"] for c in fin],
+                        "tip path change / path size":
+                            [c["periodic_after_cycle_rel"] for c in fin],
+                        "q change / q": [c["q_periodic_after_cycle"] for c in fin],
+                        "> none within the cycles run": [
+                            c["cycles"] if None in (c["periodic_after_cycle"],
+                                                    c["periodic_after_cycle_rel"],
+                                                    c["q_periodic_after_cycle"]) else None
+                            for c in fin]}},
                    path.with_name(path.stem + ".png"), xlabel="$R_4 = \\omega t_3$")
     write_json(path, data)
     ck = data["checks"]

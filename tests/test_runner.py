@@ -425,6 +425,43 @@ def test_r4_sweep_report_checks():
     assert ck["q_decreasing"] is None and ck["max_flow_rate_inside"] is None
 
 
+def test_r4_sweep_relative_periodicity():
+    """The stricter periodicity readings of demos/r4_sweep.py on a synthetic record: a small
+    circle (radius 0.01, so a 1%-of-L test with L = 0.5 passes at once) whose centre drifts by
+    0.01 * 0.5^k per cycle k, and a flow rate Q = 1 + cos(2 pi t) + 0.2 * 0.1^k (q_k =
+    1 + 0.2 * 0.1^k)."""
+    import importlib.util
+    path = Path(__file__).resolve().parents[1] / "demos" / "r4_sweep.py"
+    spec = importlib.util.spec_from_file_location("r4_sweep", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    n, cyc = 400, 10
+    t = np.linspace(0.0, cyc, cyc * n + 1)
+    k = np.minimum(np.floor(t), cyc - 1)
+    drift = 0.01 * (1 - 0.5 ** k) / 0.5  # sum of 0.01 * 0.5^j, j < k
+    ts = {"t": t, "tip_x": 0.5 + drift + 0.01 * np.cos(2 * np.pi * t),
+          "tip_y": 0.4 + 0.01 * np.sin(2 * np.pi * t),
+          "Q_right": 1 + np.cos(2 * np.pi * t) + 0.2 * 0.1 ** k}
+    r = mod.relative_periodicity(ts, 1.0, 1e-2)
+    # path size: the diagonal of the box around the last cycle's circle of radius 0.01 (256
+    # resampled phases: to 1e-4 relative)
+    assert math.isclose(r["path_size"], math.hypot(0.02, 0.02), rel_tol=1e-3)
+    # change of cycle K from K-1 (1-based, K = 2, 3, ...): the drift 0.01 * 0.5^(K-2) over the
+    # size 0.0283, below 1e-2 first at K = 8 (0.0055; K = 7: 0.011); the 1%-of-L reading of
+    # the run (change / 0.5) would say K = 2
+    assert r["periodic_after_cycle_rel"] == 8
+    assert math.isclose(r["periodicity_change_rel"][0], 0.01 / math.hypot(0.02, 0.02),
+                        rel_tol=1e-3)
+    # cycle K (1-based) holds q = 1 + 0.2 * 0.1^(K-1): the change from K-1 is
+    # 0.18 * 0.1^(K-2) / (1 + 0.2 * 0.1^(K-1)), 0.018 at K = 3 and 0.0018 at K = 4
+    assert r["q_periodic_after_cycle"] == 4
+    # the trapezoid rule puts half of the jump at each cycle boundary into the cycle before:
+    # q_k off by ~0.18 / (2 * 400), the difference by ~1.3e-3 relative
+    assert math.isclose(r["q_change_rel"][0], 0.18 / 1.02, rel_tol=3e-3)
+    short = mod.relative_periodicity({key: v[: n + 1] for key, v in ts.items()}, 1.0, 1e-2)
+    assert short["path_size"] is None and short["q_periodic_after_cycle"] is None
+
+
 @pytest.mark.mpi
 def test_stored_run_is_the_same_on_every_rank(comm, tmp_path_shared):
     """stored_run is collective: rank 0 reads, every rank gets its answer; a checkpoint counts

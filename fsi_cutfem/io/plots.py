@@ -16,6 +16,7 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Polygon
+from matplotlib.ticker import MaxNLocator
 from matplotlib.tri import Triangulation
 from mpl_toolkits.axes_grid1 import make_axes_locatable
 
@@ -55,6 +56,7 @@ def _draw_tip_path(ax, tip_xy, fx, base=None, title=None, legend=True) -> None:
     ax.set_xlim(lo[0] - pad, hi[0] + pad)
     ax.set_ylim(lo[1] - pad, hi[1] + pad)
     ax.set_aspect("equal", adjustable="box")
+    ax.xaxis.set_major_locator(MaxNLocator(4))  # narrow panels (a cilium that hardly bends)
     handles = []  # legend entries only for the colours drawn
     if np.any(s > 0):
         handles.append(Line2D([], [], color=RED, lw=2, label="$f_x > 0$"))
@@ -179,7 +181,10 @@ def plot_sweep(values, metrics: dict, path, xlabel: str, logx: bool = True) -> P
     ``R4 = omega t3``, figures 5.7 and 5.8): one subplot per metric, sharing the x axis.
 
     ``metrics`` maps a name to one value per entry of ``values``; None marks a missing
-    value (a run without a complete cycle) and is left out.
+    value (a run without a complete cycle) and is left out. A name may instead map to a dict
+    ``{label: values}``: several series in one subplot, with a legend (a label starting with
+    ``">"`` is drawn as markers only, ``^``: lower bounds such as "not periodic within the
+    cycles run").
     """
     x = np.asarray(values, dtype=float)
     names = list(metrics)
@@ -188,10 +193,17 @@ def plot_sweep(values, metrics: dict, path, xlabel: str, logx: bool = True) -> P
     fig = Figure(figsize=(6.0, 2.4 * len(names) + 0.6), dpi=100)
     axes = fig.subplots(len(names), 1, sharex=True, squeeze=False)[:, 0]
     for ax, name in zip(axes, names):
-        y = np.array([np.nan if v is None else float(v) for v in metrics[name]])
-        if y.shape != x.shape:
-            raise ValueError(f"metric {name!r}: {y.size} values for {x.size} sweep points")
-        ax.plot(x, y, "o-", ms=4, lw=1.2)
+        series = metrics[name] if isinstance(metrics[name], dict) else {None: metrics[name]}
+        for label, vals in series.items():
+            y = np.array([np.nan if v is None else float(v) for v in vals])
+            if y.shape != x.shape:
+                raise ValueError(f"metric {name!r}: {y.size} values for {x.size} sweep points")
+            if label is not None and str(label).startswith(">"):
+                ax.plot(x, y, "^", ms=6, mfc="none", label=str(label))
+            else:
+                ax.plot(x, y, "o-", ms=4, lw=1.2, label=label)
+        if len(series) > 1:
+            ax.legend(loc="best", fontsize=7)
         ax.set_ylabel(str(name))
         ax.grid(True, which="both", lw=0.3)
         if logx:
