@@ -477,9 +477,10 @@ class MonolithicFSI:
         """Advance from ``self.t`` to ``t_new`` by one backward-Euler step (loads at t_new).
 
         The step size dt = t_new - t may change from step to step (adaptive stepping). The
-        Newton iteration starts from the linear extrapolation of the last two time levels
-        (predictor; the interface is re-cut there), which saves one to two iterations when
-        the motion is smooth. On :class:`FSINewtonError` or :class:`ThinSolidError` the
+        Newton iteration starts from the extrapolation of the last time levels (predictor:
+        quadratic through three levels with ``predictor_order=2``, the default; linear
+        through two with 1; the interface is re-cut there), which saves one to two
+        iterations when the motion is smooth. On :class:`FSINewtonError` or :class:`ThinSolidError` the
         state is left at the failed iterate: restore it with :meth:`set_state`.
         """
         dt = float(t_new - self.t)
