@@ -110,7 +110,50 @@ def relative_periodicity(ts: dict, period: float, tol: float) -> dict:
     out["q_change_rel"] = dq
     below = [k for k, d in enumerate(dq) if d < tol]
     out["q_periodic_after_cycle"] = below[0] + 2 if below else None
+    out.update(q_decay(q, period, tol) if not below else q_decay([], period, tol))
     return out
+
+
+def q_decay(q, period: float, tol: float, fit: int = 4) -> dict:
+    """Geometric fit of the last ``fit`` changes of q per cycle (cycle 1, the start from the
+    straight cilium, left out), for a case still converging when its run ends.
+
+    With dq_k = q_k - q_(k-1) = A r^k: ``q_decay_per_cycle`` r, ``slow_time_s`` -T / ln r (the
+    time constant of the approach to the periodic beat), ``q_extrapolated`` q_last + dq_last
+    r / (1 - r) (the geometric tail), and ``q_periodic_after_cycle_est``: the first cycle
+    where |dq| / |q_extrapolated| falls below ``tol``. All None unless the changes have one
+    sign, decrease (0 < r < 1) and lie on the fitted line (log residual < 0.3).
+    """
+    q = np.asarray(q, dtype=float)
+    out = {"q_decay_per_cycle": None, "slow_time_s": None, "q_extrapolated": None,
+           "q_periodic_after_cycle_est": None}
+    dq = np.diff(q[1:])  # changes from cycle 3 on (cycle 2 - cycle 3 onwards)
+    if dq.size < 3:
+        return out
+    dq = dq[-fit:]
+    if not (np.all(dq > 0) or np.all(dq < 0)):
+        return out
+    k = np.arange(dq.size, dtype=float)
+    slope, icpt = np.polyfit(k, np.log(np.abs(dq)), 1)
+    resid = np.max(np.abs(np.log(np.abs(dq)) - (slope * k + icpt)))
+    r = float(np.exp(slope))
+    if not (0 < r < 1) or resid > 0.3:
+        return out
+    q_inf = float(q[-1] + dq[-1] * r / (1 - r))
+    n_more = max(0, int(np.ceil(np.log(tol * abs(q_inf) / abs(dq[-1])) / np.log(r))))
+    out.update(q_decay_per_cycle=r, slow_time_s=float(-period / np.log(r)),
+               q_extrapolated=q_inf, q_periodic_after_cycle_est=int(q.size + n_more))
+    return out
+
+
+def _relative(c: dict, ts: dict | None = None) -> dict:
+    """:func:`relative_periodicity` of case ``c`` (reads its time series unless given)."""
+    if ts is None:
+        try:
+            ts = read_timeseries(Path(c["dir"]) / "timeseries.csv")
+        except (OSError, ValueError):
+            return relative_periodicity({"t": np.zeros(1)}, 1.0, 1.0)
+    return relative_periodicity(ts, 1.0 / c["omega"], c["periodicity_tolerance"])
 
 
 def checks(cases: list[dict]) -> dict:
@@ -138,14 +181,15 @@ def _cases(root: Path) -> list[dict]:
 
 
 def continue_cases(cases: list[dict], long: Path, cycles: float, values=None) -> None:
-    """Continue the finished, not periodic cases to ``cycles`` cycles in copies under ``long``
+    """Continue the finished cases that are not periodic (tip path change relative to the
+    path's size, :func:`relative_periodicity`) to ``cycles`` cycles in copies under ``long``
     (``fsi-cutfem resume COPY --cycles N``, one serial process after the other)."""
     exe = Path(sys.executable).parent / "fsi-cutfem"
     for c in cases:
         if values is not None and not any(abs(c["R4"] - v) <= 1e-9 * v for v in values):
             continue
-        if c["status"] != "finished" or c["periodic_after_cycle"] is not None:
-            continue
+        if c["status"] != "finished" or c["periodic_after_cycle_rel"] is not None:
+            continue  # (the stricter reading: a tiny path passes the 1%-of-L test at once)
         src = Path(c["dir"])
         dst = long / src.name
         old = _case(dst) if dst.exists() else None
@@ -184,6 +228,8 @@ def main(argv=None):
     if not cases:
         raise SystemExit(f"no sweep cases in {root}: run 'fsi-cutfem sweep "
                          f"scenes/rotating_sweep.toml --param actuation.R4=... --out {root}'")
+    for c in cases:
+        c.update(_relative(c))
     if a.continue_to is not None:
         if a.continue_to <= 0:
             raise SystemExit(f"--continue-to must be positive, got {a.continue_to}")
@@ -206,7 +252,7 @@ def main(argv=None):
             continue
         if c["t_reached"] is None:  # still running (or killed): how far its record goes
             c["t_reached"] = float(ts["t"][-1])
-        c.update(relative_periodicity(ts, 1.0 / c["omega"], c["periodicity_tolerance"]))
+        c.update(_relative(c, ts))
         panels.append({"tip_xy": np.c_[ts["tip_x"], ts["tip_y"]], "fx": ts["fx"],
                        "base": c["base"],
                        "title": f"R4 = {c['R4']:g}" + ("" if c["status"] == "finished" else
