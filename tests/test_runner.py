@@ -462,6 +462,26 @@ def test_r4_sweep_relative_periodicity():
     assert short["path_size"] is None and short["q_periodic_after_cycle"] is None
 
 
+def test_r4_sweep_q_decay_fit():
+    """demos/r4_sweep.py's fit of q's approach to its periodic value: exact for a geometric
+    sequence, refused for changes of both signs or too few cycles."""
+    import importlib.util
+    path = Path(__file__).resolve().parents[1] / "demos" / "r4_sweep.py"
+    spec = importlib.util.spec_from_file_location("r4_sweep", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    q = [3.0] + [1 + 0.5 * 0.8 ** k for k in range(1, 9)]  # cycle 1 (start-up) left out
+    f = mod.q_decay(q, 0.1, 1e-2)
+    assert math.isclose(f["q_decay_per_cycle"], 0.8, rel_tol=1e-12)
+    assert math.isclose(f["slow_time_s"], -0.1 / math.log(0.8), rel_tol=1e-12)
+    assert math.isclose(f["q_extrapolated"], 1.0, rel_tol=1e-12)  # the geometric tail
+    # |dq_K| = 0.5 * 0.2 * 0.8^(K-2) (cycle K = k + 1) below 1e-2 first at K = 13
+    assert f["q_periodic_after_cycle_est"] == 13
+    wobbly = [3.0, 1.2, 1.1, 1.15, 1.12, 1.13]
+    assert mod.q_decay(wobbly, 0.1, 1e-2)["q_decay_per_cycle"] is None
+    assert mod.q_decay(q[:4], 0.1, 1e-2)["q_decay_per_cycle"] is None
+
+
 @pytest.mark.mpi
 def test_stored_run_is_the_same_on_every_rank(comm, tmp_path_shared):
     """stored_run is collective: rank 0 reads, every rank gets its answer; a checkpoint counts
