@@ -53,10 +53,13 @@ def _draw_tip_path(ax, tip_xy, fx, base=None, title=None, legend=True) -> None:
         pts = np.vstack([P, b])
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     pad = 0.05 * max(float(np.max(hi - lo)), 1e-12)
-    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    # a cilium that hardly bends: widen the view to half its height (equal axes) so that
+    # the panel and its x labels stay readable
+    grow = max(0.0, 0.5 * float(hi[1] - lo[1]) - float(hi[0] - lo[0])) / 2
+    ax.set_xlim(lo[0] - pad - grow, hi[0] + pad + grow)
     ax.set_ylim(lo[1] - pad, hi[1] + pad)
     ax.set_aspect("equal", adjustable="box")
-    ax.xaxis.set_major_locator(MaxNLocator(4))  # narrow panels (a cilium that hardly bends)
+    ax.xaxis.set_major_locator(MaxNLocator(4))
     handles = []  # legend entries only for the colours drawn
     if np.any(s > 0):
         handles.append(Line2D([], [], color=RED, lw=2, label="$f_x > 0$"))
