@@ -155,6 +155,20 @@ def test_cli_bad_scene_exit_code(tmp_path):
     assert not (tmp_path / "o").exists()  # nothing computed, nothing written
 
 
+def test_cli_resume_past_the_end_needs_a_checkpoint(tmp_path):
+    """``fsi-cutfem resume DIR --cycles N`` on a folder without a checkpoint: exit code 2 and
+    a message naming what is missing, nothing written."""
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / "scene.json").write_text(json.dumps(SMALL))
+    exe = Path(sys.executable).parent / "fsi-cutfem"
+    r = subprocess.run([str(exe), "resume", str(folder), "--cycles", "3"], capture_output=True,
+                       text=True, env=_clean_env(), timeout=300)
+    assert r.returncode == 2, r.stderr
+    assert "checkpoint" in r.stderr and "meta.json" in r.stderr, r.stderr
+    assert sorted(p.name for p in folder.iterdir()) == ["scene.json"]
+
+
 def test_two_cilia_in_a_box(tmp_path_shared):
     """Two cilia, their own moduli, one monolithic system in a closed box."""
     out = Path(tmp_path_shared) / "two"
