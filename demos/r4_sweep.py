@@ -32,7 +32,9 @@ JSON: ``cases`` (per R4, ascending: ``R4``, ``omega``, ``status``, ``t_reached``
 ``q_periodic_after_cycle``; a continued case also has ``sweep_cycles`` and
 ``sweep_q_per_cycle``), ``finished`` (R4 of the finished cases), ``checks``
 (``q_decreasing``, ``R4_max_flow_rate``, ``max_flow_rate_inside`` with ``thesis_R4_max`` =
-3e-4; None while fewer than three cases are finished), ``missing``. PNGs beside the JSON:
+3e-4; None while fewer than three cases are finished), ``checks_at_common_cycle`` (the same
+with the cases that still move taken at one cycle, :func:`at_common_cycle`; ``cycle``, ``q``,
+``mean_flow_rate``), ``missing``. PNGs beside the JSON:
 ``<stem>_tip_paths.png`` (one panel per R4, red while f_x > 0) and ``<stem>.png`` (q, q omega
 and the cycles to periodicity versus R4).
 """
@@ -156,6 +158,26 @@ def _relative(c: dict, ts: dict | None = None) -> dict:
     return relative_periodicity(ts, 1.0 / c["omega"], c["periodicity_tolerance"])
 
 
+def at_common_cycle(cases: list[dict]) -> tuple[int | None, list[dict]]:
+    """The cases with q and q omega of one cycle N for all: N is the fewest cycles run by a
+    finished case that is not periodic (q change per cycle, :func:`relative_periodicity`),
+    and a periodic case contributes its last cycle (it repeats). So runs of different lengths
+    are compared at the same time from the start where they still move."""
+    fin = [c for c in cases if c["status"] == "finished" and c["q_per_cycle"]]
+    moving = [len(c["q_per_cycle"]) for c in fin if c.get("q_periodic_after_cycle") is None]
+    if not moving:
+        return None, cases
+    n = int(min(moving))
+    out = []
+    for c in cases:
+        c2 = dict(c)
+        if c in fin and c.get("q_periodic_after_cycle") is None:
+            c2["q_last"] = c["q_per_cycle"][n - 1]
+            c2["mean_flow_rate"] = c2["q_last"] * c["omega"]
+        out.append(c2)
+    return n, out
+
+
 def checks(cases: list[dict]) -> dict:
     """The sweep's checks on the finished cases (ascending R4)."""
     fin = [c for c in cases if c["status"] == "finished" and c["q_last"] is not None]
@@ -263,6 +285,11 @@ def main(argv=None):
             "missing": [{"R4": c["R4"], "status": c["status"], "t_reached": c["t_reached"],
                          "t_end": c["t_end"]} for c in cases if c["status"] != "finished"],
             "checks": checks(cases)}
+    # the same checks with every case that still moves taken at the same cycle N
+    n_common, common = at_common_cycle(cases)
+    data["checks_at_common_cycle"] = dict(checks(common), cycle=n_common,
+                                          q=[c["q_last"] for c in common],
+                                          mean_flow_rate=[c["mean_flow_rate"] for c in common])
     fin = [c for c in cases if c["status"] == "finished"]
     if fin:
         plot_sweep([c["R4"] for c in fin],
@@ -281,9 +308,12 @@ def main(argv=None):
                    path.with_name(path.stem + ".png"), xlabel="$R_4 = \\omega t_3$")
     write_json(path, data)
     ck = data["checks"]
-    print(f"{len(fin)} of {len(cases)} cases finished; q decreasing: {ck['q_decreasing']}; "
-          f"max of q omega at R4 = {ck['R4_max_flow_rate']} (inside {list(INTERVAL)}: "
-          f"{ck['max_flow_rate_inside']}; thesis {THESIS_R4_MAX}); wrote {path}")
+    cc = data["checks_at_common_cycle"]
+    print(f"{len(fin)} of {len(cases)} cases finished; last cycles: q decreasing: "
+          f"{ck['q_decreasing']}; max of q omega at R4 = {ck['R4_max_flow_rate']} (inside "
+          f"{list(INTERVAL)}: {ck['max_flow_rate_inside']}; thesis {THESIS_R4_MAX}); at cycle "
+          f"{cc['cycle']}: q decreasing {cc['q_decreasing']}, max at {cc['R4_max_flow_rate']} "
+          f"(inside: {cc['max_flow_rate_inside']}); wrote {path}")
     return data
 
 

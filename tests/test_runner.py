@@ -437,6 +437,23 @@ def test_r4_sweep_report_checks():
     # unfinished cases do not count; fewer than three finished: no verdict
     ck = mod.checks(cases(r4, [1.0, 0.9, 0.2, 0.01], {3e-4: "interrupted", 1e-3: "failed: x"}))
     assert ck["q_decreasing"] is None and ck["max_flow_rate_inside"] is None
+    # runs of different lengths: the moving cases are compared at the fewest cycles any of
+    # them ran (here 3: the 1e-3 case ran 6 and its q fell below the 3e-3 case's last value)
+    cs = [{"R4": 1e-4, "omega": 1.0, "status": "finished", "q_per_cycle": [2.0, 1.0, 1.0],
+           "q_periodic_after_cycle": 3},
+          {"R4": 1e-3, "omega": 10.0, "status": "finished",
+           "q_per_cycle": [0.9, 0.5, 0.3, 0.1, 0.01, 0.001], "q_periodic_after_cycle": None},
+          {"R4": 3e-3, "omega": 30.0, "status": "finished", "q_per_cycle": [0.2, 0.1, 0.05],
+           "q_periodic_after_cycle": None}]
+    for c in cs:
+        c["q_last"] = c["q_per_cycle"][-1]
+        c["mean_flow_rate"] = c["q_last"] * c["omega"]
+    assert not mod.checks(cs)["q_decreasing"]
+    n, common = mod.at_common_cycle(cs)
+    assert n == 3 and [c["q_last"] for c in common] == [1.0, 0.3, 0.05]
+    assert [c["mean_flow_rate"] for c in common] == [1.0, 3.0, 1.5]
+    ck = mod.checks(common)
+    assert ck["q_decreasing"] and ck["R4_max_flow_rate"] == 1e-3 and ck["max_flow_rate_inside"]
 
 
 def test_r4_sweep_relative_periodicity():
