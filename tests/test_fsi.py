@@ -185,7 +185,7 @@ def test_parallel_equals_serial(comm):
 
 def test_thin_solid_is_refused():
     with pytest.raises(ThinSolidError, match="Refine"):
-        make(N=9, T=0.04)  # h = 0.111 > 2.5 T: split cells all along the beam
+        make(N=9, T=0.04)  # h = 0.111 > 2.5 T: 8 split cells along the beam (limit 4)
 
 
 @pytest.mark.parametrize("where", ["boundary", "cut"])

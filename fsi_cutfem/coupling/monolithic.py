@@ -148,7 +148,7 @@ class MonolithicFSI:
     def __init__(self, fluid_mesh, solid, eta: float, dt: float, kappa: float | None = None,
                  dirichlet=None, pressure_bcs=None, degree: int = 4, rtol: float = 1e-6,
                  max_iterations: int = 25, ghost_penalty="default",
-                 max_split_cells: int = 2, periodic=None, pressure_point=None,
+                 max_split_cells: int = 4, periodic=None, pressure_point=None,
                  predictor: bool = True, predictor_order: int = 2, chord: bool = False,
                  chord_ratio: float = 0.2,
                  final_correction: bool = True,
@@ -235,9 +235,11 @@ class MonolithicFSI:
 
         Near a rounded tip a few such cells always exist when h is comparable to the tip
         radius: the two fluid parts meet just outside the cell, and sharing their dofs smears
-        the jump across the tip locally. Up to ``max_split_cells`` (default 2 per solid) are
-        accepted with a warning; more mean the solid is thinner than the cells along its
-        length and the run is refused.
+        the jump across the tip locally. Up to ``max_split_cells`` (default 4 per solid: the
+        cap of a tip of radius r ~ h / 1.3 lies in at most a 2 x 2 block of cell squares; 3
+        were seen on the default mesh at R4 = 1e-2, which 2 refused) are accepted with a
+        warning; more mean the solid is thinner than the cells along its length (tens of
+        cells on a slender cilium) and the run is refused.
         """
         comp = self.fluid.ci.cut.components
         bad = self.comm.allreduce(int(np.sum(comp >= 2)) if comp is not None else 0, MPI.SUM)

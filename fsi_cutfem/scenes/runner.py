@@ -269,7 +269,7 @@ class Simulation:
             kappa=fl.get("kappa"), dirichlet=(self.ft, walls),
             periodic=self.ft if periodic else None, pressure_point=((best[1], H), 0.0),
             degree=int(mesh["quadrature_degree"]), rtol=float(tm["newton_rtol"]),
-            max_iterations=int(tm["max_newton"]), max_split_cells=2 * len(cil),
+            max_iterations=int(tm["max_newton"]), max_split_cells=4 * len(cil),
             gcl=fl["interface_scheme"] == "conservative",
             interface_continuity=fl["interface_scheme"] == "conservative")
         self.period = sc["actuation"].get("period")
