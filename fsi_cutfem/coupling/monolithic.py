@@ -482,8 +482,9 @@ class MonolithicFSI:
         Newton iteration starts from the extrapolation of the last time levels (predictor:
         quadratic through three levels with ``predictor_order=2``, the default; linear
         through two with 1; the interface is re-cut there), which saves one to two
-        iterations when the motion is smooth. On :class:`FSINewtonError` or :class:`ThinSolidError` the
-        state is left at the failed iterate: restore it with :meth:`set_state`.
+        iterations when the motion is smooth. On :class:`FSINewtonError` or
+        :class:`ThinSolidError` the state is left at the failed iterate: restore it with
+        :meth:`set_state`.
         """
         dt = float(t_new - self.t)
         if not (dt > 0 and np.isfinite(dt)):

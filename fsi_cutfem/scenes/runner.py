@@ -109,7 +109,9 @@ def extended_scene(folder: str | Path, cycles: float | None = None,
     and ``end`` (s). Only the end time changes: every other value, including those derived
     when the run started (``time.dt_max``, ``output.field_interval`` of a scene without a
     period), keeps its stored value, so the continued run steps exactly as one started with
-    the new end (the end of the first run is an output time, where both runs end a step).
+    the new end when the first end is a multiple of ``output.field_interval`` (whole cycles
+    are): both runs then end a step there. Otherwise the first run's last step was shortened
+    to meet its end, and the continuation starts from that state.
 
     Raises:
         FileNotFoundError: no ``scene.json`` or no checkpoint in ``folder``.
