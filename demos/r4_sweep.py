@@ -96,11 +96,13 @@ def relative_periodicity(ts: dict, period: float, tol: float) -> dict:
     * ``q_change_rel``: |q_k - q_(k-1)| / |q_k|, ``q_periodic_after_cycle``: the first cycle
       k where it is below ``tol`` (the thesis notes the flow may repeat before the motion).
     """
-    t, xy = ts["t"], np.c_[ts["tip_x"], ts["tip_y"]]
     out = {"path_size": None, "periodicity_change_rel": [], "periodic_after_cycle_rel": None,
            "q_change_rel": [], "q_periodic_after_cycle": None}
-    if t[-1] < 2 * period * (1 - 1e-9):
-        return out
+    out.update(q_decay([], period, tol))
+    t = ts.get("t")
+    if t is None or len(t) == 0 or t[-1] < 2 * period * (1 - 1e-9):
+        return out  # no record, or fewer than two complete cycles
+    xy = np.c_[ts["tip_x"], ts["tip_y"]]
     last = resample_cycle(t, xy, period, -1, 256)
     size = float(np.linalg.norm(last.max(axis=0) - last.min(axis=0)))
     out["path_size"] = size
@@ -112,7 +114,8 @@ def relative_periodicity(ts: dict, period: float, tol: float) -> dict:
     out["q_change_rel"] = dq
     below = [k for k, d in enumerate(dq) if d < tol]
     out["q_periodic_after_cycle"] = below[0] + 2 if below else None
-    out.update(q_decay(q, period, tol) if not below else q_decay([], period, tol))
+    if not below:
+        out.update(q_decay(q, period, tol))
     return out
 
 
@@ -129,7 +132,7 @@ def q_decay(q, period: float, tol: float, fit: int = 4) -> dict:
     q = np.asarray(q, dtype=float)
     out = {"q_decay_per_cycle": None, "slow_time_s": None, "q_extrapolated": None,
            "q_periodic_after_cycle_est": None}
-    dq = np.diff(q[1:])  # changes from cycle 3 on (cycle 2 - cycle 3 onwards)
+    dq = np.diff(q[1:])  # q_3 - q_2, q_4 - q_3, ... (1-based cycles)
     if dq.size < 3:
         return out
     dq = dq[-fit:]
@@ -142,6 +145,8 @@ def q_decay(q, period: float, tol: float, fit: int = 4) -> dict:
     if not (0 < r < 1) or resid > 0.3:
         return out
     q_inf = float(q[-1] + dq[-1] * r / (1 - r))
+    if q_inf == 0.0:
+        return out
     n_more = max(0, int(np.ceil(np.log(tol * abs(q_inf) / abs(dq[-1])) / np.log(r))))
     out.update(q_decay_per_cycle=r, slow_time_s=float(-period / np.log(r)),
                q_extrapolated=q_inf, q_periodic_after_cycle_est=int(q.size + n_more))
@@ -154,7 +159,7 @@ def _relative(c: dict, ts: dict | None = None) -> dict:
         try:
             ts = read_timeseries(Path(c["dir"]) / "timeseries.csv")
         except (OSError, ValueError):
-            return relative_periodicity({"t": np.zeros(1)}, 1.0, 1.0)
+            ts = {}
     return relative_periodicity(ts, 1.0 / c["omega"], c["periodicity_tolerance"])
 
 

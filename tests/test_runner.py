@@ -491,6 +491,8 @@ def test_r4_sweep_relative_periodicity():
     assert math.isclose(r["q_change_rel"][0], 0.18 / 1.02, rel_tol=3e-3)
     short = mod.relative_periodicity({key: v[: n + 1] for key, v in ts.items()}, 1.0, 1e-2)
     assert short["path_size"] is None and short["q_periodic_after_cycle"] is None
+    none = mod.relative_periodicity({}, 1.0, 1e-2)  # a case without a time series yet
+    assert none["path_size"] is None and none["q_decay_per_cycle"] is None
 
 
 def test_r4_sweep_q_decay_fit():
