@@ -16,7 +16,8 @@ Cases whose beat is not periodic within the sweep's cycles can be continued to m
 (``--continue-to N``): each is copied to ``--long`` (default ``<dir>_long``) and continued there
 with ``fsi-cutfem resume COPY --cycles N`` (serial), so the sweep's own folders (and its
 ``sweep.json``) stay as they are. A finished continuation replaces the sweep's case of the same
-R4 in the report; one already finished with N cycles is reused, a stopped one resumed.
+R4 in the report; one already finished with N cycles, or periodic, is reused, a stopped one
+resumed.
 ``--values`` restricts the continuation to some R4 (two invocations over disjoint values use
 two cores).
 
@@ -223,8 +224,9 @@ def continue_cases(cases: list[dict], long: Path, cycles: float, values=None) ->
         if old is None:
             print(f"--- R4 = {c['R4']:g}: copying {src} -> {dst}", flush=True)
             shutil.copytree(src, dst, dirs_exist_ok=False)
-        elif old["status"] == "finished" and old["cycles"] is not None \
-                and old["cycles"] >= cycles:
+        elif old["status"] == "finished" and old["cycles"] is not None and (
+                old["cycles"] >= cycles
+                or _relative(old)["periodic_after_cycle_rel"] is not None):
             print(f"--- R4 = {c['R4']:g}: {dst} has {old['cycles']} cycles (reused)", flush=True)
             continue
         # a finished copy is extended; a stopped one (Ctrl-C, killed) continues its extension
