@@ -17,7 +17,6 @@ JSON keys: ``ranks``, ``steps``, ``t``, ``cut_cells``, ``coupling_s`` and ``syst
 from __future__ import annotations
 
 import argparse
-import tempfile
 import time
 from pathlib import Path
 
@@ -25,9 +24,8 @@ import fsi_cutfem  # noqa: F401  (dolfinx_solver first)
 import numpy as np
 from mpi4py import MPI
 
+from _default_scene import default_scene_after
 from fsi_cutfem.io import write_json
-from fsi_cutfem.scenes import load_scene
-from fsi_cutfem.scenes.runner import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -56,12 +54,7 @@ def main(argv=None):
     if a.steps < 1 or a.repeat < 1:
         ap.error(f"--steps and --repeat must be positive, got {a.steps}, {a.repeat}")
     comm = MPI.COMM_WORLD
-    sc = load_scene(ROOT / "scenes" / "default.toml", ["output.plots=false"])
-    tmp = tempfile.mkdtemp(prefix="fsi_system_cost_") if comm.rank == 0 else None
-    sim = Simulation(sc, out=Path(comm.bcast(tmp, root=0)) / "run", comm=comm,
-                     stop_after=a.steps, progress=False)
-    sim.run()  # stops with a checkpoint after `steps` steps
-    f = sim.fsi
+    f = default_scene_after(a.steps, comm, "fsi_system_cost_")[0].fsi
     out = {"ranks": comm.size, "steps": a.steps, "t": f.t,
            "cut_cells": comm.allreduce(int(f.fluid.ci.cut.volume.cells.size), MPI.SUM),
            "coupling_s": _timed(f._coupling, a.repeat, comm),

@@ -16,15 +16,13 @@ factor_s, solve_s, residual_rel}), ``fastest``.
 from __future__ import annotations
 
 import argparse
-import tempfile
 from pathlib import Path
 
 import fsi_cutfem  # noqa: F401  (dolfinx_solver first)
 from mpi4py import MPI
 
+from _default_scene import default_scene_after
 from fsi_cutfem.io import write_json
-from fsi_cutfem.scenes import load_scene
-from fsi_cutfem.scenes.runner import RunInterrupted, Simulation
 from fsi_cutfem.solvers.linear import DirectSolver
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,14 +36,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     comm = MPI.COMM_WORLD
     jpath = a.json or str(ROOT / "results" / f"mumps_ordering_np{comm.size}.json")
-    sc = load_scene(ROOT / "scenes" / "default.toml", ["output.plots=false"])
-    tmp = tempfile.mkdtemp(prefix="mumps_ordering_") if comm.rank == 0 else None
-    tmp = comm.bcast(tmp, root=0)
-    sim = Simulation(sc, out=Path(tmp) / "run", comm=comm, stop_after=a.steps, progress=False)
-    try:
-        sim.run()
-    except RunInterrupted:
-        pass
+    sim = default_scene_after(a.steps, comm, "mumps_ordering_")[0]
     J, r, _, extra = sim.fsi._system()
     b = J.createVecLeft()
     b.setArray(r.getArray(readonly=True))

@@ -19,28 +19,22 @@ phase_time_s, t_end, tip}), ``tip_rel_diff`` (|tip_1 - tip_2| / |tip_2|), ``same
 from __future__ import annotations
 
 import argparse
-import tempfile
 from pathlib import Path
 
 import fsi_cutfem  # noqa: F401  (dolfinx_solver first)
 import numpy as np
 from mpi4py import MPI
 
+from _default_scene import default_scene_after
 from fsi_cutfem.io import write_json
 from fsi_cutfem.io.timeseries import read_timeseries
-from fsi_cutfem.scenes import load_scene
-from fsi_cutfem.scenes.runner import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def run(order: int, steps: int, comm) -> dict:
-    sc = load_scene(ROOT / "scenes" / "default.toml", ["output.plots=false"])
-    tmp = tempfile.mkdtemp(prefix=f"predictor{order}_") if comm.rank == 0 else None
-    out = Path(comm.bcast(tmp, root=0)) / "run"
-    sim = Simulation(sc, out=out, comm=comm, stop_after=steps, progress=False)
-    sim.fsi.predictor_order = order
-    s = sim.run()  # stops with a checkpoint after `steps` steps (status "interrupted")
+    _, out, s = default_scene_after(steps, comm, f"predictor{order}_",
+                                    lambda sim: setattr(sim.fsi, "predictor_order", order))
     ts = read_timeseries(out / "timeseries.csv")
     return {"order": order, "iterations_per_step": float(np.mean(ts["newton"][1:])),
             "wall_time_s": s["wall_time_s"], "phase_time_s": s["phase_time_s"],
