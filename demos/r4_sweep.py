@@ -216,7 +216,7 @@ def continue_cases(cases: list[dict], long: Path, cycles: float, values=None) ->
     for c in cases:
         if values is not None and not any(abs(c["R4"] - v) <= 1e-9 * v for v in values):
             continue
-        if c["status"] != "finished" or c["periodic_after_cycle_rel"] is not None:
+        if c["status"] != "finished" or _relative(c)["periodic_after_cycle_rel"] is not None:
             continue  # (the stricter reading: a tiny path passes the 1%-of-L test at once)
         src = Path(c["dir"])
         dst = long / src.name
@@ -257,12 +257,16 @@ def main(argv=None):
     if not cases:
         raise SystemExit(f"no sweep cases in {root}: run 'fsi-cutfem sweep "
                          f"scenes/rotating_sweep.toml --param actuation.R4=... --out {root}'")
-    for c in cases:
-        c.update(_relative(c))
+    if a.values is not None and a.continue_to is None:
+        ap.error("--values only selects the cases of --continue-to")
     if a.continue_to is not None:
         if a.continue_to <= 0:
-            raise SystemExit(f"--continue-to must be positive, got {a.continue_to}")
-        vals = None if a.values is None else [float(v) for v in a.values.split(",")]
+            ap.error(f"--continue-to must be positive, got {a.continue_to}")
+        try:
+            vals = None if a.values is None else [float(v) for v in a.values.split(",")]
+        except ValueError:
+            ap.error(f"--values: expected R4 values separated by commas (e.g. 2e-3,5e-3), "
+                     f"got {a.values!r}")
         long.mkdir(parents=True, exist_ok=True)
         continue_cases(cases, long, a.continue_to, vals)
     # a finished continuation replaces the sweep's case of the same R4
