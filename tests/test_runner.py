@@ -104,17 +104,19 @@ def test_resume_reproduces_uninterrupted(tmp_path_shared):
     assert (part / "line.pvd").read_text().count("<DataSet") == 4
 
 
-def test_resume_past_the_end_equals_a_longer_run(tmp_path_shared):
+@pytest.mark.mpi
+def test_resume_past_the_end_equals_a_longer_run(comm, tmp_path_shared):
     """A finished run continued to a later end (``fsi-cutfem resume DIR --end T``) gives the
     numbers of a run started with that end, to 1e-10 (the first end, 0.012 s, is an output
-    time, where the longer run also ends a step); bad extensions fail before anything runs."""
+    time, where the longer run also ends a step); bad extensions fail before anything runs.
+    On 2 ranks as well: every rank reads the folder, rank 0 rewrites its scene.json."""
     from fsi_cutfem.scenes.runner import extended_scene
     from fsi_cutfem.scenes.schema import SceneError
     base = Path(tmp_path_shared) / "base"
     long = Path(tmp_path_shared) / "long"
-    s0 = Simulation(_scene(), out=base, progress=False).run()
+    s0 = Simulation(_scene(), out=base, comm=comm, progress=False).run()
     assert s0["status"] == "finished"
-    Simulation(_scene(time__end=0.02), out=long, progress=False).run()
+    Simulation(_scene(time__end=0.02), out=long, comm=comm, progress=False).run()
     with pytest.raises(ValueError, match="not after the last checkpoint"):
         extended_scene(base, end=0.01)
     with pytest.raises(ValueError, match="not after the last checkpoint"):
@@ -125,7 +127,7 @@ def test_resume_past_the_end_equals_a_longer_run(tmp_path_shared):
         extended_scene(base, end=-1.0)
     sc = extended_scene(base, end=0.02)
     assert sc["time"]["end"] == 0.02 and sc["time"]["dt_max"] == 4e-3
-    s = Simulation(sc, out=base, progress=False).run(resume=True, extended=True)
+    s = Simulation(sc, out=base, comm=comm, progress=False).run(resume=True, extended=True)
     assert s["status"] == "finished" and math.isclose(s["t_end_reached"], 0.02, rel_tol=1e-12)
     assert json.loads((base / "scene.json").read_text())["time"]["end"] == 0.02
     a = read_timeseries(long / "timeseries.csv")
