@@ -17,9 +17,10 @@ Programs (``type`` key; all other keys listed with their allowed range):
   ``phase`` (rad, default 0): f = f0 (cos(2 pi omega t + phase), -sin(2 pi omega t + phase)).
 - ``"two_stroke"`` (thesis section 7.1): ``f1`` (N m^-3, > 0), ``dt1`` (s, > 0), ``dt2``
   (s, > 0), optional ``f2`` (N m^-3, must equal f1 dt1 / dt2 to 1e-9 relative, the thesis'
-  f1/f2 = dt2/dt1), ``t0`` (s, default 0): periodic with period dt1 + dt2 from t0, forward
-  stroke +f1 e_x for the first dt1, return stroke -f2 e_x for dt2 (zero net impulse); zero
-  before t0.
+  f1/f2 = dt2/dt1), ``direction`` = [ex, ey] of the forward stroke (non-zero, normalised;
+  default [1, 0], the thesis' horizontal force), ``t0`` (s, default 0): periodic with period
+  dt1 + dt2 from t0, forward stroke +f1 e on (t0 + k P, t0 + k P + dt1], return stroke -f2 e
+  on (t0 + k P + dt1, t0 + (k+1) P] (zero net impulse); zero for t <= t0.
 - ``"electrostatic"`` (thesis eq. 3.6): ``epsilon`` (F m^-1, > 0), ``voltage`` (V, finite),
   ``thickness`` T_c (m, > 0), ``floor_y`` (m, default 0), ``dielectric`` (m, >= 0, default 0),
   ``h_min`` (m, > 0, default 1e-3 * thickness), ``schedule`` = list of [t_on, t_off] intervals
@@ -27,6 +28,12 @@ Programs (``type`` key; all other keys listed with their allowed range):
 - ``"sum"``: ``terms`` = list of program dicts (at most one electrostatic term).
 
 Invalid input raises ``ValueError`` naming the key and the allowed range.
+
+Switch times. ``step``, ``two_stroke`` and a scheduled ``electrostatic`` force jump at known
+times; :meth:`ForceProgram.next_switch` gives the next one, so that a time stepper can end a
+step there instead of smearing the jump over a step. The intervals are closed on the right:
+at a switch time the program returns the force *before* the jump, which is the load of a
+backward-Euler step ending there (the loads of a step are evaluated at its end time).
 """
 
 from __future__ import annotations
@@ -36,9 +43,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ForceProgram", "ElectrostaticGeometry", "force_program", "PROGRAM_TYPES"]
+__all__ = ["ForceProgram", "ElectrostaticGeometry", "force_program", "PROGRAM_TYPES",
+           "SWITCH_RTOL"]
 
 PROGRAM_TYPES = ("none", "constant", "step", "rotating", "two_stroke", "electrostatic", "sum")
+
+#: times closer than this (relative to the program's time scale: the period of a two-stroke
+#: force, else max(|t|, |t_switch|)) to a switch time count as the switch time
+SWITCH_RTOL = 1e-9
+
+
+def _first_after(times, t: float) -> float:
+    """Smallest of ``times`` after t beyond round-off (SWITCH_RTOL relative), else inf."""
+    later = [b for b in times if b - t > SWITCH_RTOL * max(abs(b), abs(t), 1e-300)]
+    return min(later, default=math.inf)
 
 
 @dataclass(frozen=True)
@@ -71,6 +89,14 @@ class ForceProgram:
     def electrostatic(self, t: float) -> float:
         """Electrostatic strength eps dV^2 / (2 T_c) at time t (N m^-1); 0 when off."""
         return 0.0
+
+    def next_switch(self, t: float) -> float:
+        """The first time after ``t`` at which the force jumps (s); ``inf`` if there is none.
+
+        A switch within round-off of ``t`` (:data:`SWITCH_RTOL` of the program's time scale)
+        counts as reached: the next one is returned, never a sliver after ``t``.
+        """
+        return math.inf
 
     def __call__(self, t: float) -> tuple[np.ndarray, float]:
         return self.uniform(t), self.electrostatic(t)
@@ -160,6 +186,9 @@ class _Step(ForceProgram):
     def uniform(self, t):
         return self.f0 * self.e if t > self.t0 else np.zeros(2)
 
+    def next_switch(self, t):
+        return _first_after([self.t0], t)
+
 
 class _Rotating(ForceProgram):
     """Thesis eq. 5.2: f = f0 (cos(2 pi omega t), -sin(2 pi omega t))."""
@@ -178,15 +207,21 @@ class _Rotating(ForceProgram):
 
 
 class _TwoStroke(ForceProgram):
-    """Thesis section 7.1: +f1 e_x for dt1, then -f2 e_x for dt2, f1 dt1 = f2 dt2, periodic."""
+    """Thesis section 7.1: +f1 e for dt1, then -f2 e for dt2, f1 dt1 = f2 dt2, periodic.
+
+    Attributes: ``f1``, ``f2`` (N m^-3), ``dt1``, ``dt2``, ``period`` = dt1 + dt2, ``t0`` (s),
+    ``e`` (unit forward direction).
+    """
 
     def __init__(self, spec):
         k = "two_stroke"
-        _check_keys(spec, k, ("f1", "dt1", "dt2"), ("f2", "t0"))
+        _check_keys(spec, k, ("f1", "dt1", "dt2"), ("f2", "t0", "direction"))
         self.f1 = _num(spec, "f1", k, lo=0.0, lo_strict=True)
         self.dt1 = _num(spec, "dt1", k, lo=0.0, lo_strict=True)
         self.dt2 = _num(spec, "dt2", k, lo=0.0, lo_strict=True)
         self.t0 = _num(spec, "t0", k, default=0.0)
+        e = _vec2(spec, "direction", k, default=[1.0, 0.0], nonzero=True)
+        self.e = e / np.linalg.norm(e)
         f2 = self.f1 * self.dt1 / self.dt2
         if "f2" in spec:
             given = _num(spec, "f2", k, lo=0.0, lo_strict=True)
@@ -195,18 +230,35 @@ class _TwoStroke(ForceProgram):
                                  f"(f1/f2 = dt2/dt1, thesis section 7.1), got {given}")
         self.f2 = f2
         self.period = self.dt1 + self.dt2
+        self._a = self.dt1 / self.period      # forward stroke, in periods
         super().__init__({"type": k, "f1": self.f1, "f2": self.f2, "dt1": self.dt1,
-                          "dt2": self.dt2, "t0": self.t0})
+                          "dt2": self.dt2, "t0": self.t0, "direction": self.e.tolist()})
+
+    def forward(self, t: float) -> bool | None:
+        """True in a forward stroke, False in a return stroke, None before t0 (the stroke
+        whose interval (start, end] holds t; within SWITCH_RTOL periods of a switch, the
+        stroke that ends there)."""
+        x = (t - self.t0) / self.period
+        if x <= SWITCH_RTOL:
+            return None
+        s = x - (math.ceil(x - SWITCH_RTOL) - 1)  # phase in (0, 1] (up to the tolerance)
+        return s <= self._a + SWITCH_RTOL
 
     def uniform(self, t):
-        if t <= self.t0:
+        fwd = self.forward(t)
+        if fwd is None:
             return np.zeros(2)
-        s = math.fmod(t - self.t0, self.period)
-        # forward stroke on (0, dt1], return stroke on (dt1, dt1 + dt2] of each period
-        # (s == 0 for t > t0 is the end of a return stroke)
-        if 0.0 < s <= self.dt1:
-            return np.array([self.f1, 0.0])
-        return np.array([-self.f2, 0.0])
+        return self.f1 * self.e if fwd else -self.f2 * self.e
+
+    def next_switch(self, t):
+        x = (t - self.t0) / self.period
+        if x < -SWITCH_RTOL:
+            return self.t0
+        k = math.floor(x + SWITCH_RTOL)  # the period that holds t (k + 1 > x + tol)
+        c = k + self._a                   # its switch to the return stroke ...
+        if c <= x + SWITCH_RTOL:
+            c = k + 1.0                   # ... or the next forward stroke
+        return self.t0 + c * self.period
 
 
 class _Electrostatic(ForceProgram):
@@ -252,6 +304,9 @@ class _Electrostatic(ForceProgram):
     def electrostatic(self, t):
         return self.strength if self.is_on(t) else 0.0
 
+    def next_switch(self, t):
+        return math.inf if self.schedule is None else _first_after(self.schedule.ravel(), t)
+
 
 class _Sum(ForceProgram):
     def __init__(self, spec):
@@ -273,6 +328,9 @@ class _Sum(ForceProgram):
 
     def electrostatic(self, t):
         return sum(p.electrostatic(t) for p in self.terms)
+
+    def next_switch(self, t):
+        return min(p.next_switch(t) for p in self.terms)
 
 
 _BUILDERS = {"none": _NoForce, "constant": _Constant, "step": _Step, "rotating": _Rotating,

@@ -12,7 +12,10 @@ the default is an adaptive step controlled by
 * the Newton behaviour: a step that fails to converge is rejected and halved; a step that
   needs more than ``newton_target`` iterations does not let the step grow.
 
-Steps are shortened so that output times (fields, checkpoints) are hit exactly.
+Steps are shortened so that output times (fields, checkpoints) and the switch times of the
+actuation (:meth:`fsi_cutfem.actuation.ForceProgram.next_switch`: a force that jumps, e.g.
+between the strokes of a two-stroke force) are hit exactly (:meth:`StepController.next_time`),
+so that a jump of the load is never smeared over a step.
 
 Step factors are rounded down to powers of 2^(1/8) (steps ~4 % shorter on average). A factor
 computed from the motion inherits the Newton stopping error of the step (~1e-6 relative);
@@ -91,6 +94,12 @@ class StepController:
         if rest < 1.5 * dt:  # two comparable steps instead of one full and a sliver
             return 0.5 * rest
         return dt
+
+    def next_time(self, t: float, t_stop: float) -> float:
+        """End time of the next step from t: :meth:`propose`'s step, and exactly ``t_stop``
+        (not t + (t_stop - t), which may differ from it by round-off) when it lands there."""
+        dt = self.propose(t, t_stop)
+        return t_stop if dt == t_stop - t else t + dt
 
     def accept(self, move: float, iterations: int, dt_used: float) -> bool:
         """After a converged step of size dt_used: True to accept; updates the next dt."""

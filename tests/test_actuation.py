@@ -1,12 +1,18 @@
 """Actuation force programs (issue 5): step (5.1), rotating (5.2), two-stroke (7.1),
-electrostatic (3.6), sums; validation messages name the key and the allowed range."""
+electrostatic (3.6), sums; validation messages name the key and the allowed range; switch
+times, and a run that lands its steps on them (issue 19)."""
 
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from fsi_cutfem.actuation import PROGRAM_TYPES, ForceProgram, force_program
+from fsi_cutfem.actuation import PROGRAM_TYPES, SWITCH_RTOL, ForceProgram, force_program
+from fsi_cutfem.timestepping import StepController
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_none_and_passthrough():
@@ -103,6 +109,10 @@ def test_sum():
     ({"type": "rotating", "f0": 1.0, "omega": -1.0}, "'omega' must be >= 0"),
     ({"type": "two_stroke", "f1": 1.0, "dt1": 0.0, "dt2": 1.0}, "'dt1' must be > 0"),
     ({"type": "two_stroke", "f1": -1.0, "dt1": 1.0, "dt2": 1.0}, "'f1' must be > 0"),
+    ({"type": "two_stroke", "f1": 1.0, "dt1": 1.0, "dt2": 1.0, "direction": [0, 0]},
+     "'direction' must be a non-zero"),
+    ({"type": "two_stroke", "f1": 1.0, "dt1": 1.0, "dt2": 1.0, "omega": 1.0},
+     "unknown key 'omega'"),
     ({"type": "electrostatic", "epsilon": 0.0, "voltage": 1.0, "thickness": 1.0},
      "'epsilon' must be > 0"),
     ({"type": "electrostatic", "epsilon": 1.0, "voltage": 1.0, "thickness": 1.0,
@@ -123,3 +133,185 @@ def test_validation_messages(spec, match):
 def test_program_types_listed():
     assert set(PROGRAM_TYPES) == {"none", "constant", "step", "rotating", "two_stroke",
                                   "electrostatic", "sum"}
+
+
+# ---------------------------------------------------------------------------------------------
+# two-stroke force (thesis section 7.1): values at and around the switch times
+
+
+def test_two_stroke_values_at_the_switch_times():
+    # the chapter-7 actuation: f1 = 4e5 N m^-3 for dt1 = 0.02 s, f2 = 2e5 for dt2 = 0.04 s
+    p = force_program({"type": "two_stroke", "f1": 4e5, "dt1": 0.02, "dt2": 0.04})
+    assert p.period == pytest.approx(0.06, rel=1e-15)
+    assert p.spec["direction"] == [1.0, 0.0] and p.spec["f2"] == pytest.approx(2e5)
+    fwd, ret = np.array([4e5, 0.0]), np.array([-2e5, 0.0])
+    # switch times as a stepper computes them (t0 + k P + dt1, t0 + (k+1) P, in floats, for
+    # 2000 periods): at a switch the force of the stroke that ends there (the load of a
+    # backward-Euler step ending at the switch), 1e-6 s later the next stroke's
+    for k in range(2000):
+        t_ret, t_fwd = k * 0.06 + 0.02, (k + 1) * 0.06
+        assert np.array_equal(p.uniform(t_ret), fwd), k
+        assert np.array_equal(p.uniform(t_ret + 1e-6), ret), k
+        assert np.array_equal(p.uniform(t_fwd), ret), k
+        assert np.array_equal(p.uniform(t_fwd + 1e-6), fwd), k
+        assert np.array_equal(p.uniform(t_ret - 1e-6), fwd), k
+    # an arbitrary forward direction (normalised), a later start
+    q = force_program({"type": "two_stroke", "f1": 3.0, "dt1": 1.0, "dt2": 2.0,
+                       "direction": [0.0, -2.0], "t0": 0.5})
+    assert np.array_equal(q.uniform(0.5), [0, 0]) and np.array_equal(q.uniform(0.2), [0, 0])
+    assert np.allclose(q.uniform(1.0), [0.0, -3.0], rtol=1e-15)
+    assert np.allclose(q.uniform(2.0), [0.0, 1.5], rtol=1e-15)   # f2 = f1 dt1 / dt2
+
+
+def test_two_stroke_next_switch():
+    p = force_program({"type": "two_stroke", "f1": 4e5, "dt1": 0.02, "dt2": 0.04})
+    # walking from switch to switch (each value fed back as a stepper would) gives every
+    # switch once, in order, with no sliver between consecutive ones
+    t, seen = 0.0, []
+    for _ in range(600):
+        t = p.next_switch(t)
+        seen.append(t)
+    seen = np.array(seen)
+    k = np.arange(300)
+    exact = np.sort(np.concatenate([k * 0.06 + 0.02, (k + 1) * 0.06]))
+    assert np.allclose(seen, exact, rtol=0, atol=1e-12)   # round-off of t0 + c P, c ~ 300
+    assert np.min(np.diff(seen)) > 0.0199
+    # a time a round-off away from a switch counts as the switch (no sliver step)
+    for tk in (0.62, 0.62 * (1 + 1e-15), 0.62 * (1 - 1e-15)):
+        assert p.next_switch(tk) == pytest.approx(0.66, rel=1e-12)
+    # strictly between switches: the next one; before t0: t0
+    assert p.next_switch(0.03) == pytest.approx(0.06, rel=1e-15)
+    assert p.next_switch(0.061) == pytest.approx(0.08, rel=1e-14)
+    q = force_program({"type": "two_stroke", "f1": 1.0, "dt1": 1.0, "dt2": 2.0, "t0": 5.0})
+    assert q.next_switch(0.0) == 5.0 and q.next_switch(5.0) == 6.0
+    assert q.next_switch(6.5) == 8.0
+
+
+def test_next_switch_of_the_other_programs():
+    assert force_program({"type": "step", "f0": 1.0, "t0": 0.3}).next_switch(0.0) == 0.3
+    assert force_program({"type": "step", "f0": 1.0, "t0": 0.3}).next_switch(0.3) == math.inf
+    assert force_program({"type": "step", "f0": 1.0}).next_switch(0.0) == math.inf
+    assert force_program({"type": "rotating", "f0": 1.0, "omega": 2.0}).next_switch(0.1) \
+        == math.inf
+    assert force_program(None).next_switch(0.0) == math.inf
+    el = {"type": "electrostatic", "epsilon": 1.0, "voltage": 1.0, "thickness": 1.0}
+    assert force_program(el).next_switch(0.0) == math.inf                 # always on
+    e = force_program({**el, "schedule": [[0.1, 0.2], [0.5, 0.7]]})
+    assert [e.next_switch(t) for t in (0.0, 0.1, 0.15, 0.2, 0.6, 0.7)] == \
+        [0.1, 0.2, 0.2, 0.5, 0.7, math.inf]
+    s = force_program({"type": "sum", "terms": [
+        {"type": "two_stroke", "f1": 1.0, "dt1": 1.0, "dt2": 1.0},
+        {**el, "schedule": [[0.5, 3.0]]}]})
+    assert [s.next_switch(t) for t in (0.0, 0.5, 1.0, 2.0, 3.0)] == [0.5, 1.0, 2.0, 3.0, 4.0]
+    assert SWITCH_RTOL <= 1e-6  # a switch is only merged with a time a round-off away
+
+
+def test_step_controller_lands_exactly_on_the_stop():
+    c = StepController(dt=0.007, adaptive=False)
+    # from t = 0.014 the stop 0.02 is 0.006 < dt away: the step is shortened to land on it
+    t, times = 0.0, []
+    for _ in range(3):
+        t = c.next_time(t, 0.02)
+        times.append(t)
+    assert times[:2] == [0.007, 0.014] and times[2] == 0.02  # exactly, not 0.014 + 0.006
+    # a stop whose difference from t does not round-trip in floats
+    t0, stop = 0.177, 0.761
+    assert t0 + (stop - t0) != stop       # 0.7610000000000001: the case being guarded
+    assert StepController(dt=1.0).next_time(t0, stop) == stop
+
+
+# ---------------------------------------------------------------------------------------------
+# a run lands on the switches: the force is not smeared over a step (issue 19)
+
+# a thick short cilium (T = 0.08, L = 0.3) in a unit periodic channel on a 20 x 20 mesh
+# (h = 0.05 < T / 1.5); fixed steps of 4 ms do not divide the forward stroke of 10 ms, so only
+# landing puts a sample on the switch; the run ends 2.5 ms into the return stroke
+TWO_STROKE_SMALL = {
+    "scene": {"name": "two_stroke_small"},
+    "domain": {"kind": "channel", "width": 1.0, "height": 1.0},
+    "mesh": {"n": [20, 20]},
+    "fluid": {"viscosity": 1.0},
+    "cilium": [{"x": 0.5, "length": 0.3, "thickness": 0.08, "modulus": 1e4,
+                "cells_across": 2}],
+    "actuation": {"type": "two_stroke", "f1": 1e3, "dt1": 0.01, "dt2": 0.02},
+    "time": {"end": 0.0125, "dt": 4e-3, "adaptive": False, "dt_max": 4e-3},
+    "output": {"field_interval": 0.0125, "checkpoint_interval": 0.0125, "plots": False,
+               "fields": ["u"]},
+}
+
+
+def test_run_lands_on_the_stroke_switches(tmp_path):
+    from fsi_cutfem.io import read_timeseries
+    from fsi_cutfem.scenes.runner import Simulation
+    from fsi_cutfem.scenes.schema import load_scene
+    scene = load_scene(TWO_STROKE_SMALL)
+    s = Simulation(scene, out=tmp_path, progress=False).run()
+    assert s["status"] == "finished"
+    ts = read_timeseries(tmp_path / "timeseries.csv")
+    t, fx = ts["t"], ts["fx"]
+    # steps 0.004, 0.008, then shortened to land on the switch to the return stroke at
+    # t = dt1 = 0.01 exactly, then to the end 0.0125
+    assert t.tolist() == [0.0, 0.004, 0.008, 0.01, 0.0125]
+    # backward Euler evaluates the load at the end of a step: every step up to the switch
+    # carries +f1, every later one -f2 (the recorded fx is the load of the step ending there)
+    assert fx.tolist() == [0.0, 1e3, 1e3, 1e3, -500.0]
+    # so the impulse the steps apply is that of the force program, f1 dt1 - f2 (t - dt1):
+    # without landing, the step across the switch would carry (f1 + f2) x its part before
+    # the switch in the wrong stroke (here 1.5e3 x 2e-3 = 3 N s m^-3 of 8.75)
+    impulse = float(np.sum(fx[1:] * np.diff(t)))
+    assert impulse == pytest.approx(1e3 * 0.01 - 500.0 * 0.0025, rel=1e-12)
+    # the cilium follows the switch: tip moving +x in the step ending at the switch, -x in
+    # the next one (the return stroke's load acts from its first step on)
+    assert ts["tip_u"][3] > 0 and ts["tip_u"][4] < 0
+
+
+# ---------------------------------------------------------------------------------------------
+# the chapter-7 scene
+
+
+def test_ch7_newtonian_scene():
+    from fsi_cutfem.scenes.schema import load_scene
+    s = load_scene(ROOT / "scenes" / "ch7_newtonian.toml")
+    a = s["actuation"]
+    # thesis section 7.1: 1 mm x 1 mm periodic channel, L x T_c = 0.5 mm x 10 um, eta = 0.1,
+    # dt1 = 0.02 s, dt2 = 0.04 s, f1 = 4e5 -> f2 = 2e5 N m^-3, 20 cycles
+    assert s["domain"] == {"kind": "channel", "width": 1e-3, "height": 1e-3}
+    c = s["cilium"][0]
+    assert (c["x"], c["length"], c["thickness"]) == (5e-4, 5e-4, 1e-5)
+    assert s["fluid"]["model"] == "newtonian" and s["fluid"]["viscosity"] == 0.1
+    assert (a["type"], a["f1"], a["dt1"], a["dt2"]) == ("two_stroke", 4e5, 0.02, 0.04)
+    assert a["f2"] == pytest.approx(2e5, rel=1e-15) and a["direction"] == [1.0, 0.0]
+    assert a["period"] == pytest.approx(0.06, rel=1e-15)
+    assert s["time"]["end"] == pytest.approx(1.2, rel=1e-15)
+    # derived R5 = t3 / dt1, R6 = t3 / dt2, t3 = eta / G_s (thesis eqs. 7.1, 7.2)
+    t3 = 0.1 / c["modulus"]
+    assert a["R5"] == pytest.approx(t3 / 0.02, rel=1e-12)
+    assert a["R6"] == pytest.approx(t3 / 0.04, rel=1e-12)
+    # the static tip deflection 3 f1 L^4 / (8 G T^2) the scene comment quotes: 0.19 L
+    assert 3 * 4e5 * 5e-4**4 / (8 * c["modulus"] * 1e-5**2) / 5e-4 == pytest.approx(0.1875)
+    # output frames at every stroke switch (t = k dt1)
+    assert s["output"]["field_interval"] == 0.02
+    # the f1 sweep of figure 7.6 is a valid override (f2 follows)
+    for f1 in (2e5, 3e5, 5e5):
+        sw = load_scene(ROOT / "scenes" / "ch7_newtonian.toml", [f"actuation.f1={f1}"])
+        assert sw["actuation"]["f2"] == pytest.approx(f1 / 2, rel=1e-15)
+
+
+def test_two_stroke_R5_R6_keys():
+    from fsi_cutfem.scenes.schema import SceneError, load_scene
+    s = load_scene(TWO_STROKE_SMALL)
+    a = s["actuation"]
+    assert a["R5"] == pytest.approx(1.0 / 1e4 / 0.01) and a["R6"] == pytest.approx(5e-3)
+    assert load_scene(s) == s                      # derived keys round-trip
+    bad = json.loads(json.dumps(TWO_STROKE_SMALL))
+    bad["actuation"]["R5"] = 0.5
+    with pytest.raises(SceneError, match=r"R5 is derived \(t3 / dt1 = 0.01\)") as info:
+        load_scene(bad)
+    assert info.value.key == "actuation.R5"
+    # R5/R6 belong to two_stroke only; a stale R5 goes with an override of dt1
+    rot = {**TWO_STROKE_SMALL, "actuation": {"type": "rotating", "f0": 1.0, "omega": 1.0,
+                                             "R6": 1.0}}
+    with pytest.raises(SceneError, match="R6 is derived for type 'two_stroke' only"):
+        load_scene(rot)
+    s2 = load_scene(s, ["actuation.dt1=0.02"])
+    assert s2["actuation"]["R5"] == pytest.approx(5e-3)

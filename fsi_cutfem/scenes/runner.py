@@ -49,6 +49,7 @@ from fsi_cutfem.geometry import BOTTOM, LEFT, RIGHT, SOLID, TOP, box_mesh, cilia
 from fsi_cutfem.io.fields import write_json, write_pvd
 from fsi_cutfem.logging import get_logger
 from fsi_cutfem.metrics import SectionFlux, flow_rate_vertical
+from fsi_cutfem.scenes.schema import program_spec
 from fsi_cutfem.scenes.tracking import SceneTracking
 from fsi_cutfem.solid import SolidProblem
 from fsi_cutfem.timestepping import StepController, StepTooSmallError
@@ -242,7 +243,7 @@ class Simulation:
                                       tip_radius=ci.get("tip_radius"), base=(float(ci["x"]), 0.0),
                                       h=float(ci["thickness"]) / int(ci["cells_across"]))
                                  for ci in cil], comm=MPI.COMM_SELF)
-        act = {k: v for k, v in sc["actuation"].items() if k not in ("R4", "period")}
+        act = program_spec(sc)
         G1 = [float(ci["modulus"]) for ci in cil]
         G2 = [float(ci.get("modulus_II", 0.0)) if ci["model"] == "mooney_rivlin" else 0.0
               for ci in cil]
@@ -570,18 +571,21 @@ class Simulation:
         try:
             while self.fsi.t < self.t_end * (1 - 1e-12):
                 t = self.fsi.t
-                stop_at = min(next_out, self.t_end)
-                dt = self.ctrl.propose(t, stop_at)
+                # land on output times, the end and the switches of the force (a jump of
+                # the load must not be smeared over a step)
+                stop_at = min(next_out, self.t_end, self.sp.program.next_switch(t))
+                t_new = self.ctrl.next_time(t, stop_at)
+                dt = t_new - t
                 state = self.fsi.get_state()
                 w0 = time.perf_counter()
                 try:
-                    rep = self.fsi.step(t + dt)
+                    rep = self.fsi.step(t_new)
                 except (FSINewtonError, ThinSolidError) as e:
                     # a thin-solid failure can come from an overshooting iterate of a large
                     # step (the default scene recovers from such steps by halving), or be
                     # geometric (a mesh too coarse: then the halving ends at dt_min)
                     self.fsi.set_state(state)
-                    _log.warning("step t = %.6g -> %.6g rejected (%s)", t, t + dt, e)
+                    _log.warning("step t = %.6g -> %.6g rejected (%s)", t, t_new, e)
                     try:
                         self.ctrl.failed(dt)
                     except StepTooSmallError as e2:
@@ -596,7 +600,7 @@ class Simulation:
                 step += 1
                 steps_here += 1
                 if self.tracking is not None:
-                    self.tracking.advance(state["fluid"], self.fsi.fluid.w.x.array, t, t + dt,
+                    self.tracking.advance(state["fluid"], self.fsi.fluid.w.x.array, t, t_new,
                                           self.fsi.fluid.ci.boundary)
                 if self._store_from is not None and self.fsi.t >= self._store_from * (1 - 1e-12):
                     if not self._stored and t >= self._store_from * (1 - 1e-12):
