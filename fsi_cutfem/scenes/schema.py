@@ -34,7 +34,8 @@ from fsi_cutfem.actuation import PROGRAM_TYPES, force_program
 from fsi_cutfem.geometry.background import band_map, graded_map
 
 __all__ = ["SceneError", "Field", "Table", "SCHEMA", "SCHEMA_DOC", "CROSS_CHECKS",
-           "load_scene", "validate_scene", "apply_overrides", "RESOLUTION_FACTOR"]
+           "load_scene", "validate_scene", "apply_overrides", "program_spec",
+           "RESOLUTION_FACTOR"]
 
 #: a fluid cell must be smaller than thickness / RESOLUTION_FACTOR along the cilium
 RESOLUTION_FACTOR = 1.5
@@ -280,6 +281,12 @@ SCHEMA: tuple[Table, ...] = (
         Field("period", "float", "s", "derived: 1/omega (rotating, omega > 0), dt1 + dt2 "
               "(two_stroke); absent otherwise; accepted on input only if it matches",
               default=Derived("derived", lambda s, _: None), range="(0, inf)"),
+        Field("R5", "float", "-", "derived, two_stroke with a Newtonian fluid: R5 = t3 / dt1 "
+              "(thesis eq. 7.1), t3 = viscosity / modulus of cilium[0]; accepted on input "
+              "only if it matches", default=Derived("derived", lambda s, _: None),
+              range="(0, inf)"),
+        Field("R6", "float", "-", "derived, as R5: R6 = t3 / dt2 (thesis eq. 7.2)",
+              default=Derived("derived", lambda s, _: None), range="(0, inf)"),
     )),
     Table("time", "time stepping; exactly one of cycles, end", fields=(
         Field("cycles", "float", "-", "number of actuation periods (needs a period)",
@@ -384,7 +391,7 @@ CROSS_CHECKS: tuple[tuple[str, str], ...] = (
      "ratio) that would be enough"),
     ("grading focus", "grading_x focus in [0, width], grading_y focus in [0, height]"),
     ("actuation", "valid force program; R4 only for rotating, exactly one of omega/R4 "
-     "(both only if consistent); period only if it matches"),
+     "(both only if consistent); period, R5 and R6 (two_stroke only) only if they match"),
     ("end time", "exactly one of cycles/end (both only if end = cycles * period); cycles "
      "needs a periodic actuation; end >= dt"),
     ("time steps", "dt <= output.field_interval, dt <= output.checkpoint_interval, "
@@ -927,7 +934,7 @@ def _cross_actuation(scene: dict, probs: _Problems, table_bad: bool) -> None:
     ok = True
     tab = _TABLES["actuation"]
     vals = {}
-    for name in ("R4", "period"):
+    for name in ("R4", "period", "R5", "R6"):
         if name in spec:
             raw = spec.pop(name)
             try:
@@ -938,6 +945,11 @@ def _cross_actuation(scene: dict, probs: _Problems, table_bad: bool) -> None:
     c0 = (scene.get("cilium") or [{}])[0]
     G, eta = c0.get("modulus"), _get(scene, "fluid", "viscosity")
     known = G is not None and eta is not None
+    for name in ("R5", "R6"):
+        if name in vals and kind != "two_stroke":
+            probs.add(f"actuation.{name}", f"{name} is derived for type 'two_stroke' only, "
+                      f"got type {kind!r}; remove it")
+            ok = False
     if "R4" in vals and kind != "rotating":
         probs.add("actuation.R4", f"R4 is only allowed for type 'rotating', got type {kind!r}")
         ok = False
@@ -988,6 +1000,20 @@ def _cross_actuation(scene: dict, probs: _Problems, table_bad: bool) -> None:
             period = _tidy(1.0 / out["omega"])
     elif kind == "two_stroke":
         period = _tidy(out["dt1"] + out["dt2"])
+        # thesis eqs. 7.1, 7.2 with t3 = eta / G_s (section 2.4); a fluid without one
+        # viscosity (non-Newtonian) has no single t3, so R5 and R6 are not derived then
+        newtonian = _get(scene, "fluid", "model") in (None, "newtonian")
+        for name, dt_k in (("R5", out["dt1"]), ("R6", out["dt2"])):
+            r = _tidy(eta / G / dt_k) if known and newtonian else None
+            given = vals.get(name)
+            if given is not None and (r is None or not _close(given, r)):
+                why = (f"t3 / {'dt1' if name == 'R5' else 'dt2'} = {r!r}" if r is not None
+                       else "only for a Newtonian fluid (t3 = viscosity / cilium[0].modulus)")
+                probs.add(f"actuation.{name}", f"{name} is derived ({why}) and must match "
+                          f"when given; remove it (got {given!r})")
+                return
+            if r is not None:
+                out[name] = r
     if period_in is not None:
         if period is None:
             probs.add("actuation.period", f"period is derived and type {kind!r} "
@@ -1002,6 +1028,15 @@ def _cross_actuation(scene: dict, probs: _Problems, table_bad: bool) -> None:
     if period is not None:
         out["period"] = period
     scene["actuation"] = out
+
+
+def program_spec(scene: Mapping) -> dict:
+    """The force-program dict of a validated scene: its ``[actuation]`` table without the
+    keys the scene adds (the ``Field`` rows of the table other than ``type``: R4, period,
+    R5, R6), for :func:`fsi_cutfem.actuation.force_program`."""
+    extra = {f.name for f in _TABLES["actuation"].fields} - {"type"}
+    return {k: v for k, v in scene.get("actuation", {"type": "none"}).items()
+            if k not in extra}
 
 
 def _strip_none(v):
@@ -1154,8 +1189,12 @@ _EXCLUSIVE = {("time", "cycles"): [("time", "end")], ("time", "end"): [("time", 
               ("actuation", "R4"): [("actuation", "omega"), ("actuation", "period")],
               ("actuation", "omega"): [("actuation", "R4"), ("actuation", "period")],
               ("actuation", "type"): [("actuation", "period")],
-              ("actuation", "dt1"): [("actuation", "period")],
-              ("actuation", "dt2"): [("actuation", "period")]}
+              # two_stroke: f2 = f1 dt1 / dt2, period, R5 and R6 are derived
+              ("actuation", "f1"): [("actuation", "f2")],
+              ("actuation", "dt1"): [("actuation", "period"), ("actuation", "R5"),
+                                     ("actuation", "R6"), ("actuation", "f2")],
+              ("actuation", "dt2"): [("actuation", "period"), ("actuation", "R5"),
+                                     ("actuation", "R6"), ("actuation", "f2")]}
 
 
 def apply_overrides(d: dict, overrides: Iterable[str], probs: _Problems | None = None) -> dict:
@@ -1163,7 +1202,9 @@ def apply_overrides(d: dict, overrides: Iterable[str], probs: _Problems | None =
 
     Values are TOML values (a bare string if they do not parse); list entries are addressed by
     index (``cilium.0.modulus=1e5``). Setting ``time.cycles`` removes ``time.end`` and vice
-    versa; setting ``actuation.R4`` removes ``omega`` (and vice versa) and a stale ``period``.
+    versa; setting ``actuation.R4`` removes ``omega`` (and vice versa) and a stale ``period``;
+    setting a two-stroke's ``f1``, ``dt1`` or ``dt2`` removes the stale derived ``f2``,
+    ``period``, ``R5`` and ``R6``.
 
     Raises:
         SceneError: for keys not in the schema (when ``probs`` is None).
