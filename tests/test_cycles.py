@@ -109,6 +109,36 @@ def test_displaced_exact_for_piecewise_linear_with_crossings():
     assert d[0] == pytest.approx(0.3125, rel=1e-14)
 
 
+def test_efficiency_of_a_two_stroke_flow_exact():
+    # thesis section 7.1: efficiency = |net flow| / fluid moved both ways, per cycle. A
+    # two-stroke-like flow rate, piecewise linear, period 3 (forward stroke on (0, 1], return
+    # on (1, 3]): up to Q = 2 in 0.1, hold, then straight down to -1.1 over [0.9, 1.1] (a zero
+    # crossing between samples, at 0.9 + 0.2 * 2 / 3.1), hold, back to 0 at the period end
+    base_t = np.array([0.0, 0.1, 0.9, 1.1, 2.9])
+    base_Q = np.array([0.0, 2.0, 2.0, -1.1, -1.1])
+    t = np.concatenate([base_t + 3.0 * k for k in range(4)] + [[12.0]])
+    Q = np.concatenate([base_Q] * 4 + [[0.0]])
+    # by hand: net = 0.1 + 1.6 + 0.2 (2 - 1.1) / 2 - 1.98 - 0.055 = -0.245; moved both ways
+    # = 0.1 + 1.6 + (2^2 + 1.1^2) 0.2 / (2 * 3.1) + 1.98 + 0.055
+    q_ex = -0.245
+    d_ex = 3.735 + (4.0 + 1.21) * 0.2 / 6.2
+    assert np.allclose(flow_per_cycle(t, Q, 3.0), q_ex, rtol=1e-13)
+    assert np.allclose(displaced_flow_per_cycle(t, Q, 3.0), d_ex, rtol=1e-13)
+    assert np.allclose(efficiency(t, Q, 3.0), -q_ex / d_ex, rtol=1e-13)   # 0.06277
+    # the run summary reports the same per-cycle values under "efficiency"
+    s = cycle_summary(t, Q, None, 3.0, scale=1.0, tol=1e-3)
+    assert s["cycles"] == 4
+    assert np.allclose(s["efficiency"], -q_ex / d_ex, rtol=1e-13)
+    assert np.allclose(s["q_per_cycle"], q_ex, rtol=1e-13)
+    # a constant flow moves every bit of fluid forward: efficiency 1; a symmetric back-and-
+    # forth flow has none: 0 (to round-off)
+    tt = np.linspace(0.0, 6.0, 61)
+    assert np.allclose(efficiency(tt, np.full(tt.size, -0.3), 3.0), 1.0, rtol=1e-14)
+    sq = np.where((tt % 3.0) < 1.5, 1.0, -1.0)
+    sq[np.isclose(tt % 3.0, 1.5) | np.isclose(tt % 3.0, 0.0)] = 0.0   # switch samples
+    assert np.all(efficiency(tt, sq, 3.0) < 1e-14)
+
+
 def _ngon(n, r=1.0, c=(0.0, 0.0), phase=0.0, sense=1):
     th = phase + sense * 2 * np.pi * np.arange(n) / n
     return np.c_[c[0] + r * np.cos(th), c[1] + r * np.sin(th)]

@@ -212,8 +212,12 @@ def efficiency(t, Q, period: float, t0: float = 0.0) -> np.ndarray:
     efficiency independent of the pumping direction (the thesis reports 0.55 % for a
     Newtonian fluid whose net flow is negative). NaN for a cycle without any flow.
     """
-    q = flow_per_cycle(t, Q, period, t0)
-    d = displaced_flow_per_cycle(t, Q, period, t0)
+    return _efficiency(flow_per_cycle(t, Q, period, t0),
+                       displaced_flow_per_cycle(t, Q, period, t0))
+
+
+def _efficiency(q: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """|q| / d where d > 0, NaN elsewhere (:func:`efficiency` from its two parts)."""
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(d > 0, np.abs(q) / np.where(d > 0, d, 1.0), np.nan)
 
@@ -423,8 +427,7 @@ def cycle_summary(t, Q, tip_xy, period: float, scale: float, tol: float, t0: flo
     if Q is not None:
         q = flow_per_cycle(t, Q, period, t0)
         d = displaced_flow_per_cycle(t, Q, period, t0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            eff = np.where(d > 0, np.abs(q) / np.where(d > 0, d, 1.0), np.nan)
+        eff = _efficiency(q, d)
         out["q_per_cycle"] = [_num(v) for v in q]
         out["mean_flow_rate"] = _num(q[-1] / period)
         out["displaced_per_cycle"] = [_num(v) for v in d]
