@@ -15,7 +15,10 @@ the default is an adaptive step controlled by
 Steps are shortened so that output times (fields, checkpoints) and the switch times of the
 actuation (:meth:`fsi_cutfem.actuation.ForceProgram.next_switch`: a force that jumps, e.g.
 between the strokes of a two-stroke force) are hit exactly (:meth:`StepController.next_time`),
-so that a jump of the load is never smeared over a step.
+so that a jump of the load is never smeared over a step. After such a jump the adaptive step
+starts again from the first step ``dt`` (:meth:`StepController.restart`): an inertialess
+cilium's velocity jumps with the load, and the fast viscous time scale eta / (f0 L) of the
+start (thesis section 5.1.1) is back.
 
 Step factors are rounded down to powers of 2^(1/8) (steps ~4 % shorter on average). A factor
 computed from the motion inherits the Newton stopping error of the step (~1e-6 relative);
@@ -73,6 +76,7 @@ class StepController:
     rejected: int = 0
 
     def __post_init__(self):
+        self.dt_first = self.dt
         for k in ("dt", "tolerance", "length_scale", "growth"):
             v = getattr(self, k)
             if not (v > 0 and math.isfinite(v)):
@@ -117,6 +121,12 @@ class StepController:
         # a step shortened to hit an output time must not shrink the controller's step
         self._set(max(dt_used, self.dt) * fac if dt_used < self.dt else dt_used * fac)
         return True
+
+    def restart(self) -> None:
+        """After a jump of the load (adaptive only): the next step is at most the first one,
+        ``dt`` as constructed (the controller grows it again from there)."""
+        if self.adaptive:
+            self._set(min(self.dt, self.dt_first))
 
     def failed(self, dt_used: float) -> None:
         """After a Newton failure: halve (raises StepTooSmallError below dt_min)."""

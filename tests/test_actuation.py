@@ -220,6 +220,21 @@ def test_step_controller_lands_exactly_on_the_stop():
     assert StepController(dt=1.0).next_time(t0, stop) == stop
 
 
+def test_step_controller_restarts_after_a_switch():
+    c = StepController(dt=1e-3, tolerance=1.0, length_scale=1.0, dt_max=1.0, growth=1.5)
+    for _ in range(5):                       # slow motion: the step grows by 2^(4/8) a step
+        assert c.accept(1e-9, 1, c.dt)
+    assert c.dt == pytest.approx(1e-3 * 2 ** 2.5, rel=1e-12)
+    c.restart()                              # the load jumped: back to the first step
+    assert c.dt == 1e-3
+    c._set(5e-4)
+    c.restart()                              # never longer than the current step
+    assert c.dt == 5e-4
+    fixed = StepController(dt=2e-3, adaptive=False)
+    fixed.restart()
+    assert fixed.dt == 2e-3
+
+
 # ---------------------------------------------------------------------------------------------
 # a run lands on the switches: the force is not smeared over a step (issue 19)
 
@@ -289,8 +304,9 @@ def test_ch7_newtonian_scene():
     assert a["R6"] == pytest.approx(t3 / 0.04, rel=1e-12)
     # the static tip deflection 3 f1 L^4 / (8 G T^2) the scene comment quotes: 0.19 L
     assert 3 * 4e5 * 5e-4**4 / (8 * c["modulus"] * 1e-5**2) / 5e-4 == pytest.approx(0.1875)
-    # output frames at every stroke switch (t = k dt1)
+    # output frames at every stroke switch (t = k dt1), a checkpoint at every cycle's end
     assert s["output"]["field_interval"] == 0.02
+    assert s["output"]["checkpoint_interval"] == a["period"]
     # the f1 sweep of figure 7.6 is a valid override (f2 follows)
     for f1 in (2e5, 3e5, 5e5):
         sw = load_scene(ROOT / "scenes" / "ch7_newtonian.toml", [f"actuation.f1={f1}"])

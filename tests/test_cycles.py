@@ -130,6 +130,11 @@ def test_efficiency_of_a_two_stroke_flow_exact():
     assert s["cycles"] == 4
     assert np.allclose(s["efficiency"], -q_ex / d_ex, rtol=1e-13)
     assert np.allclose(s["q_per_cycle"], q_ex, rtol=1e-13)
+    # and read as steps (Q_n on (t_{n-1}, t_n]): 2 x 0.1 + 2 x 0.8 - 1.1 x 0.2 - 1.1 x 1.8
+    # + 0 x 0.1 = -0.4 net, 1.8 + 2.2 = 4.0 moved
+    assert np.allclose(s["q_per_cycle_steps"], -0.4, rtol=1e-13)
+    assert np.allclose(s["displaced_per_cycle_steps"], 4.0, rtol=1e-13)
+    assert np.allclose(s["efficiency_steps"], 0.1, rtol=1e-13)
     # a constant flow moves every bit of fluid forward: efficiency 1; a symmetric back-and-
     # forth flow has none: 0 (to round-off)
     tt = np.linspace(0.0, 6.0, 61)
@@ -137,6 +142,53 @@ def test_efficiency_of_a_two_stroke_flow_exact():
     sq = np.where((tt % 3.0) < 1.5, 1.0, -1.0)
     sq[np.isclose(tt % 3.0, 1.5) | np.isclose(tt % 3.0, 0.0)] = 0.0   # switch samples
     assert np.all(efficiency(tt, sq, 3.0) < 1e-14)
+
+
+def test_steps_rule_exact():
+    # Q read as the steps' flow rates: Q_n on (t_{n-1}, t_n]; cycles of 1.5 that end between
+    # samples split the step across them
+    t = np.array([0.0, 0.5, 1.2, 2.0, 3.0])
+    Q = np.array([9.0, 1.0, -2.0, 3.0, 4.0])             # Q[0] (t = 0) is no step's
+    q = flow_per_cycle(t, Q, 1.5, rule="steps")
+    assert np.allclose(q, [1 * 0.5 - 2 * 0.7 + 3 * 0.3, 3 * 0.5 + 4 * 1.0], rtol=0, atol=1e-15)
+    d = displaced_flow_per_cycle(t, Q, 1.5, rule="steps")
+    assert np.allclose(d, [0.5 + 1.4 + 0.9, 5.5], rtol=0, atol=1e-15)
+    assert np.allclose(efficiency(t, Q, 1.5, rule="steps"), np.abs(q) / d, rtol=1e-15)
+    with pytest.raises(ValueError, match="rule must be one of"):
+        flow_per_cycle(t, Q, 1.5, rule="midpoint")
+
+
+def test_steps_rule_no_net_flow_from_a_linear_backward_euler_response():
+    # module docstring: backward Euler on a linear system x' = A x + B f, Q = C x + D f, driven
+    # by a two-stroke force of zero impulse (f1 dt1 = f2 dt2) with steps that land on the
+    # switches, has sum_n Q_n dt_n = 0 over a periodic cycle exactly, whatever the steps;
+    # the trapezoidal reading of the same samples is off by O(dt) x the jumps of Q
+    rng = np.random.default_rng(7)
+    A = np.array([[-30.0, 5.0], [0.0, -400.0]])          # slow and fast modes (1/s)
+    B, C, D = np.array([1.0, 3.0]), np.array([2.0, -0.5]), 0.7
+    dt1, dt2, f1 = 0.02, 0.04, 4.0
+    f2, P = f1 * dt1 / dt2, dt1 + dt2
+    # one random step pattern, landing on dt1 and P, repeated every cycle
+    pattern = []
+    for a, b in ((0.0, dt1), (dt1, P)):
+        cuts = np.sort(rng.uniform(a, b, rng.integers(5, 40)))
+        pattern.append(np.diff(np.concatenate([[a], cuts, [b]])))
+    steps = np.concatenate(pattern)
+    force = np.concatenate([np.full(pattern[0].size, f1), np.full(pattern[1].size, -f2)])
+    x, t, ts, Qs = np.zeros(2), 0.0, [0.0], [0.0]
+    for k in range(60):                                  # contraction exp(-30 P) per cycle
+        for h, f in zip(steps, force):
+            x = np.linalg.solve(np.eye(2) - h * A, x + h * B * f)
+            t += h
+            ts.append(t)
+            Qs.append(C @ x + D * f)
+    ts, Qs = np.array(ts), np.array(Qs)
+    ts[-1] = 60 * P                                      # the last cycle ends on the sample
+    q_steps = flow_per_cycle(ts, Qs, P, rule="steps")[-1]
+    q_lin = flow_per_cycle(ts, Qs, P)[-1]
+    gross = displaced_flow_per_cycle(ts, Qs, P, rule="steps")[-1]
+    assert abs(q_steps) <= 1e-12 * gross                  # round-off (60 x ~40 steps)
+    assert abs(q_lin) >= 1e-3 * gross                    # the linear reading is not
 
 
 def _ngon(n, r=1.0, c=(0.0, 0.0), phase=0.0, sense=1):

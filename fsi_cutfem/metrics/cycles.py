@@ -2,7 +2,8 @@
 
 The time stepper is adaptive, so every series is sampled at non-uniform, strictly increasing
 times ``t``; between samples a signal is taken piecewise linear (the only interpolant that
-needs no extra assumption on the data). All integrals below are exact for that interpolant.
+needs no extra assumption on the data), unless ``rule = "steps"`` says otherwise (below). All
+integrals below are exact for the chosen reading.
 
 Definitions (thesis text, ``/work/shared/seeds/000_57735f289d6856fc.txt``):
 
@@ -16,6 +17,18 @@ Definitions (thesis text, ``/work/shared/seeds/000_57735f289d6856fc.txt``):
   the flow-rate is obtained", i.e. ``q omega = q / T``.
 * efficiency (section 7.1): "the ratio of the net flow over the total amount of fluid which
   was moved (so both forward and backward)", i.e. ``|int Q dt| / int |Q| dt`` per cycle.
+
+Two readings of a sampled Q (``rule``): ``"linear"`` (the default, above: Q piecewise linear
+between samples) and ``"steps"``: Q piecewise constant, ``Q_n`` on ``(t_{n-1}, t_n]``, the
+reading of a backward-Euler run, whose step to t_n moves the fluid with the velocity of t_n
+(the volume through a section in that step is ``Q_n (t_n - t_{n-1})``). The two differ by
+O(dt) (the trapezoidal and the right-point sums of the same samples) and, where the load
+jumps, by half a step times the jump of Q (an inertialess flow jumps with the force). The
+"steps" sum is the discretely consistent one: for a linear response (small deflections) to a
+force of zero net impulse, backward Euler gives sum_n Q_n dt_n = 0 over a periodic cycle
+exactly, whatever the steps (if they land on the force's switches), so a net flow measured
+this way comes from the nonlinearity alone. Use it when the net flow is a small difference
+of large forward and backward flows (thesis chapter 7: efficiency ~ 0.5 %).
 * swept area (section 3.4): "the size of the area enclosed by both paths" (rolling and
   rolling-back path of the tip over one cycle), a measure of the asymmetry of the motion;
   tip paths per cycle are figure 5.4.
@@ -30,6 +43,7 @@ import math
 import numpy as np
 
 __all__ = [
+    "RULES",
     "cycle_boundaries",
     "integrate",
     "flow_per_cycle",
@@ -45,6 +59,9 @@ __all__ = [
 ]
 
 _CYCLE_TOL = 1e-9  # relative (to the period) round-off tolerance on a cycle's end time
+
+#: readings of a sampled signal between its samples (see the module docstring)
+RULES = ("linear", "steps")
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -98,6 +115,32 @@ def _antiderivative(t: np.ndarray, y: np.ndarray, s) -> np.ndarray:
     return F[i] + 0.5 * ds * (y[i] + ys)
 
 
+def _antiderivative_steps(t: np.ndarray, y: np.ndarray, s) -> np.ndarray:
+    """F(s) = int_{t[0]}^{s} y dt with y = y[n] on (t[n-1], t[n]] (y[0] unused), vectorised;
+    the same range checks as :func:`_antiderivative`."""
+    s = np.asarray(s, dtype=float)
+    if t.size < 2:
+        if t.size == 1 and np.all(s == t[0]):
+            return np.zeros(s.shape + y.shape[1:])
+        raise ValueError("integration needs at least two samples")
+    tol = _CYCLE_TOL * (t[-1] - t[0])
+    if np.any(s < t[0] - tol) or np.any(s > t[-1] + tol):
+        raise ValueError(f"integration limits outside the sampled range [{t[0]}, {t[-1]}]")
+    s = np.clip(s, t[0], t[-1])
+    h = np.diff(t)
+    hb = h.reshape(h.shape + (1,) * (y.ndim - 1))
+    F = np.concatenate([np.zeros((1,) + y.shape[1:]), np.cumsum(hb * y[1:], axis=0)])
+    i = np.clip(np.searchsorted(t, s, side="right") - 1, 0, t.size - 2)
+    ds = (s - t[i]).reshape(s.shape + (1,) * (y.ndim - 1))
+    return F[i] + ds * y[i + 1]
+
+
+def _check_rule(rule: str) -> str:
+    if rule not in RULES:
+        raise ValueError(f"rule must be one of {RULES}, got {rule!r}")
+    return rule
+
+
 def _boundaries(t: np.ndarray, period: float, t0: float) -> np.ndarray:
     """Complete-cycle boundaries covered by the samples ``t`` (at least ``[t0]``)."""
     if t.size == 0:
@@ -139,21 +182,24 @@ def integrate(t, y, a, b):
     return float(out) if out.ndim == 0 else out
 
 
-def flow_per_cycle(t, Q, period: float, t0: float = 0.0) -> np.ndarray:
+def flow_per_cycle(t, Q, period: float, t0: float = 0.0, rule: str = "linear") -> np.ndarray:
     """Flow per cycle ``q_k = int_{t0+kT}^{t0+(k+1)T} Q dt`` for every complete cycle.
 
     Thesis section 5.1.2: "computing the flowrate Q = int_0^H n.u ds on the right boundary
-    ... and then integrating q = int Q dt over 1/omega". Exact for piecewise-linear Q
-    (see :func:`integrate`). Returns an array of length N (number of complete cycles;
-    ``Q`` with trailing axes gives ``(N, ...)``).
+    ... and then integrating q = int Q dt over 1/omega". ``rule = "linear"``: exact for
+    piecewise-linear Q (see :func:`integrate`); ``"steps"``: Q_n on (t_{n-1}, t_n], the
+    backward-Euler reading (module docstring). Returns an array of length N (number of
+    complete cycles; ``Q`` with trailing axes gives ``(N, ...)``).
     """
     period = _check_period(period)
+    rule = _check_rule(rule)
     t = _times(t)
     Q = _series(t, Q, "Q")
     b = _boundaries(t, period, t0)
     if b.size < 2:
         return np.zeros((0,) + Q.shape[1:])
-    return np.diff(_antiderivative(t, Q, b), axis=0)
+    F = _antiderivative if rule == "linear" else _antiderivative_steps
+    return np.diff(F(t, Q, b), axis=0)
 
 
 def mean_flow_rate(q, period: float):
@@ -182,14 +228,17 @@ def _abs_with_crossings(t: np.ndarray, Q: np.ndarray):
     return tt[order], vv[order]
 
 
-def displaced_flow_per_cycle(t, Q, period: float, t0: float = 0.0) -> np.ndarray:
+def displaced_flow_per_cycle(t, Q, period: float, t0: float = 0.0,
+                             rule: str = "linear") -> np.ndarray:
     """Displaced flow per cycle ``d_k = int_cycle |Q| dt`` (forward plus backward flow).
 
     This is "the total amount of fluid which was moved (so both forward and backward)" of
-    thesis section 7.1. ``|Q|`` of the piecewise-linear Q is integrated exactly: the zero
-    crossings of each sample interval are inserted before integrating. ``Q`` one-dimensional.
+    thesis section 7.1. ``rule = "linear"``: ``|Q|`` of the piecewise-linear Q is integrated
+    exactly (the zero crossings of each sample interval are inserted before integrating);
+    ``"steps"``: ``sum |Q_n| dt_n`` (module docstring). ``Q`` one-dimensional.
     """
     period = _check_period(period)
+    rule = _check_rule(rule)
     t = _times(t)
     Q = _series(t, Q, "Q")
     if Q.ndim != 1:
@@ -197,11 +246,13 @@ def displaced_flow_per_cycle(t, Q, period: float, t0: float = 0.0) -> np.ndarray
     b = _boundaries(t, period, t0)
     if b.size < 2:
         return np.zeros(0)
+    if rule == "steps":
+        return np.diff(_antiderivative_steps(t, np.abs(Q), b))
     tt, aQ = _abs_with_crossings(t, Q)
     return np.diff(_antiderivative(tt, aQ, b))
 
 
-def efficiency(t, Q, period: float, t0: float = 0.0) -> np.ndarray:
+def efficiency(t, Q, period: float, t0: float = 0.0, rule: str = "linear") -> np.ndarray:
     """Pumping efficiency per cycle ``|q_k| / d_k = |int Q dt| / int |Q| dt`` in [0, 1].
 
     Thesis section 7.1 (figure 7.6): "the efficiency was computed by taking the ratio of the
@@ -210,10 +261,11 @@ def efficiency(t, Q, period: float, t0: float = 0.0) -> np.ndarray:
     5.1.2 (:func:`flow_per_cycle`) and the fluid moved both ways is ``int |Q| dt``
     (:func:`displaced_flow_per_cycle`). The absolute value of the net flow makes the
     efficiency independent of the pumping direction (the thesis reports 0.55 % for a
-    Newtonian fluid whose net flow is negative). NaN for a cycle without any flow.
+    Newtonian fluid whose net flow is negative). NaN for a cycle without any flow. ``rule``:
+    how Q is read between samples (module docstring), for both parts.
     """
-    return _efficiency(flow_per_cycle(t, Q, period, t0),
-                       displaced_flow_per_cycle(t, Q, period, t0))
+    return _efficiency(flow_per_cycle(t, Q, period, t0, rule),
+                       displaced_flow_per_cycle(t, Q, period, t0, rule))
 
 
 def _efficiency(q: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -409,7 +461,10 @@ def cycle_summary(t, Q, tip_xy, period: float, scale: float, tol: float, t0: flo
     Keys: ``cycles`` (number N of complete cycles), ``q_per_cycle`` (flow per cycle, section
     5.1.2), ``mean_flow_rate`` (q omega of the last complete cycle, section 2.5, or None),
     ``displaced_per_cycle`` (int |Q| dt, section 7.1), ``efficiency`` (|q|/displaced per
-    cycle, section 7.1; None where nothing flowed), ``periodicity_change`` and
+    cycle, section 7.1; None where nothing flowed), the same three with Q read as the
+    backward-Euler steps' flow rates (``rule = "steps"``, module docstring):
+    ``q_per_cycle_steps``, ``displaced_per_cycle_steps``, ``efficiency_steps``,
+    ``periodicity_change`` and
     ``periodic_after_cycle`` (:func:`periodicity` with ``n_phase`` phases), ``swept_area``
     (:func:`swept_area` of the last complete cycle's tip path resampled at ``n_area``
     phases, or None), ``period``. With no complete cycle the lists are empty and the scalars
@@ -420,7 +475,8 @@ def cycle_summary(t, Q, tip_xy, period: float, scale: float, tol: float, t0: flo
     b = _boundaries(t, period, t0)
     ncyc = int(b.size - 1)
     out = {"cycles": ncyc, "period": period, "q_per_cycle": [], "mean_flow_rate": None,
-           "displaced_per_cycle": [], "efficiency": [], "periodicity_change": [],
+           "displaced_per_cycle": [], "efficiency": [], "q_per_cycle_steps": [],
+           "displaced_per_cycle_steps": [], "efficiency_steps": [], "periodicity_change": [],
            "periodic_after_cycle": None, "swept_area": None}
     if ncyc == 0:
         return out
@@ -432,6 +488,11 @@ def cycle_summary(t, Q, tip_xy, period: float, scale: float, tol: float, t0: flo
         out["mean_flow_rate"] = _num(q[-1] / period)
         out["displaced_per_cycle"] = [_num(v) for v in d]
         out["efficiency"] = [_num(v) for v in eff]
+        qs = flow_per_cycle(t, Q, period, t0, "steps")
+        ds = displaced_flow_per_cycle(t, Q, period, t0, "steps")
+        out["q_per_cycle_steps"] = [_num(v) for v in qs]
+        out["displaced_per_cycle_steps"] = [_num(v) for v in ds]
+        out["efficiency_steps"] = [_num(v) for v in _efficiency(qs, ds)]
     if tip_xy is not None:
         per = periodicity(t, tip_xy, period, scale, tol, t0, n_phase)
         out["periodicity_change"] = per["change"]

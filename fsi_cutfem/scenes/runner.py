@@ -573,7 +573,8 @@ class Simulation:
                 t = self.fsi.t
                 # land on output times, the end and the switches of the force (a jump of
                 # the load must not be smeared over a step)
-                stop_at = min(next_out, self.t_end, self.sp.program.next_switch(t))
+                switch = self.sp.program.next_switch(t)
+                stop_at = min(next_out, self.t_end, switch)
                 t_new = self.ctrl.next_time(t, stop_at)
                 dt = t_new - t
                 state = self.fsi.get_state()
@@ -597,6 +598,8 @@ class Simulation:
                     _log.debug("step t = %.6g rejected: moved %.3g > %.3g", t, rep.max_move,
                                self.ctrl.target)
                     continue
+                if t_new == switch:  # the load jumps now: start small again
+                    self.ctrl.restart()
                 step += 1
                 steps_here += 1
                 if self.tracking is not None:
