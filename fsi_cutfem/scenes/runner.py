@@ -598,7 +598,9 @@ class Simulation:
                     _log.debug("step t = %.6g rejected: moved %.3g > %.3g", t, rep.max_move,
                                self.ctrl.target)
                     continue
-                if t_new == switch:  # the load jumps now: start small again
+                # the load jumps now: start small again (t_new may end an ulp short of the
+                # switch when an output time rounds below it; it counts as the switch)
+                if self.sp.program.next_switch(t_new) != switch:
                     self.ctrl.restart()
                 step += 1
                 steps_here += 1

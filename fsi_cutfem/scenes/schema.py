@@ -1006,7 +1006,8 @@ def _cross_actuation(scene: dict, probs: _Problems, table_bad: bool) -> None:
         for name, dt_k in (("R5", out["dt1"]), ("R6", out["dt2"])):
             r = _tidy(eta / G / dt_k) if known and newtonian else None
             given = vals.get(name)
-            if given is not None and (r is None or not _close(given, r)):
+            # (without a valid viscosity or modulus the scene has an error already)
+            if given is not None and known and (r is None or not _close(given, r)):
                 why = (f"t3 / {'dt1' if name == 'R5' else 'dt2'} = {r!r}" if r is not None
                        else "only for a Newtonian fluid (t3 = viscosity / cilium[0].modulus)")
                 probs.add(f"actuation.{name}", f"{name} is derived ({why}) and must match "
