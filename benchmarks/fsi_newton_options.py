@@ -38,7 +38,7 @@ def run(predictor: bool, chord: bool) -> dict:
     sm = rounded_cilium(0.3, 0.05, base=(0.5, 0.0), h=0.025, comm=MPI.COMM_SELF)
     sp = SolidProblem(sm, G_I=1e4, force={"type": "rotating", "f0": 4e3, "omega": 3.0})
     msh, ft = box_mesh((0, 0), (1, 1), (32, 32))
-    fsi = MonolithicFSI(msh, sp, eta=1.0, dt=DT, dirichlet=(ft, {BOTTOM: _zero, TOP: _zero}),
+    fsi = MonolithicFSI(msh, sp, 1.0, dt=DT, dirichlet=(ft, {BOTTOM: _zero, TOP: _zero}),
                         periodic=ft, pressure_point=((0.5, 1.0), 0.0), predictor=predictor,
                         chord=chord)
     t0 = time.perf_counter()

@@ -87,7 +87,7 @@ def run_xfem(N, nsteps=NSTEPS, out=None, thesis_scheme=False, graded=False):
     sp = SolidProblem(sm, G_I=G_S)
     msh, ft = box_mesh((0, 0), (H, H), (N, N), comm=comm, grading=GRADING if graded else None)
     t0 = time.perf_counter()
-    fsi = MonolithicFSI(msh, sp, eta=ETA, dt=DT, dirichlet=(ft, {BOTTOM: _zero, TOP: _zero}),
+    fsi = MonolithicFSI(msh, sp, ETA, dt=DT, dirichlet=(ft, {BOTTOM: _zero, TOP: _zero}),
                         pressure_bcs=(ft, {LEFT: DP, RIGHT: 0.0}),
                         gcl=not thesis_scheme, interface_continuity=not thesis_scheme)
     setup = time.perf_counter() - t0
@@ -146,7 +146,7 @@ def interface_fields(fsi):
     u, g, p = evaluate_taylor_hood(fl.w, cells, r.points[ok])
     tau = ETA * (g[:, 0, 1] + g[:, 1, 0])
     # the GW traction variable: 2 eta D + 2 kappa (E - D) (eq. 4.43; = 2 eta E for kappa = eta)
-    tau_e = tau + 2.0 * fsi.kappa * fsi.interface_e_minus_d()[ok][:, 0, 1]
+    tau_e = tau + fsi.interface_gw_stress()[ok][:, 0, 1]
     s = _reference_arclength(fsi, r.segment[ok], r.t[ok])
     data = np.stack([s, u[:, 0], p, tau, tau_e], 1)
     data = np.concatenate(fsi.comm.allgather(data))
@@ -218,7 +218,7 @@ def run_mbfm(quick, resolution=MBFM_RESOLUTION):
 
     t0 = time.perf_counter()
     geo = thesis_mesh(resolution=0.5 if quick else resolution)
-    solver = MBFMSolver(geo, eta=ETA, G_s=G_S, pressure_drop=DP, dt=DT)
+    solver = MBFMSolver(geo, fluid=ETA, G_s=G_S, pressure_drop=DP, dt=DT)
     solver.run(2 if quick else NSTEPS)
     f = solver.interface_fields()
     f = dict(f, s=f["s_ref"])  # compare on the reference arc length, as the XFEM fields

@@ -74,7 +74,7 @@ QUICK = (0.25, 0.25 * math.sqrt(2.0), 0.5)
 def run_one(res: float, comm: MPI.Comm, output: str | None) -> tuple[dict, MBFMSolver]:
     t0 = time.perf_counter()
     geo = thesis_mesh(res, comm=comm, H=H)
-    s = MBFMSolver(geo, eta=ETA, G_s=G_S, pressure_drop=DP, dt=DT, mesh_stiffening=STIFFENING)
+    s = MBFMSolver(geo, fluid=ETA, G_s=G_S, pressure_drop=DP, dt=DT, mesh_stiffening=STIFFENING)
     setup = time.perf_counter() - t0
     hist = []
     reps = []

@@ -23,7 +23,7 @@ def make(comm=MPI.COMM_WORLD, N=24, G=1e3, eta=1.0, dp=20.0, dt=1e-2, T=0.15, **
     sm = rounded_cilium(0.5, T, base=(0.5, 0.0), h=T / 2, comm=MPI.COMM_SELF)
     sp = SolidProblem(sm, G_I=G)
     msh, ft = box_mesh((0, 0), (1, 1), (N, N), comm=comm)
-    return MonolithicFSI(msh, sp, eta=eta, dt=dt, dirichlet=(ft, {BOTTOM: _zero, TOP: _zero}),
+    return MonolithicFSI(msh, sp, eta, dt=dt, dirichlet=(ft, {BOTTOM: _zero, TOP: _zero}),
                          pressure_bcs=(ft, {LEFT: dp, RIGHT: 0.0}), **kw)
 
 

@@ -86,8 +86,21 @@ BAD = [
      "missing required table [domain]"),
     ("missing-end", _edit(_del("time", "cycles")), "time.end", "exactly one of time.cycles"),
     # not implemented
-    ("fluid-carreau", ["fluid.model=carreau"], "fluid.model",
-     "fluid.model 'carreau' is not implemented yet; available: newtonian"),
+    ("fluid-oldroyd", ["fluid.model=oldroyd_b"], "fluid.model",
+     "fluid.model 'oldroyd_b' is not implemented yet; available: newtonian, carreau"),
+    # fluid models: the keys of the chosen model
+    ("carreau-viscosity", ["fluid.model=carreau", "fluid.preset=saliva"], "fluid.viscosity",
+     "model 'carreau' has eta_0 / eta_inf instead of 'viscosity'"),
+    ("carreau-missing", _edit(lambda d: d.update(fluid={"model": "carreau", "eta_0": 1.0})),
+     "fluid.eta_inf", "missing key 'eta_inf' for model 'carreau' (give it, or a preset)"),
+    ("carreau-ratio", _edit(lambda d: d.update(fluid={"model": "carreau", "eta_0": 1.0,
+                                                      "eta_inf": 2.0, "lambda": 1.0,
+                                                      "n": 0.5})),
+     "fluid.eta_inf", "eta_inf must be in (0, eta_0 = 1.0]"),
+    ("newtonian-carreau-key", ["fluid.eta_0=2.0"], "fluid.eta_0",
+     "'eta_0' is a carreau key; it is not allowed for model 'newtonian'"),
+    ("carreau-n", ["fluid.n=1.5"], "fluid.n", "must be in (0, 1]"),
+    ("carreau-preset", ['fluid.preset="honey"'], "fluid.preset", "must be one of"),
     ("inertia", ["fluid.inertia=true"], "fluid.inertia",
      "not implemented: inertialess Stokes only"),
     ("rigid", ["cilium.0.rigid=true"], "cilium[0].rigid", "not implemented yet"),
@@ -214,8 +227,9 @@ def test_defaults_filled():
     s = load_scene(BASE)
     assert s["scene"] == {"name": "scene", "description": ""}
     assert s["mesh"]["quadrature_degree"] == 4
-    assert s["fluid"] == {"model": "newtonian", "viscosity": 1.0, "kappa": 1.0, "inertia": False,
-                           "interface_scheme": "conservative"}
+    assert s["fluid"] == {"model": "newtonian", "viscosity": 1.0, "kappa": 1.0,
+                          "kappa_viscosity": "local", "inertia": False,
+                          "interface_scheme": "conservative"}
     c = s["cilium"][0]
     assert c["tip_radius"] == 0.01 and c["model"] == "neo_hookean" and c["modulus_II"] == 0.0
     assert c["cells_across"] == 3 and c["rigid"] is False
@@ -392,3 +406,21 @@ def _numbers(v):
             yield from _numbers(x)
     elif isinstance(v, float):
         yield v
+
+
+def test_carreau_scene_from_preset_key_by_key():
+    """A saliva preset fills the carreau keys not given; R4 uses eta_0 (the viscosity of the
+    time scale t3 = eta_0 / G_s); the model built from the scene is the validated one."""
+    from fsi_cutfem.scenes.schema import fluid_model
+    sc = copy.deepcopy(BASE)
+    sc["fluid"] = {"model": "carreau", "preset": "saliva", "eta_0": 50.0}
+    v = validate_scene(sc)
+    fl = v["fluid"]
+    assert (fl["eta_0"], fl["eta_inf"], fl["lambda"], fl["n"]) == (50.0, 1e-3, 100.0, 0.2)
+    assert "kappa" not in fl and fl["kappa_viscosity"] == "local"
+    m = fluid_model(v)
+    assert (m.name, m.eta_0, m.kappa) == ("carreau", 50.0, "local")
+    # omega = R4 G_s / eta_0
+    assert v["actuation"]["omega"] == pytest.approx(3e-4 * 1e4 / 50.0)
+    # the validated scene is itself a valid scene and loads to the same dict
+    assert validate_scene(v) == v

@@ -15,11 +15,11 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 import dolfinx.fem as fem
-from fsi_cutfem.coupling.weak_dirichlet import GWLocal, add_cell_matrices, velocity_cell_dofs
+from fsi_cutfem.assembly.gerstenberger_wall import GWLocal, add_cell_matrices, velocity_cell_dofs
 from fsi_cutfem.cut import SolidBoundary
-from fsi_cutfem.forms.fluid import stokes_volume
 from fsi_cutfem.forms.interface import (consistency_traction, gw_local_forms,
                                         interface_continuity, nitsche_terms)
+from fsi_cutfem.forms.rheology import Newtonian, cauchy_stress, fluid_volume_residual
 from fsi_cutfem.fluid import CutStokes
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "demos"))
@@ -63,11 +63,15 @@ def test_form_structure():
     uk, pk = ufl.split(w)
     vv, qq = ufl.TestFunctions(W)
     du, dp = ufl.split(dw)
-    F = stokes_volume(uk, pk, vv, qq, 1.0, dK) + consistency_traction(vv, uk, pk, 1.0, n, dG)
+    nm, P = Newtonian(1.0), {"viscosity": 1.0}
+    F = (fluid_volume_residual(nm, uk, pk, vv, qq, P, dK)
+         + consistency_traction(vv, cauchy_stress(nm, uk, pk, P), n, dG))
     J = ufl.algorithms.expand_derivatives(ufl.derivative(F, w, dw))
-    a = stokes_volume(du, dp, vv, qq, 1.0, dK) + consistency_traction(vv, du, dp, 1.0, n, dG)
+    a = (fluid_volume_residual(nm, du, dp, vv, qq, P, dK)
+         + consistency_traction(vv, cauchy_stress(nm, du, dp, P), n, dG))
     assert J.signature() == ufl.algorithms.expand_derivatives(a).signature()
-    an, Ln = nitsche_terms(du, dp, vv, qq, 1.0, n, dG, 10.0, ufl.CellDiameter(dom), u_fs=None)
+    an, Ln = nitsche_terms(du, vv, qq, cauchy_stress(nm, du, dp, P), 1.0, n, dG, 10.0,
+                           ufl.CellDiameter(dom), u_fs=None)
     assert Ln is None and len(an.arguments()) == 2
     # the interface continuity term: pressure test x velocity trial on the interface
     # measure, the interface velocity on the right-hand side (none without u_fs)
@@ -241,7 +245,7 @@ def test_bad_input():
         CutStokes(msh, b, 1.0, method="penalty")
     with pytest.raises(ValueError, match="kappa"):
         CutStokes(msh, b, 1.0, kappa=-1.0)
-    with pytest.raises(ValueError, match="eta"):
+    with pytest.raises(ValueError, match="viscosity"):
         CutStokes(msh, b, 0.0)
     with pytest.raises(ValueError, match="ghost_penalty"):
         CutStokes(msh, b, 1.0, ghost_penalty="strong")

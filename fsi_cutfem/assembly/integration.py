@@ -53,7 +53,9 @@ class CutIntegration:
         boundary: initial solid boundary.
         degree: polynomial degree integrated exactly on cut sub-triangles (and the quadrature
             degree of the standard kernels on uncut cells, unless ``std_degree`` is given).
-        std_degree: quadrature degree on uncut fluid cells (default: UFL's estimate).
+        std_degree: quadrature degree on uncut fluid cells and ghost-penalty facets (default:
+            UFL's estimate). Nonlinear integrands need a fixed degree, so that a residual and
+            its Jacobian (whose estimated degrees differ) use one rule.
         interface_degree: degree along interface pieces (default 2 * degree + 2).
     """
 
@@ -65,7 +67,8 @@ class CutIntegration:
         self.interface_degree = interface_degree
         self.dx = _FluidMeasure(msh, std_degree)
         self.dGamma = ufl.Measure("dx", domain=msh, subdomain_id=IFACE_ID)
-        self.dS_gp = ufl.Measure("dS", domain=msh, subdomain_id=GP_ID)
+        self.dS_gp = ufl.Measure("dS", domain=msh, subdomain_id=GP_ID, metadata=(
+            {"quadrature_degree": std_degree} if std_degree is not None else {}))
         msh.topology.create_connectivity(1, 2)
         f2c = msh.topology.connectivity(1, 2)
         nf_own = msh.topology.index_map(1).size_local
@@ -127,6 +130,9 @@ class CutIntegration:
                 one-off functionals (errors, forces), which would otherwise be re-tabulated
                 at every re-cut for the rest of the run.
         """
+        # derivatives first (a Jacobian from ufl.derivative): terms that do not depend on
+        # the state drop out, with the point data only they used
+        form = ufl.algorithms.expand_derivatives(form)
         ids = {i.subdomain_id() for i in form.integrals_by_type("cell")}
         rules = {k: v for k, v in self._rules().items() if k in ids}
         pds = self._used_pd(form)

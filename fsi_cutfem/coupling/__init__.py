@@ -1,1 +1,1 @@
-"""Interface coupling: weak Dirichlet conditions on cut interfaces, fluid-solid transfer."""
+"""Whole-problem coupling of the cut fluid with the Lagrangian solid (monolithic FSI)."""

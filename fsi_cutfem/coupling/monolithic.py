@@ -1,4 +1,4 @@
-"""Monolithic inertialess FSI on cut cells (thesis 4.2.4, eqs 4.35-4.44; 4.4).
+"""Monolithic inertialess FSI on cut cells (thesis 4.2.4, eqs 4.35-4.44; 4.4; 6.1).
 
 Unknowns: fluid velocity/pressure (u, p_f) on the fixed background mesh (P2/P1, cut by the
 current solid boundary) and solid displacement/pressure (d, p_s) on the solid's own mesh
@@ -10,7 +10,11 @@ d_dot = (d - d_n) / dt (backward Euler, 4.37), the residuals are
   solid   R_s(d, p_s; w, r) + (w, t_f)_Gamma,  t_f = n . sigma_f + 2 kappa n . (E - D)
           = ... + (w, n . sigma_f)_Gamma - 2 kappa H(w)^T M^-1 H(u - d_dot)   (4.43)
 
-(see :mod:`fsi_cutfem.forms.interface` for the sign of the kappa term). By default two
+(see :mod:`fsi_cutfem.forms.interface` for the sign of the kappa term), sigma_f the fluid
+model's stress (:mod:`fsi_cutfem.forms.rheology`; eq. 6.1 for a generalised Newtonian fluid,
+whose traction and its derivative at the interface points come from
+:func:`fsi_cutfem.fluid.models.stress_and_tangent`, and whose kappa may be the local viscosity
+per cut cell, differentiated exactly). By default two
 consistent additions to the thesis scheme make the fluid volume balance exact across the
 moving solid: d_dot is replaced by the geometrically conservative u_s* = d_dot + alpha n
 (:meth:`MonolithicFSI._interface_velocity_terms`), and the continuity equation gains
@@ -48,10 +52,12 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 import dolfinx.fem.petsc as fpetsc
-from fsi_cutfem.coupling.weak_dirichlet import (SYM_BASIS, GWLocal, pressure_cell_dofs,
+from fsi_cutfem.assembly.gerstenberger_wall import (SYM_BASIS, GWLocal, add_cell_matrices,
+                                                     pressure_cell_dofs,
                                                 velocity_cell_dofs)
 from fsi_cutfem.cut import SolidBoundary
 from fsi_cutfem.cut.cutter import DegenerateCutError
+from fsi_cutfem.fluid.models import as_model, stress_and_tangent
 from fsi_cutfem.fluid.stokes import CutStokes
 from fsi_cutfem.solvers.linear import DirectSolver, block_values, nest_to_aij
 from fsi_cutfem.logging import get_logger
@@ -83,6 +89,37 @@ _P2 = basix.create_element(basix.ElementFamily.P, basix.CellType.triangle, 2,
                            basix.LagrangeVariant.gll_warped)
 
 
+@dataclass
+class _Coupling:
+    """The interface operators of one cut (per-rank scipy matrices on local fluid dofs).
+
+    Hv, Hs: H of the fluid velocity and of the solid velocity dofs (rows (cut cell, E index));
+    Minv: block-diagonal M^-1, times kappa_K per cell when kappa is local; c2: the factor in
+    front of the GW terms (2 kappa for a constant kappa, else 2); Tsf: tangent of the traction
+    tested by the solid basis; Hc, hc, Ps, ps: the interface-velocity terms
+    (:meth:`MonolithicFSI._interface_velocity_terms`); t_res: the traction residual at the
+    solid dofs for a nonlinear model (None: it is Tsf x); Minv0: M^-1 without kappa; kap,
+    dkap: the local kappa per cut cell and its derivative (None for a constant kappa); vd: the
+    cut cells' velocity dofs; gw: the cut's GW cell matrices.
+    """
+
+    Hv: object
+    Hs: object
+    Minv: object
+    Tsf: object
+    Hc: object
+    hc: np.ndarray
+    Ps: object
+    ps: np.ndarray
+    c2: float
+    t_res: np.ndarray | None
+    Minv0: object
+    kap: np.ndarray | None
+    dkap: np.ndarray | None
+    vd: np.ndarray
+    gw: object
+
+
 def _sum_groups(agg, v: np.ndarray) -> np.ndarray:
     """Per-point values v[point, ...] summed over the point groups of ``agg``."""
     rest = v.shape[1:]
@@ -95,9 +132,12 @@ class MonolithicFSI:
     Args:
         fluid_mesh: background mesh (affine triangles, distributed).
         solid: a :class:`fsi_cutfem.solid.SolidProblem` on ``MPI.COMM_SELF`` (replicated).
-        eta: fluid viscosity [Pa s].
+        fluid: the fluid model (:class:`~fsi_cutfem.forms.rheology.FluidModel`), or a
+            viscosity [Pa s] for a Newtonian fluid.
         dt: time step [s].
-        kappa: GW stabilisation viscosity (default eta).
+        kappa: GW stabilisation viscosity, a number [Pa s] or one of
+            :data:`~fsi_cutfem.forms.rheology.KAPPA_CHOICES` (default: the model's choice,
+            eta for a Newtonian fluid).
         dirichlet, pressure_bcs: outer fluid boundary data (see :class:`CutStokes`).
         degree: cut-cell quadrature degree.
         rtol, max_iterations: Newton tolerance on the residual relative to its largest value
@@ -145,7 +185,7 @@ class MonolithicFSI:
             of an incompressible solid agrees to the Newton tolerance at every step.
     """
 
-    def __init__(self, fluid_mesh, solid, eta: float, dt: float, kappa: float | None = None,
+    def __init__(self, fluid_mesh, solid, fluid, dt: float, kappa=None,
                  dirichlet=None, pressure_bcs=None, degree: int = 4, rtol: float = 1e-6,
                  max_iterations: int = 25, ghost_penalty="default",
                  max_split_cells: int = 4, periodic=None, pressure_point=None,
@@ -160,8 +200,7 @@ class MonolithicFSI:
             raise ValueError(f"dt must be a positive time step [s], got {dt}")
         self.comm = fluid_mesh.comm
         self.solid = solid
-        self.eta = float(eta)
-        self.kappa = self.eta if kappa is None else float(kappa)
+        model = as_model(fluid)
         self.dt = float(dt)
         self.rtol, self.max_iterations = float(rtol), int(max_iterations)
         self.max_split_cells = int(max_split_cells)
@@ -171,10 +210,13 @@ class MonolithicFSI:
         self._cell_of = np.argsort(np.asarray(solid.mesh.topology.original_cell_index))
         t0 = time.perf_counter()
         b = self._boundary()
-        self.fluid = CutStokes(fluid_mesh, b, eta, method="gw_modified", kappa=self.kappa,
+        self.fluid = CutStokes(fluid_mesh, b, model, method="gw_modified", kappa=kappa,
                                dirichlet=dirichlet, pressure_bcs=pressure_bcs, degree=degree,
                                ghost_penalty=ghost_penalty, pressure_point=pressure_point,
                                interface_continuity=self.interface_continuity)
+        self.model = self.fluid.model
+        self.eta = self.fluid.eta  # the viscosity scale (eta of a Newtonian fluid) [Pa s]
+        self.kappa = self.fluid.kappa  # constant GW viscosity, None when local per cut cell
         self.periodic = None
         if periodic is not None:
             from fsi_cutfem.assembly.periodic import PeriodicConstraint
@@ -327,6 +369,13 @@ class MonolithicFSI:
                              (nc, ne, ne))
         Minv = scipy.sparse.csr_matrix((Mi.ravel(), (bi.ravel(), bj.ravel())),
                                        shape=(nc * ne, nc * ne))
+        # GW viscosity: a constant (c2 = 2 kappa) or the local one per cut cell, kappa_K in
+        # front of the cell's block of M^-1 (then c2 = 2)
+        kap = dkap = None
+        Minv_k, c2 = Minv, 2.0 * (fl.kappa if fl.kappa is not None else 1.0)
+        if fl.kappa is None:
+            kap, dkap = fl.gw_kappa(gw)
+            Minv_k = scipy.sparse.diags(np.repeat(kap, ne)) @ Minv
         # traction n . sigma(u, p) at the points as a map of fluid dofs: T[(c,q,alpha), dof]
         ref = cut.interface.points
         tab = _P2.tabulate(1, ref.reshape(-1, 2))[..., 0].reshape(3, nc, nq, 6)
@@ -334,11 +383,21 @@ class MonolithicFSI:
         n = cut.interface.normal
         gn = np.einsum("cqai,cqi->cqa", grad, n)
         eye = np.eye(2)
-        # d(sigma n)_alpha / d u_(a,gamma) = eta (delta_alpha,gamma grad psi_a . n
-        #                                        + d_alpha psi_a n_gamma)
-        Tu = self.eta * (eye[None, None, None, :, :] * gn[..., None, None]
-                         + grad[:, :, :, :, None] * n[:, :, None, None, :])  # (c,q,a,alpha,gamma)
-        Tu = Tu.transpose(0, 1, 3, 2, 4).reshape(nc, nq, 2, 12)  # dof index (a, gamma)
+        u_loc = fl.w.x.array[vd]
+        t_visc = None  # viscous traction tau n at the points (nonlinear models)
+        if self.model.linear:
+            # d(sigma n)_alpha / d u_(a,gamma) = eta (delta_alpha,gamma grad psi_a . n
+            #                                        + d_alpha psi_a n_gamma)
+            Tu = self.eta * (eye[None, None, None, :, :] * gn[..., None, None]
+                             + grad[:, :, :, :, None] * n[:, :, None, None, :])  # (c,q,a,al,ga)
+            Tu = Tu.transpose(0, 1, 3, 2, 4).reshape(nc, nq, 2, 12)  # dof index (a, gamma)
+        else:
+            # the model's viscous stress tau(G) and its tangent at the points (eq. 6.1):
+            # d(tau n)_alpha / d u_(a,gamma) = sum_j,l d tau_alpha,j / d G_gamma,l d_l psi_a n_j
+            G = np.einsum("cai,cqaj->cqij", u_loc.reshape(nc, 6, 2), grad)
+            tau, dtau, _ = stress_and_tangent(self.model, G, fl.parameter_values())
+            Tu = np.einsum("cqijkl,cqal,cqj->cqiak", dtau, grad, n).reshape(nc, nq, 2, 12)
+            t_visc = np.einsum("cqij,cqj->cqi", tau, n)
         lam = np.stack([1 - ref[..., 0] - ref[..., 1], ref[..., 0], ref[..., 1]], -1)
         Tp = -n[..., :, None] * lam[..., None, :]  # (c,q,alpha,3)
         pd = pressure_cell_dofs(W, cells)
@@ -355,7 +414,15 @@ class MonolithicFSI:
                                        np.concatenate(S_cols))), shape=(self.ns, nW))
         Hc, hc, Ps, ps = self._interface_velocity_terms(gw, ok, X, phi, sdofs, Hq, lam, pd, nW,
                                                         (agg, gc, gdofs))
-        return Hv, Hs, Minv, Tsf, Hc, hc, Ps, ps
+        t_res = None
+        if t_visc is not None:  # solid-row residual of the traction, sum_q w phi_b t(u, p)
+            p_pts = np.einsum("cqi,ci->cq", lam, fl.w.x.array[pd])
+            t = t_visc - p_pts[..., None] * n
+            v = _sum_groups(agg, np.einsum("cq,cqb,cqj->cqbj", wq, phi, t)[ok])  # (G, 6, 2)
+            t_res = np.zeros(self.ns)
+            np.add.at(t_res, gdofs.ravel(), v.ravel())
+        return _Coupling(Hv, Hs, Minv_k, Tsf, Hc, hc, Ps, ps, c2, t_res, Minv, kap, dkap, vd,
+                         gw)
 
     def _interface_velocity_terms(self, gw, ok, X, phi, sdofs, Hq, lam, pd, nW, groups):
         """Geometric-conservation correction of the interface velocity and the continuity
@@ -694,21 +761,52 @@ class MonolithicFSI:
         self.fluid.recut(self._boundary())
         self._check_thin()
 
+    def _local_kappa_terms(self, cp: "_Coupling", A_ff, Hus: np.ndarray, xf: np.ndarray):
+        """The derivative of kappa_K(u) in the GW terms (local kappa only).
+
+        The fluid's own cell matrices (:meth:`CutStokes.gw_residual_terms`) differentiate
+        kappa_K in 2 kappa_K H^T M^-1 H u; with the solid's interface velocity the term is
+        2 kappa_K H^T M^-1 (H u - H(u_s*)), so the fluid block gets -2 (H^T M^-1 H(u_s*)) (x)
+        d kappa_K / du per cut cell (added to ``A_ff`` here), and the solid rows, which carry
+        -2 kappa_K H_s^T M^-1 (H u - H(u_s*)), get -2 H_s^T M^-1 (H u - H(u_s*)) (x)
+        d kappa_K / du (returned, solid rows x local fluid dofs).
+        """
+        gw, vd, dkap = cp.gw, cp.vd, cp.dkap
+        nc, ne = vd.shape[0], gw.ne
+        hus = Hus.reshape(nc, ne)
+        a = np.einsum("cei,ce->ci", gw.H, gw._Minv(hus))
+        add_cell_matrices(A_ff, vd, -2.0 * np.einsum("ci,cj->cij", a, dkap), self.fluid._bc_mask)
+        y = cp.Minv0 @ (cp.Hv @ xf - Hus)
+        nW = cp.Hv.shape[1]
+        Y = scipy.sparse.csr_matrix((y, (np.arange(nc * ne), np.repeat(np.arange(nc), ne))),
+                                    shape=(nc * ne, nc))
+        Dk = scipy.sparse.csr_matrix((dkap.ravel(), (np.repeat(np.arange(nc), 12), vd.ravel())),
+                                     shape=(nc, nW))
+        return -2.0 * (cp.Hs.T @ Y @ Dk)
+
     def _system(self):
         """Jacobian (MatNest -> AIJ) and residual at the current state and cut."""
         fl, sp = self.fluid, self.solid
         # the fluid's persistent matrix (one sparsity over the Newton loop; not destroyed here)
-        A_ff, b_f = fl.assemble(reuse=True)
-        Hv, Hs, Minv, Tsf, Hc, hc, Ps, ps = self._coupling()
+        # and its residual (A x - b for a Newtonian fluid)
+        A_ff, r_f = fl.linearize(reuse=True)
+        cp = self._coupling()
+        Hv, Hs, Minv, Tsf, Hc, hc, Ps, ps, c2 = (cp.Hv, cp.Hs, cp.Minv, cp.Tsf, cp.Hc, cp.hc,
+                                                 cp.Ps, cp.ps, cp.c2)
         f_l2g, s_l2g, fs, ss = self._layouts()
         fbc = fl._bc_mask
         sbc = self._sbc
-        c2 = 2.0 * self.kappa
+        xf = fl.w.x.array
+        xs = sp.w.x.array
+        vel_s = (xs - self.d_n) / self.dt
+        Hus = Hs @ vel_s + hc  # H(u_s*)
         # H(u_s*) = Hs d_dot + H(alpha n) and its derivative Hs / dt + Hc
         Hs_d = Hs / self.dt + Hc
         K_fs = -c2 * (Hv.T @ Minv @ Hs_d) + Ps
         K_sf = Tsf - c2 * (Hs.T @ Minv @ Hv)
         K_ss = c2 * (Hs.T @ Minv @ Hs_d)
+        if cp.dkap is not None:
+            K_sf = K_sf + self._local_kappa_terms(cp, A_ff, Hus, xf)
         A_fs = self._mat(K_fs, f_l2g, s_l2g, fs, ss, row_keep=~fbc)
         A_sf = self._mat(K_sf, s_l2g, f_l2g, ss, fs, row_keep=~sbc)
         J_s, R_s = self._solid_residual_and_jacobian()
@@ -719,26 +817,21 @@ class MonolithicFSI:
             Jss = scipy.sparse.csr_matrix((self.ns, self.ns))
         A_ss = self._mat(Jss.tocoo() + K_ss.multiply(~sbc[:, None]).tocoo(), s_l2g, s_l2g,
                          ss, ss)
-        # residuals: fluid A x - b + coupling; solid R_s + coupling (non-bc rows)
-        xf = fl.w.x.array
-        xs = sp.w.x.array
-        vel_s = (xs - self.d_n) / self.dt
-        r_f = A_ff.createVecLeft()
-        A_ff.mult(fl.w.x.petsc_vec, r_f)
-        r_f.axpy(-1.0, b_f)
-        Hus = Hs @ vel_s + hc  # H(u_s*)
+        # residuals: fluid (A x - b, or the model's residual) + coupling; solid R_s + coupling
+        # (non-bc rows)
         cf = -(c2 * (Hv.T @ (Minv @ Hus))) + ps
         cf[fbc] = 0.0
         r_f.setValues(f_l2g.astype(PETSc.IntType), cf, addv=PETSc.InsertMode.ADD_VALUES)
         r_f.assemble()
-        cs = Tsf @ xf - c2 * (Hs.T @ (Minv @ (Hv @ xf - Hus)))
+        traction = Tsf @ xf if cp.t_res is None else cp.t_res
+        cs = traction - c2 * (Hs.T @ (Minv @ (Hv @ xf - Hus)))
         cs[sbc] = 0.0
         cs = self.comm.allreduce(cs, MPI.SUM)
         rs_loc = (R_s.getArray(readonly=True) + cs) if self.comm.rank == 0 else np.zeros(0)
         self._block_norms = (r_f.norm(), float(np.linalg.norm(
             self.comm.bcast(rs_loc if self.comm.rank == 0 else None, root=0))))
         if not hasattr(self, "_scales"):
-            self._scales = (max(b_f.norm(), 1e-300), 0.0)
+            self._scales = (max(fl.last_load_norm, 1e-300), 0.0)
         pc = self.periodic
         if pc is not None:  # reduce the fluid blocks with the periodic constraint operator
             full = [A_fs, A_sf, r_f]
@@ -774,7 +867,7 @@ class MonolithicFSI:
             ds = self.comm.bcast(ds if self.comm.rank == 0 else None, root=0)
             sp.w.x.array[: self.ns] += ds
             sp.w.x.scatter_forward()
-        extra = [b_f, A_fs, A_sf, A_ss, J_s, R_s, r_f, K]  # A_ff is persistent
+        extra = [A_fs, A_sf, A_ss, J_s, R_s, r_f, K]  # A_ff is persistent
         if pc is not None:
             extra += full
         return Kc, rhs, store, extra
@@ -787,12 +880,19 @@ class MonolithicFSI:
         fl = self.fluid
         cut = fl.ci.cut
         cells = cut.volume.cells
-        gw = GWLocal(fl.msh, cut.volume, cut.interface, fl.gw_mass_floor, fl.gw_e_degree)
-        Hv, Hs, _, _, _, hc, _, _ = self._coupling()
+        cp = self._coupling()
+        gw = cp.gw
         vel_s = (self.solid.w.x.array - self.d_n) / self.dt
-        Hu = (Hv @ fl.w.x.array - Hs @ vel_s - hc).reshape(cells.size, gw.ne)
+        Hu = (cp.Hv @ fl.w.x.array - cp.Hs @ vel_s - cp.hc).reshape(cells.size, gw.ne)
         e = gw.e_minus_d(Hu).reshape(cells.size, gw.nb, 3)
         return np.einsum("cks,cqk,sij->cqij", e, gw._li, SYM_BASIS)
+
+    def interface_gw_stress(self) -> np.ndarray:
+        """2 kappa_K (E - D(u_h)) at the interface points, float[nc, nq, 2, 2] [Pa]: what the
+        GW scheme adds to the fluid stress in the traction the solid sees (kappa_K the cut
+        cell's GW viscosity, constant or local)."""
+        kap, _ = self.fluid.gw_kappa()
+        return 2.0 * kap[:, None, None, None] * self.interface_e_minus_d()
 
     def tip_displacement(self, X_tip) -> np.ndarray:
         """Solid displacement at the reference point X_tip (identical on every rank)."""

@@ -26,11 +26,12 @@ from petsc4py import PETSc
 import dolfinx.fem as fem
 import dolfinx.fem.petsc
 from fsi_cutfem.assembly.integration import CutIntegration
-from fsi_cutfem.coupling.weak_dirichlet import velocity_cell_dofs
+from fsi_cutfem.assembly.gerstenberger_wall import velocity_cell_dofs
 from fsi_cutfem.cut import SolidBoundary
 from fsi_cutfem.fluid.stokes import (CutStokes, StokesResult, outer_bcs, solve_direct,
                                      taylor_hood_space)
-from fsi_cutfem.forms.fluid import stokes_volume
+from fsi_cutfem.fluid.models import as_model, model_constants
+from fsi_cutfem.forms.rheology import fluid_volume_residual
 
 __all__ = ["FictitiousDomainLM"]
 
@@ -39,14 +40,19 @@ class FictitiousDomainLM:
     """Stokes on the whole box with a Lagrange-multiplier no-slip constraint on Gamma.
 
     Args:
-        msh, boundary, eta, u_fs, dirichlet, pressure_point, degree: as :class:`CutStokes`.
+        msh, boundary, fluid, u_fs, dirichlet, pressure_point, degree: as :class:`CutStokes`;
+            the fluid must be linear (Newtonian): this baseline is a one-shot linear solve.
     """
 
-    def __init__(self, msh, boundary: SolidBoundary, eta: float, u_fs=None, dirichlet=None,
+    def __init__(self, msh, boundary: SolidBoundary, fluid, u_fs=None, dirichlet=None,
                  pressure_point=None, degree: int = 4):
         if msh.comm.size > 1:
             raise NotImplementedError("the Lagrange-multiplier baseline runs serially only")
-        self.msh, self.eta, self.u_fs = msh, float(eta), u_fs
+        self.model = as_model(fluid)
+        if not self.model.linear:
+            raise ValueError(f"the Lagrange-multiplier baseline solves a linear (Newtonian) "
+                             f"fluid, not {self.model.describe()}")
+        self.msh, self.eta, self.u_fs = msh, self.model.zero_shear_viscosity, u_fs
         self.method = "lagrange_multiplier"
         t0 = time.perf_counter()
         self.ci = CutIntegration(msh, boundary, degree=degree)  # interface rule + error norms
@@ -55,7 +61,8 @@ class FictitiousDomainLM:
         self.w = fem.Function(self.W, name="w")
         u, p = ufl.TrialFunctions(self.W)
         v, q = ufl.TestFunctions(self.W)
-        a = stokes_volume(u, p, v, q, fem.Constant(msh, self.eta), ufl.dx(domain=msh))
+        a = fluid_volume_residual(self.model, u, p, v, q, model_constants(msh, self.model),
+                                  ufl.dx(domain=msh))
         self.a = fem.form(a)
         self.L = fem.form(ufl.inner(fem.Constant(msh, np.zeros(2)), v) * ufl.dx(domain=msh))
         self.bcs = outer_bcs(self.W, dirichlet, pressure_point)

@@ -13,7 +13,7 @@ import numpy as np
 
 import dolfinx.fem as fem
 
-from fsi_cutfem.coupling.weak_dirichlet import pressure_cell_dofs, velocity_cell_dofs
+from fsi_cutfem.assembly.gerstenberger_wall import pressure_cell_dofs, velocity_cell_dofs
 
 __all__ = ["evaluate_taylor_hood", "reference_coordinates", "VelocitySampler"]
 

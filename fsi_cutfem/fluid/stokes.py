@@ -1,17 +1,29 @@
 """Stokes flow on a cut fluid domain with a weakly imposed interface velocity (section 4.2).
 
 P2/P1 Taylor-Hood on the fixed background triangulation, integrated over the fluid part
-only (runtime rules on cut cells). The velocity u = u_fs on Gamma_fs is imposed by one of
+only (runtime rules on cut cells). The fluid is a constitutive model
+(:mod:`fsi_cutfem.forms.rheology`: Newtonian, Carreau, ...); a number is shorthand for a
+Newtonian viscosity. The velocity u = u_fs on Gamma_fs is imposed by one of
 
-* ``gw_modified`` (default): modified Gerstenberger-Wall, eqs (4.27)-(4.33), stabilisation
-  viscosity kappa (kappa = eta gives the original scheme for a Newtonian fluid);
-* ``gw_original``: original Gerstenberger-Wall with the extra stress (4.23)-(4.26);
+* ``gw_modified`` (default): modified Gerstenberger-Wall, eqs (4.27)-(4.33) / (6.1),
+  stabilisation viscosity kappa (kappa = eta gives the original scheme for a Newtonian fluid;
+  for a shear-rate-dependent viscosity the model's ``kappa`` choice: local, zero-shear,
+  infinite-shear or a number);
+* ``gw_original``: original Gerstenberger-Wall with the extra stress (4.23)-(4.26)
+  (Newtonian fluids);
 * ``nitsche``: symmetric Nitsche with penalty gamma eta / h.
+
+A linear (Newtonian) model is assembled as one linear system per cut; a nonlinear model is
+solved by Newton's method with the Jacobian from ``ufl.derivative`` (volume, interface and
+ghost-penalty terms) plus the exact derivative of the cell-local GW term, a backtracking line
+search, and an automatic continuation in the viscosity ratio when Newton fails from the
+Newtonian start (:meth:`CutStokes.solve`).
 
 The fictitious-domain Lagrange-multiplier baseline (section 4.2.1) is
 :class:`fsi_cutfem.fluid.lagrange.FictitiousDomainLM`. Strong Dirichlet data on tagged outer
-boundary facets, the pressure fixed at one point, dofs without fluid in their support
-constrained to zero, MUMPS direct solve (or GMRES + ILU as an option).
+boundary facets, the pressure fixed at one point or by its mean (the mean is fixed at zero
+automatically when the velocity is prescribed on the whole outer boundary), dofs without fluid
+in their support constrained to zero, MUMPS direct solve (or GMRES + ILU as an option).
 """
 
 from __future__ import annotations
@@ -31,17 +43,20 @@ import dolfinx.fem.petsc
 import dolfinx.mesh
 from fsi_cutfem.assembly import inactive_dofs
 from fsi_cutfem.assembly.integration import CutIntegration
-from fsi_cutfem.coupling.weak_dirichlet import (GWLocal, add_cell_matrices,
+from fsi_cutfem.assembly.gerstenberger_wall import (GWLocal, add_cell_matrices,
                                                 pressure_cell_dofs, velocity_cell_dofs)
 from fsi_cutfem.cut import SolidBoundary
-from fsi_cutfem.forms.fluid import newtonian_stress, stokes_volume
-from fsi_cutfem.forms.interface import consistency_traction, nitsche_terms
+from fsi_cutfem.fluid.models import as_model, interface_kappa, model_constants
+from fsi_cutfem.forms.interface import consistency_traction, nitsche_terms, nitsche_traction
 from fsi_cutfem.forms.interface import interface_continuity as interface_continuity_form
 from fsi_cutfem.forms.stabilization import ghost_penalty as ghost_penalty_form
 from fsi_cutfem.forms.stabilization import pressure_ghost_penalty
+from fsi_cutfem.forms.rheology import (FluidModel, cauchy_stress, fluid_volume_residual,
+                                       rate_of_deformation, shear_rate_squared)
 from fsi_cutfem.solvers.linear import block_values, nest_to_aij, solve_direct
 
-__all__ = ["METHODS", "DEFAULT_GHOST_PENALTY", "GW_MASS_FLOOR", "StokesResult", "CutStokes", "outer_bcs", "taylor_hood_space", "solve_direct"]
+__all__ = ["METHODS", "DEFAULT_GHOST_PENALTY", "GW_MASS_FLOOR", "StokesResult", "CutStokes",
+           "FluidNewtonError", "outer_bcs", "taylor_hood_space", "solve_direct"]
 
 METHODS = ("gw_modified", "gw_original", "nitsche")
 #: ghost-penalty constants (gamma_u, gamma_p) per method, chosen from the small-cut and
@@ -67,14 +82,25 @@ def taylor_hood_space(msh: dolfinx.mesh.Mesh) -> fem.FunctionSpace:
     return fem.functionspace(msh, el)
 
 
+class FluidNewtonError(RuntimeError):
+    """Newton's method for a nonlinear fluid model failed (the message says what to change)."""
+
+
 @dataclass
 class StokesResult:
-    """A solved Stokes state with its cost breakdown [s] and solver information."""
+    """A solved Stokes state with its cost breakdown [s] and solver information.
+
+    ``newton`` (nonlinear models): the l2 residual norms of every Newton iteration of the final
+    solve; ``continuation``: the viscosity ratios eta_0 / eta_inf solved on the way when the
+    automatic continuation was needed (empty otherwise).
+    """
 
     w: fem.Function
     timings: dict = field(default_factory=dict)
     dofs: int = 0
     ksp_reason: int = 0
+    newton: list = field(default_factory=list)
+    continuation: list = field(default_factory=list)
 
 
 def outer_bcs(W: fem.FunctionSpace, dirichlet=None, pressure_point=None) -> list:
@@ -113,16 +139,20 @@ class CutStokes:
     Args:
         msh: background mesh (affine triangles).
         boundary: solid boundary (Gamma_fs is its wet part).
-        eta: viscosity [Pa s].
+        fluid: the fluid model (:class:`~fsi_cutfem.forms.rheology.FluidModel`), or a
+            viscosity [Pa s] for a Newtonian fluid.
         method: one of :data:`METHODS`.
-        kappa: GW stabilisation viscosity (``gw_modified``); default ``eta``.
+        kappa: GW stabilisation viscosity (``gw_modified``): a number [Pa s] or one of
+            :data:`~fsi_cutfem.forms.rheology.KAPPA_CHOICES`; default the model's choice
+            (eta for a Newtonian fluid).
         u_fs: interface velocity, callable x[..., 2] -> [..., 2]; default no-slip (0).
         dirichlet: ``(facet_tags, {tag: callable(x[2, n]) -> values[2, n]})`` strong
             velocity data on outer boundary facets.
         pressure_point: (point, value) where the pressure is fixed, or None.
         pressure_mean: mean pressure over Omega_f [Pa] imposed with a Lagrange multiplier
-            (alternative to ``pressure_point``; use one of the two when the velocity is
-            prescribed on the whole boundary).
+            (alternative to ``pressure_point``). When neither is given and the velocity is
+            prescribed on every outer facet (no pressure or stress-free boundary fixes the
+            pressure level), the mean pressure is fixed at 0.
         degree: polynomial degree integrated exactly on cut sub-triangles.
         nitsche_gamma: Nitsche penalty constant.
         solver: ``mumps`` or ``iterative``.
@@ -134,9 +164,10 @@ class CutStokes:
             unchanged errors, while 1e-2 and above add visible consistency error (err_u x2.6
             at 1e-2). Nitsche needs (5e-2, 5e-2): with 1e-3 its convergence rates collapse
             on fine meshes (1.5 / 0.7 from h = 1/32 to 1/64). Measured by demos/cylinder.py options,
-            small-cuts and convergence.
+            small-cuts and convergence. Its viscosity scale is the fluid's viscosity (for a
+            shear-rate-dependent one the local viscosity, averaged over the facet).
         gw_mass_floor: delta in M(K_f) + delta M(K) for the local GW mass (see
-            :class:`~fsi_cutfem.coupling.weak_dirichlet.GWLocal`); 0 is the thesis' scheme.
+            :class:`~fsi_cutfem.assembly.gerstenberger_wall.GWLocal`); 0 is the thesis' scheme.
             Default :data:`GW_MASS_FLOOR`.
         gw_e_degree: degree of the discontinuous E space (1 or 2). Default 2: like the
             thesis' Q2-discontinuous E it contains the velocity shape functions, and it keeps
@@ -150,60 +181,94 @@ class CutStokes:
             (:func:`fsi_cutfem.forms.interface.interface_continuity`; GW schemes only). The
             thesis scheme is without (default); with it the fluid volume balance of every
             region uses u_fs on Gamma (exact flux conservation across a moving solid).
+        body_force: optional body force on the fluid [N m^-3], a constant vector or a UFL
+            expression of the spatial coordinates (a manufactured solution's source).
+        newton_rtol, newton_atol, max_newton: Newton stopping test of a nonlinear model,
+            ||r|| <= max(newton_rtol ||r_0||, newton_atol) (l2 norm of the residual, r_0 at the
+            Newtonian start), and the iteration limit per solve.
     """
 
-    def __init__(self, msh, boundary: SolidBoundary, eta: float, method: str = "gw_modified",
-                 kappa: float | None = None, u_fs: Callable | None = None,
+    def __init__(self, msh, boundary: SolidBoundary, fluid, method: str = "gw_modified",
+                 kappa=None, u_fs: Callable | None = None,
                  dirichlet=None, pressure_point=None, degree: int = 4,
                  nitsche_gamma: float = 20.0, solver: str = "mumps",
                  ghost_penalty: tuple[float, float] | None | str = "default",
                  pressure_mean: float | None = None, gw_mass_floor: float = GW_MASS_FLOOR,
-                 gw_e_degree: int = 2, pressure_bcs=None, interface_continuity: bool = False):
+                 gw_e_degree: int = 2, pressure_bcs=None, interface_continuity: bool = False,
+                 body_force=None, newton_rtol: float = 1e-10, newton_atol: float = 1e-12,
+                 max_newton: int = 30):
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-        if not (eta > 0 and np.isfinite(eta)):
-            raise ValueError(f"eta must be a positive viscosity [Pa s], got {eta}")
-        kappa = eta if kappa is None else kappa
-        if not (kappa > 0 and np.isfinite(kappa)):
-            raise ValueError(f"kappa must be positive (kappa/eta in [0.1, 200] is accurate), "
-                             f"got {kappa}")
-        self.msh, self.eta, self.kappa, self.method = msh, float(eta), float(kappa), method
+        model = as_model(fluid)
+        if kappa is not None:
+            model = model.with_kappa(kappa)  # validated by the model
+        if method == "gw_original" and not model.linear:
+            raise ValueError("gw_original eliminates a Newtonian extra stress: use gw_modified "
+                             f"for the {model.name} model")
+        self.model: FluidModel = model
+        self.msh, self.method = msh, method
+        self.eta = model.zero_shear_viscosity  # viscosity scale [Pa s] (eta if Newtonian)
+        self.kappa = model.kappa_value()  # None: local (per cut cell)
         self.solver = solver
         self.u_fs = u_fs
         self.dirichlet = dirichlet
         self.pressure_point = pressure_point
         if pressure_point is not None and pressure_mean is not None:
             raise ValueError("give pressure_point or pressure_mean, not both")
+        if (pressure_point is None and pressure_mean is None and pressure_bcs is None
+                and self._all_outer_dirichlet(msh, dirichlet)):
+            # the velocity is prescribed on the whole outer boundary: the pressure level is
+            # free (a null space of the system); fix its mean instead of solving a singular
+            # system whose pressure constant is whatever the factorisation returns
+            pressure_mean = 0.0
         self.pressure_mean = pressure_mean
         self.gw_mass_floor = float(gw_mass_floor)
         self.gw_e_degree = int(gw_e_degree)
+        self.newton_rtol, self.newton_atol = float(newton_rtol), float(newton_atol)
+        self.max_newton = int(max_newton)
         t0 = time.perf_counter()
-        self.ci = CutIntegration(msh, boundary, degree=degree)
+        # a nonlinear model's residual and Jacobian must share one quadrature rule on the
+        # uncut cells (UFL estimates different degrees for them, and the Jacobian would then
+        # be inconsistent by the quadrature error: linear Newton convergence)
+        self.ci = CutIntegration(msh, boundary, degree=degree,
+                                 std_degree=None if model.linear else degree + 2)
         self.timings = {"cut": time.perf_counter() - t0}
         self.W = taylor_hood_space(msh)
         self.w = fem.Function(self.W, name="w")
+        self.P = model_constants(msh, model)
         W = self.W
-        u, p = ufl.TrialFunctions(W)
         v, q = ufl.TestFunctions(W)
         ci = self.ci
         n = ci.n
         self._ufs_pd = ci.point_data((2,), "u_fs", self._ufs_values)
-        eta_c = fem.Constant(msh, self.eta)
-        a = stokes_volume(u, p, v, q, eta_c, ci.dx)
+        if model.linear:  # bilinear form a(u, p; v, q) and linear form L(v, q)
+            u, p = ufl.TrialFunctions(W)
+        else:  # residual F(w; v, q) of the current state
+            u, p = ufl.split(self.w)
+        self._u_form = u
+        eta_s = self._stabilization_viscosity(u)
+        sigma = cauchy_stress(model, u, p, self.P)
+        if body_force is None or isinstance(body_force, ufl.core.expr.Expr):
+            f = body_force
+        else:
+            f = fem.Constant(msh, np.asarray(body_force, float))
+        a = fluid_volume_residual(model, u, p, v, q, self.P, ci.dx)
         L = None
         if method == "gw_modified":
-            a = a + consistency_traction(v, u, p, eta_c, n, ci.dGamma)
+            a = a + consistency_traction(v, sigma, n, ci.dGamma)
         elif method == "nitsche":
             h = ufl.CellDiameter(msh)
-            an, L = nitsche_terms(u, p, v, q, eta_c, n, ci.dGamma, nitsche_gamma, h,
+            an, L = nitsche_terms(u, v, q, sigma, eta_s, n, ci.dGamma, nitsche_gamma, h,
                                   u_fs=self._ufs_pd)
             a = a + an
+        self.nitsche_gamma = float(nitsche_gamma)
         if interface_continuity:
             if method == "nitsche":
                 raise ValueError("interface_continuity is for the GW schemes (symmetric "
                                  "Nitsche already has its pressure term)")
-            ac, L = interface_continuity_form(q, u, n, ci.dGamma, u_fs=self._ufs_pd)
+            ac, Lc = interface_continuity_form(q, u, n, ci.dGamma, u_fs=self._ufs_pd)
             a = a + ac
+            L = Lc if L is None else L + Lc
         self.interface_continuity = bool(interface_continuity)
         if isinstance(ghost_penalty, str):
             if ghost_penalty != "default":
@@ -214,10 +279,13 @@ class CutStokes:
             gu, gp = ghost_penalty
             if not (gu >= 0 and gp >= 0):
                 raise ValueError(f"ghost_penalty constants must be >= 0, got {ghost_penalty}")
-            a = a + ghost_penalty_form(u, p, v, q, eta_c, ci.dS_gp, gu, gp)
+            a = a + ghost_penalty_form(u, p, v, q, self._facet_viscosity(eta_s), ci.dS_gp,
+                                       gu, gp)
         self.ghost_penalty = ghost_penalty
         if L is None:
             L = ufl.inner(fem.Constant(msh, np.zeros(2)), v) * ci.dx
+        if f is not None:
+            L = L + ufl.inner(f, v) * ci.dx
         if pressure_bcs is not None:
             ft, data = pressure_bcs
             ds = ufl.Measure("ds", domain=msh, subdomain_data=ft)
@@ -227,16 +295,53 @@ class CutStokes:
                     raise ValueError(f"pressure_bcs[{tag}] must be finite, got {pv}")
                 # -(v, t)_{Gamma_N} with t = -p n moves to the right-hand side as -p (v . n)
                 L = L - fem.Constant(msh, float(pv)) * ufl.dot(v, nn) * ds(tag)
-        self.a = ci.form(a)
-        self.L = ci.form(L)
+        if model.linear:
+            self.a = ci.form(a)
+            self.L = ci.form(L)
+        else:
+            self.F = ci.form(a - L)
+            self.J = ci.form(ufl.derivative(a - L, self.w, ufl.TrialFunction(W)))
+            self.L = ci.form(L)  # the loads alone: the residual scale of the stopping test
+            self.a = self.J  # the bilinear form whose sparsity the system uses
         if pressure_mean is not None:
             self._mean_form = ci.form(q * ci.dx)
             self._area_form = ci.form(fem.Constant(msh, 1.0) * ci.dx)
+            self._mu = 0.0  # the mean-pressure multiplier (nonlinear Newton state)
         self._setup_bcs()
         self._pattern = None  # persistent matrix of assemble(reuse=True), see _reusable_matrix
         self._pattern_compiled = None  # its (data-independent) compiled pattern form
         self._pattern_facets = np.zeros(0, np.int32)
         self.pattern_version = 0
+
+    @staticmethod
+    def _all_outer_dirichlet(msh, dirichlet) -> bool:
+        """True when every outer boundary facet carries Dirichlet velocity data (collective)."""
+        tdim = msh.topology.dim
+        msh.topology.create_connectivity(tdim - 1, tdim)
+        ext = dolfinx.mesh.exterior_facet_indices(msh.topology)
+        nown = msh.topology.index_map(tdim - 1).size_local
+        ext = ext[ext < nown]
+        if dirichlet is None:
+            covered = np.zeros(0, np.int32)
+        else:
+            ft, data = dirichlet
+            covered = np.concatenate([ft.find(t) for t in data] or [np.zeros(0, np.int32)])
+        free = np.setdiff1d(ext, covered).size
+        return msh.comm.allreduce(free, MPI.SUM) == 0 and msh.comm.allreduce(ext.size,
+                                                                             MPI.SUM) > 0
+
+    def _stabilization_viscosity(self, u):
+        """Viscosity scale [Pa s] of the ghost penalty and of Nitsche's adjoint and penalty
+        terms: eta for a Newtonian fluid, the local eta(gamma_dot) of the current iterate for
+        a shear-rate-dependent one (UFL expression; Newton differentiates it)."""
+        if self.model.linear:
+            return self.P["viscosity"]
+        D = rate_of_deformation(ufl.grad(u))
+        return self.model.viscosity(shear_rate_squared(D), self.P)
+
+    def _facet_viscosity(self, eta_s):
+        """The stabilisation viscosity on interior facets (facet average if it varies)."""
+        return eta_s if self.model.linear else ufl.avg(eta_s)
 
     # ------------------------------------------------------------------------------------
     def _ufs_values(self, x, n, seg, t):
@@ -337,13 +442,17 @@ class CutStokes:
         return self._pattern
 
     def assemble(self, reuse: bool = False):
-        """Assemble the system matrix and right-hand side (with all constraints).
+        """Assemble the system matrix and right-hand side (with all constraints) of a linear
+        (Newtonian) model.
 
         Args:
             reuse: assemble into the persistent matrix of :meth:`_reusable_matrix` (same
                 object and sparsity from call to call; the caller must not destroy it)
                 instead of a new matrix with this cut's sparsity.
         """
+        if not self.model.linear:
+            raise TypeError(f"the {self.model.name} model is nonlinear: use linearize() (Newton "
+                            "Jacobian and residual) or solve()")
         t0 = time.perf_counter()
         A = self.a.assemble_matrix(bcs=self.bcs, A=self._reusable_matrix() if reuse else None)
         b = self.L.assemble_vector(bcs=self.bcs, a=self.a)
@@ -364,8 +473,111 @@ class CutStokes:
         self.timings["assemble"] = time.perf_counter() - t0
         return A, b
 
+    # ------------------------------------------------------------------ Newton (any model)
+    def parameter_values(self) -> dict[str, float]:
+        """Current values of the model parameters (the Constants, which a continuation moves)."""
+        return {k: float(c.value) for k, c in self.P.items()}
+
+    def gw_kappa(self, gw=None, u_loc=None):
+        """The GW viscosity of each cut cell [Pa s] and its derivative with respect to the
+        cell's 12 velocity dofs (zero unless kappa is ``"local"``)."""
+        gw = self._gw() if gw is None else gw
+        nc = gw.cells.size
+        if self.kappa is not None:
+            return np.full(nc, self.kappa), np.zeros((nc, 12))
+        if u_loc is None:
+            u_loc = self.w.x.array[velocity_cell_dofs(self.W, gw.cells).reshape(nc, 12)]
+        return interface_kappa(self.model, gw, u_loc, self.parameter_values())
+
+    def _apply_bc_values(self):
+        """Put the constrained values into the state (then Newton residuals need no lifting)."""
+        a = self.w.x.array
+        a[self._bc_mask] = self._bc_vals[self._bc_mask]
+
+    def gw_residual_terms(self, u_fs_pts=None, jacobian: bool = True):
+        """The cell-local modified-GW residual 2 kappa_K H^T M^-1 H(u - u_fs) of every cut cell
+        and (``jacobian``) its exact derivative with respect to the cell's velocity dofs,
+        2 kappa_K H^T M^-1 H + 2 (H^T M^-1 H(u - u_fs)) (x) d kappa_K / du (eq. 4.33 / 6.1).
+
+        Returns (cell velocity dofs int[nc, 12], residuals float[nc, 12], Jacobians float[nc, 12,
+        12] or None).
+        """
+        gw = self._gw()
+        cells = gw.cells
+        nc = cells.size
+        vd = velocity_cell_dofs(self.W, cells).reshape(nc, 12)
+        u_loc = self.w.x.array[vd]
+        ufs = self._ufs_at_interface() if u_fs_pts is None else u_fs_pts
+        kap, dkap = self.gw_kappa(gw, u_loc)
+        y = gw._Minv(np.einsum("cei,ci->ce", gw.H, u_loc) - gw.h_of(ufs))  # M^-1 H(u - u_fs)
+        Hy = np.einsum("cei,ce->ci", gw.H, y)
+        res = 2.0 * kap[:, None] * Hy
+        K = None
+        if jacobian:
+            K, _ = gw.modified(kap)
+            K = K + 2.0 * np.einsum("ci,cj->cij", Hy, dkap)
+        return vd, res, K
+
+    def jacobian(self, reuse: bool = False) -> PETSc.Mat:
+        """Newton Jacobian of a nonlinear model at the current state (constrained rows and
+        columns identity)."""
+        t0 = time.perf_counter()
+        J = self.J.assemble_matrix(bcs=self.bcs, A=self._reusable_matrix() if reuse else None)
+        if self.method == "gw_modified":
+            vd, _, K = self.gw_residual_terms()
+            add_cell_matrices(J, vd, K, self._bc_mask)
+        self.timings["assemble"] = self.timings.get("assemble", 0.0) + time.perf_counter() - t0
+        return J
+
+    def residual(self) -> PETSc.Vec:
+        """Residual of a nonlinear model at the current state; zero in constrained rows (the
+        state is first given its constrained values)."""
+        t0 = time.perf_counter()
+        self._apply_bc_values()
+        r = self.F.assemble_vector(bcs=self.bcs, x0=self.w.x.petsc_vec, alpha=-1.0)
+        if self.method == "gw_modified":
+            vd, res, _ = self.gw_residual_terms(jacobian=False)
+            keep = ~self._bc_mask[vd]
+            r.setValuesLocal(vd[keep].astype(PETSc.IntType), res[keep],
+                             addv=PETSc.InsertMode.ADD_VALUES)
+            r.assemble()
+            r.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+        self.timings["assemble"] = self.timings.get("assemble", 0.0) + time.perf_counter() - t0
+        return r
+
+    def load_norm(self) -> float:
+        """l2 norm of the load vector (body force, pressure and interface data; collective)."""
+        b = self.L.assemble_vector()
+        v = b.norm()
+        b.destroy()
+        return v
+
+    def linearize(self, reuse: bool = False):
+        """Jacobian J and residual r at the current state, for a Newton update J dx = -r.
+
+        Linear models: J = A, r = A x - b of :meth:`assemble`. Nonlinear models:
+        :meth:`jacobian` and :meth:`residual`. ``self.last_load_norm`` holds the l2 norm of the
+        right-hand side (linear) or of the loads (nonlinear, computed once), the residual
+        scale of a stopping test.
+        """
+        if self.model.linear:
+            A, b = self.assemble(reuse)
+            r = A.createVecLeft()
+            A.mult(self.w.x.petsc_vec, r)
+            r.axpy(-1.0, b)
+            self.last_load_norm = b.norm()
+            b.destroy()
+            return A, r
+        self.timings["assemble"] = 0.0
+        J, r = self.jacobian(reuse), self.residual()
+        if getattr(self, "_load_norm", None) is None:
+            self._load_norm = self.load_norm()
+        self.last_load_norm = self._load_norm
+        return J, r
+
     def system(self):
-        """The matrix and right-hand side actually solved, and a function to store x.
+        """The matrix and right-hand side actually solved (linear models), and a function to
+        store x.
 
         With ``pressure_mean`` the system is augmented by one multiplier row/column
         [[A, c], [c^T, 0]] [x; mu] = [b; m |Omega_f|], c_i = (q_i, 1)_{Omega_f}, which fixes
@@ -379,11 +591,29 @@ class CutStokes:
                 self.w.x.array[: imap.size_local] = x.getArray(readonly=True)[: imap.size_local]
                 self.w.x.scatter_forward()
             return A, b, store, []
-        comm = self.msh.comm
+        Kc, rhs, isr, extra = self._augment(A, b.getArray(readonly=True),
+                                            self.pressure_mean * self._area())
+
+        def store(x):
+            self.w.x.array[: imap.size_local] = block_values(x, isr[0])[: imap.size_local]
+            self.w.x.scatter_forward()
+        return Kc, rhs, store, [A, b, *extra]
+
+    def _area(self) -> float:
+        return self._area_form.assemble_scalar()
+
+    def _mean_vector(self) -> np.ndarray:
+        """c_i = (q_i, 1)_{Omega_f} (local array; zero in constrained rows)."""
         cvec = self._mean_form.assemble_vector()
         c = cvec.getArray(readonly=True).copy()
+        cvec.destroy()
         c[self._bc_mask[: c.size]] = 0.0  # constrained dofs keep their identity rows
-        area = self._area_form.assemble_scalar()
+        return c
+
+    def _augment(self, A, top: np.ndarray, bottom: float):
+        """[[A, c], [c^T, 0]] with right-hand side [top; bottom] (the mean-pressure row)."""
+        comm = self.msh.comm
+        c = self._mean_vector()
         n_loc, N = A.getLocalSize()[0], A.getSize()[0]
         one = 1 if comm.rank == 0 else 0
         C = PETSc.Mat().createAIJ(((n_loc, N), (one, 1)), nnz=(1, 1), comm=comm)
@@ -392,17 +622,18 @@ class CutStokes:
             C.setValue(r0 + int(i), 0, c[i])
         C.assemble()
         Ct = C.copy().transpose()
-        Kc, rhs, isr, K = nest_to_aij([[A, C], [Ct, None]],
-                                      [b.getArray(readonly=True),
-                                       np.full(one, self.pressure_mean * area)], comm)
-
-        def store(x):
-            self.w.x.array[: imap.size_local] = block_values(x, isr[0])[: imap.size_local]
-            self.w.x.scatter_forward()
-        return Kc, rhs, store, [A, b, C, Ct, K, cvec]
+        Kc, rhs, isr, K = nest_to_aij([[A, C], [Ct, None]], [top, np.full(one, bottom)], comm)
+        return Kc, rhs, isr, [C, Ct, K]
 
     def solve(self) -> StokesResult:
-        """Assemble and solve; the solution is in ``self.w`` (u = w.sub(0), p = w.sub(1))."""
+        """Assemble and solve; the solution is in ``self.w`` (u = w.sub(0), p = w.sub(1)).
+
+        Nonlinear models: Newton's method from the current state (see :meth:`newton`); when it
+        fails from a state without flow, an automatic continuation in the viscosity ratio
+        eta_0 / eta_inf (:meth:`solve_with_continuation`) is run and reported.
+        """
+        if not self.model.linear:
+            return self.solve_with_continuation()
         K, rhs, store, extra = self.system()
         x = K.createVecRight()
         reason = solve_direct(K, rhs, x, self.solver, self.timings)
@@ -412,6 +643,157 @@ class CutStokes:
         return StokesResult(self.w, dict(self.timings), self.W.dofmap.index_map.size_global,
                             reason)
 
+    def _residual_norm(self, r) -> float:
+        """||r|| including the mean-pressure constraint residual (collective)."""
+        rn = r.norm() ** 2
+        if self.pressure_mean is not None:
+            imap = self.W.dofmap.index_map
+            c = self._mean_vector()
+            ph = self.w.x.array[: imap.size_local]
+            g = self.msh.comm.allreduce(float(c @ ph), MPI.SUM) - self.pressure_mean * self._area()
+            rn += g * g
+        return float(np.sqrt(rn))
+
+    def _with_multiplier(self, r):
+        """Add the mean-pressure multiplier's action c mu to the momentum residual."""
+        if self.pressure_mean is not None and self._mu != 0.0:
+            c = self._mean_vector()
+            arr = r.getArray()
+            arr[:] += self._mu * c
+        return r
+
+    def newton(self) -> list[float]:
+        """Newton's method for a nonlinear model from the current state, with a backtracking
+        line search on the residual norm (collective).
+
+        Returns the residual norms of every iteration. Raises :class:`FluidNewtonError` when
+        the residual is not finite, the line search finds no decrease, or ``max_newton``
+        iterations do not reach ||r|| <= max(newton_rtol max(||r_0||, ||loads||),
+        newton_atol).
+        """
+        imap = self.W.dofmap.index_map
+        nloc = imap.size_local
+        hist: list[float] = []
+        J, r = self.linearize()
+        self._with_multiplier(r)
+        rn = self._residual_norm(r)
+        tol = max(self.newton_rtol * max(rn, self.last_load_norm), self.newton_atol)
+        for it in range(self.max_newton + 1):
+            hist.append(rn)
+            if not np.isfinite(rn):
+                J.destroy(), r.destroy()
+                raise FluidNewtonError(f"non-finite fluid residual at Newton iteration {it} "
+                                       f"({self.model.describe()})")
+            if rn <= tol:
+                break
+            if it == self.max_newton:
+                J.destroy(), r.destroy()
+                raise FluidNewtonError(
+                    f"Newton did not converge in {self.max_newton} iterations ({self.model.describe()}; "
+                    f"residuals {hist[0]:.3e} -> {hist[-1]:.3e}, tolerance {tol:.3e}): raise "
+                    "max_newton, or start from a closer state (continuation in eta_0/eta_inf)")
+            # the Newton direction (with the mean-pressure constraint on the increment)
+            if self.pressure_mean is None:
+                K, rhs, isr, extra = J, r.copy(), None, []
+                rhs.scale(-1.0)
+            else:
+                c = self._mean_vector()
+                g = (self.msh.comm.allreduce(float(c @ self.w.x.array[:nloc]), MPI.SUM)
+                     - self.pressure_mean * self._area())
+                K, rhs, isr, extra = self._augment(J, -r.getArray(readonly=True), -g)
+            dx = K.createVecRight()
+            solve_direct(K, rhs, dx, self.solver, self.timings)
+            du = dx.getArray(readonly=True)[:nloc].copy() if isr is None else block_values(
+                dx, isr[0])[:nloc]
+            dmu = 0.0
+            if isr is not None:
+                dm = block_values(dx, isr[1])
+                dmu = self.msh.comm.bcast(float(dm[0]) if dm.size else None, root=0)
+            if isr is not None:
+                K.destroy()  # the converted matrix shares the blocks' memory: first
+            for m in [dx, rhs, *extra]:
+                m.destroy()
+            J.destroy()
+            r.destroy()
+            # backtracking: accept the first step length with a sufficient decrease
+            x0 = self.w.x.array[:nloc].copy()
+            mu0 = getattr(self, "_mu", 0.0)
+            step = 1.0
+            for _ in range(12):
+                self.w.x.array[:nloc] = x0 + step * du
+                self.w.x.scatter_forward()
+                if self.pressure_mean is not None:
+                    self._mu = mu0 + step * dmu
+                r_try = self._with_multiplier(self.residual())
+                rn_try = self._residual_norm(r_try)
+                r_try.destroy()
+                if np.isfinite(rn_try) and rn_try <= (1.0 - 1e-4 * step) * rn:
+                    break
+                step *= 0.5
+            else:
+                self.w.x.array[:nloc] = x0
+                self.w.x.scatter_forward()
+                raise FluidNewtonError(
+                    f"Newton line search found no decrease at iteration {it} ({self.model.describe()}, "
+                    f"residual {rn:.3e}): start from a closer state (continuation)")
+            J, r = self.linearize()
+            self._with_multiplier(r)
+            rn = self._residual_norm(r)
+        J.destroy()
+        r.destroy()
+        self.newton_history = hist
+        return hist
+
+    def solve_with_continuation(self, max_stages: int = 40) -> StokesResult:
+        """Newton for a nonlinear model; if it fails, a continuation in eta_0 / eta_inf.
+
+        The continuation solves a sequence of models in which only eta_0 changes: the
+        viscosity ratio r = eta_0 / eta_inf rises geometrically from 1 (a Newtonian fluid of
+        viscosity eta_inf) to the model's ratio R, each stage started from the solution of the
+        previous one; the step in log r starts at log R / 4, doubles after a converged stage
+        and halves after a failed one. The ratios of the converged stages are reported in
+        ``StokesResult.continuation`` (empty when plain Newton converged).
+        """
+        start = self.w.x.array.copy()
+        stages: list[float] = []
+        try:
+            hist = self.newton()
+        except FluidNewtonError as first:
+            if "eta_0" not in self.P:
+                raise
+            eta0, einf = float(self.P["eta_0"].value), float(self.P["eta_inf"].value)
+            R = eta0 / einf
+            self.w.x.array[:] = start
+            logR = np.log(R)
+            done, dlog = 0.0, logR / 4.0
+            try:
+                for _ in range(max_stages):
+                    trial = min(done + dlog, logR)
+                    self.P["eta_0"].value = einf * np.exp(trial)
+                    keep = self.w.x.array.copy()
+                    try:
+                        hist = self.newton()
+                    except FluidNewtonError:
+                        self.w.x.array[:] = keep
+                        dlog *= 0.5
+                        if dlog < 1e-3 * logR:
+                            raise
+                        continue
+                    done = trial
+                    stages.append(float(np.exp(done)))
+                    if done >= logR:
+                        break
+                    dlog *= 2.0
+                else:
+                    raise FluidNewtonError(f"continuation in eta_0/eta_inf did not reach {R:g} "
+                                           f"in {max_stages} stages (reached {np.exp(done):g})")
+            except FluidNewtonError as e:
+                raise FluidNewtonError(f"{first}; the continuation failed too: {e}") from e
+            finally:
+                self.P["eta_0"].value = eta0
+        return StokesResult(self.w, dict(self.timings), self.W.dofmap.index_map.size_global, 0,
+                            newton=list(hist), continuation=stages)
+
     def stabilization_flux_form(self, psi: fem.Function):
         """-j_p(p_h, psi) as a compiled functional (updated on every re-cut), or None without
         a pressure ghost penalty: the stabilisation part of the discrete mass balance tested
@@ -420,9 +802,9 @@ class CutStokes:
         when a section's ramp cells touch ghost-penalty facets."""
         if self.ghost_penalty is None or self.ghost_penalty[1] == 0:
             return None
-        ph = ufl.split(self.w)[1]
-        eta_c = fem.Constant(self.msh, self.eta)
-        return self.ci.form(pressure_ghost_penalty(ph, psi, eta_c, self.ci.dS_gp,
+        uh, ph = ufl.split(self.w)
+        eta_s = self._facet_viscosity(self._stabilization_viscosity(uh))
+        return self.ci.form(pressure_ghost_penalty(ph, psi, eta_s, self.ci.dS_gp,
                                                    self.ghost_penalty[1]))
 
     # ------------------------------------------------------------------------------------
@@ -440,29 +822,33 @@ class CutStokes:
         """Force of the fluid on the solid, F = -int_Gamma t ds, from the method's weak traction.
 
         t = n . sigma(u, p) + 2 kappa n . (E - D) (modified GW), n . sigma_hat (original GW),
-        n . sigma - gamma eta / h (u - u_fs) (Nitsche); n points out of the fluid.
+        n . sigma - gamma eta / h (u - u_fs) (Nitsche); n points out of the fluid and sigma is
+        the model's stress.
         """
         uh, ph = ufl.split(self.w)
         ci = self.ci
-        sig = newtonian_stress(uh, ph, self.eta)
-        F = np.array([ci.form(ufl.dot(sig, ci.n)[i] * ci.dGamma, follow=False).assemble_scalar()
+        sig = cauchy_stress(self.model, uh, ph, self.P)
+        if self.method == "nitsche":
+            t = nitsche_traction(sig, uh, self._stabilization_viscosity(uh), ci.n,
+                                 self.nitsche_gamma, ufl.CellDiameter(self.msh), self._ufs_pd)
+        else:
+            t = ufl.dot(sig, ci.n)
+        F = np.array([ci.form(t[i] * ci.dGamma, follow=False).assemble_scalar()
                       for i in range(2)])
         if self.method in ("gw_modified", "gw_original"):
             F += self._gw_traction_correction()
-        elif self.method == "nitsche":
-            raise NotImplementedError("Nitsche force: use a GW method for interface forces")
         return -F
 
     def _gw_traction_correction(self) -> np.ndarray:
         """int_Gamma 2 kappa n . (E - D) ds (both GW variants: for kappa = eta they coincide)."""
         cells = self.ci.cut.volume.cells
-        kappa = self.kappa if self.method == "gw_modified" else self.eta
         gw = self._gw()
         vd = velocity_cell_dofs(self.W, cells).reshape(cells.size, 12)
         u_loc = self.w.x.array[vd]
+        kappa = (self.gw_kappa(gw, u_loc)[0] if self.method == "gw_modified"
+                 else np.full(cells.size, self.eta))
         Hu = np.einsum("cei,ci->ce", gw.H, u_loc) - gw.h_of(self._ufs_at_interface())
         e = gw.e_minus_d(Hu).reshape(cells.size, gw.nb, 3)  # (k, s)
-
         # n . (E - D) at the interface points: sum_k,s e_ks lambda_k (S_s n)
-        val = np.einsum("cks,cqk,cqsj,cq->j", e, gw._li, gw._Sn, gw._wi)
-        return self.msh.comm.allreduce(2.0 * kappa * val, MPI.SUM)
+        val = np.einsum("c,cks,cqk,cqsj,cq->j", kappa, e, gw._li, gw._Sn, gw._wi)
+        return self.msh.comm.allreduce(2.0 * val, MPI.SUM)

@@ -9,7 +9,7 @@ E - D(u) = -M^{-1} H(u - u_fs) with M = (phi, phi)_{K_f} and H(w) = (phi : sym(n
 so the weak traction is t = n . sigma(u, p) + 2 kappa n . (E - D), and the fluid equation gets
 -(v, n . sigma)_Gamma + 2 kappa H(v)^T M^{-1} H(u - u_fs), which is eq. (4.33). (Eqs. 4.30,
 4.35 and 4.40 as printed carry the opposite sign in front of (E - D); 4.29 and 4.33 fix it.)
-The elimination is done per cut cell by :mod:`fsi_cutfem.coupling.weak_dirichlet`; here are
+The elimination is done per cut cell by :mod:`fsi_cutfem.assembly.gerstenberger_wall`; here are
 the UFL pieces it is built from, for form-level checks: (v n, kappa phi)_Gamma,
 (phi, psi)_{K_f} and (phi, sym(n (x) u))_Gamma.
 """
@@ -18,18 +18,18 @@ from __future__ import annotations
 
 import ufl
 
-from fsi_cutfem.forms.fluid import newtonian_stress
-
-__all__ = ["consistency_traction", "interface_continuity", "nitsche_terms", "gw_local_forms"]
+__all__ = ["consistency_traction", "interface_continuity", "nitsche_terms", "nitsche_traction", "gw_local_forms"]
 
 
-def consistency_traction(v, u, p, eta, n, dGamma, stress=None):
-    """-(v, n . sigma(u, p))_Gamma: the boundary term of (4.19) on Gamma_fs.
+def consistency_traction(v, sigma, n, dGamma):
+    """-(v, n . sigma)_Gamma: the boundary term of (4.19) / (6.1) on Gamma_fs.
 
     Args:
-        stress: optional UFL stress expression replacing the Newtonian sigma(u, p).
+        v: velocity test function.
+        sigma: the fluid's Cauchy stress, the model's
+            (:func:`fsi_cutfem.forms.rheology.cauchy_stress`).
+        n: normal out of the fluid; dGamma: interface measure.
     """
-    sigma = newtonian_stress(u, p, eta) if stress is None else stress
     return -ufl.inner(v, ufl.dot(sigma, n)) * dGamma
 
 
@@ -49,21 +49,35 @@ def interface_continuity(q, u, n, dGamma, u_fs=None):
     return a, L
 
 
-def nitsche_terms(u, p, v, q, eta, n, dGamma, gamma, h, u_fs=None):
+def nitsche_terms(u, v, q, sigma_u, eta, n, dGamma, gamma, h, u_fs=None):
     """Symmetric Nitsche terms for u = u_fs on Gamma (comparison method).
 
-    -(v, sigma(u,p) n) - (u - u_fs, sigma(v, q) n) + gamma eta / h (v, u - u_fs), the
-    adjoint term with sigma(v, q) = 2 eta D(v) - q I so the Stokes system stays symmetric.
-    Returns (bilinear form, linear form) (linear form None when u_fs is None).
+    -(v, sigma(u, p) n) - (u - u_fs, sigma_adj(v, q) n) + gamma eta / h (v, u - u_fs), the
+    adjoint term with sigma_adj(v, q) = 2 eta D(v) - q I (for a Newtonian fluid the Stokes
+    system stays symmetric; for a shear-rate-dependent viscosity eta is the local viscosity
+    and the adjoint term is still consistent, as it vanishes for u = u_fs).
+
+    Args:
+        u: velocity (trial function, or the current iterate for a nonlinear model).
+        v, q: test functions; sigma_u: the model's Cauchy stress of (u, p).
+        eta: the viscosity scale of the adjoint and penalty terms [Pa s].
+    Returns (form, linear form) (linear form None when u_fs is None).
     """
-    sig_u = newtonian_stress(u, p, eta)
-    sig_v = newtonian_stress(v, q, eta)
-    a = (-ufl.inner(v, ufl.dot(sig_u, n)) - ufl.inner(u, ufl.dot(sig_v, n))
+    sig_v = 2.0 * eta * ufl.sym(ufl.grad(v)) - q * ufl.Identity(len(v))
+    a = (-ufl.inner(v, ufl.dot(sigma_u, n)) - ufl.inner(u, ufl.dot(sig_v, n))
          + gamma * eta / h * ufl.inner(u, v)) * dGamma
     L = None
     if u_fs is not None:
         L = (-ufl.inner(u_fs, ufl.dot(sig_v, n)) + gamma * eta / h * ufl.inner(u_fs, v)) * dGamma
     return a, L
+
+
+def nitsche_traction(sigma_u, u, eta, n, gamma, h, u_fs=None):
+    """The traction of the symmetric Nitsche scheme on Gamma (n out of the fluid):
+    t = n . sigma(u, p) - gamma eta / h (u - u_fs), the boundary flux whose action on a
+    rigid test motion balances the fluid equation (so -int t ds is the force on the body)."""
+    w = u if u_fs is None else u - u_fs
+    return ufl.dot(sigma_u, n) - gamma * eta / h * w
 
 
 def gw_local_forms(phi, psi, u, v, n, kappa, dK, dGamma):

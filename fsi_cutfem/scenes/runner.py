@@ -45,10 +45,12 @@ from mpi4py import MPI
 import dolfinx.fem as fem
 import dolfinx.io
 from fsi_cutfem.coupling.monolithic import FSINewtonError, MonolithicFSI, ThinSolidError
+from fsi_cutfem.cut.cutter import SOLID as SOLID_CLASS
 from fsi_cutfem.geometry import BOTTOM, LEFT, RIGHT, SOLID, TOP, box_mesh, cilia
 from fsi_cutfem.io.fields import write_json, write_pvd
 from fsi_cutfem.logging import get_logger
 from fsi_cutfem.metrics import SectionFlux, flow_rate_vertical
+from fsi_cutfem.scenes.schema import fluid_model
 from fsi_cutfem.scenes.tracking import SceneTracking
 from fsi_cutfem.solid import SolidProblem
 from fsi_cutfem.timestepping import StepController, StepTooSmallError
@@ -267,8 +269,7 @@ class Simulation:
         best = comm.allreduce((float(abs(cand[0] - 0.5 * W)), float(cand[0])), MPI.MIN)
         tm = sc["time"]
         self.fsi = MonolithicFSI(
-            self.msh, self.sp, eta=float(fl["viscosity"]), dt=float(tm["dt"]),
-            kappa=fl.get("kappa"), dirichlet=(self.ft, walls),
+            self.msh, self.sp, fluid_model(sc), dt=float(tm["dt"]), dirichlet=(self.ft, walls),
             periodic=self.ft if periodic else None, pressure_point=((best[1], H), 0.0),
             degree=int(mesh["quadrature_degree"]), rtol=float(tm["newton_rtol"]),
             max_iterations=int(tm["max_newton"]), max_split_cells=4 * len(cil),
@@ -313,6 +314,8 @@ class Simulation:
             self.tracking = SceneTracking(trk, self.fsi.fluid.W, comm, self.out, periodic,
                                           ((0.0, W), (0.0, H)))
             self.columns += self.tracking.columns
+        if not self.fsi.model.linear:  # the local viscosity range over the fluid [Pa s]
+            self.columns += ["eta_min", "eta_max"]
         st_from = trk.get("store_velocity_from")
         self._store_from = None if st_from is None else float(st_from)
         self._stored: list[float] = []
@@ -350,6 +353,18 @@ class Simulation:
             self._exprs.append((f, fem.Expression(ufl.sqrt(2 * ufl.inner(D, D) + 1e-300),
                                                   DG1.element.interpolation_points)))
             self._fluid_fields.append(f)
+        # the local viscosity of a non-Newtonian fluid (thesis figure 7.5): log10 eta [log10
+        # Pa s] as a ParaView field, and its range over the fluid cells in the time series
+        self._visc, self._visc_expr = None, None
+        model = self.fsi.model
+        if not model.linear or "log10_viscosity" in wanted:
+            f = fem.Function(DG1, name="log10_viscosity")
+            D = ufl.sym(ufl.grad(u))
+            eta = model.viscosity(2 * ufl.inner(D, D), self.fsi.fluid.P)
+            self._visc_expr = fem.Expression(ufl.ln(eta) / np.log(10.0),
+                                             DG1.element.interpolation_points)
+            self._visc = f
+            self._fluid_fields.append(f)
         DG0 = fem.functionspace(msh, ("DG", 0))
         self._ff = fem.Function(DG0, name="fluid_fraction")
         self._fluid_fields.append(self._ff)
@@ -383,7 +398,22 @@ class Simulation:
         u.x.array[:] = self.fsi.fluid.w.x.array[self._u_map]
         for i, s in enumerate(self._sec_eval):
             q[f"Q_x{i}_line"] = flow_rate_vertical(u, s)
+        if not self.fsi.model.linear:
+            q["eta_min"], q["eta_max"] = self._viscosity_range()
         return q
+
+    def _viscosity_range(self) -> tuple[float, float]:
+        """(min, max) of the local viscosity [Pa s] over the cells with fluid (the DG1 values
+        of ``log10_viscosity`` at their vertices; u must be current)."""
+        self._visc.interpolate(self._visc_expr)
+        cc = np.asarray(self.fsi.fluid.ci.cell_class)
+        nown = self.msh.topology.index_map(2).size_local
+        cells = np.flatnonzero(cc[:nown] != SOLID_CLASS)
+        dofs = self._visc.function_space.dofmap.list[cells].ravel()
+        v = self._visc.x.array[dofs]
+        lo = self.comm.allreduce(float(v.min()) if v.size else np.inf, MPI.MIN)
+        hi = self.comm.allreduce(float(v.max()) if v.size else -np.inf, MPI.MAX)
+        return float(10.0 ** lo), float(10.0 ** hi)
 
     def _row(self, step, dt, rep, wall, tip_prev):
         tips = self.X_tips + self.sp.evaluate_displacement(self.X_tips)  # one search, all tips
@@ -430,6 +460,8 @@ class Simulation:
         self._p.x.array[:] = w.x.array[self._p_map]
         for f, e in self._exprs:
             f.interpolate(e)
+        if self._visc is not None:
+            self._visc.interpolate(self._visc_expr)
         cc = self.fsi.fluid.ci.cell_class
         nc = self._ff.x.array.size
         frac = np.ones(nc)

@@ -151,7 +151,9 @@ class Table:
         return None
 
 
-_NOT_IMPL_FLUID = "fluid.model {v!r} is not implemented yet; available: newtonian"
+_NOT_IMPL_FLUID = "fluid.model {v!r} is not implemented yet; available: newtonian, carreau"
+#: the carreau keys of [fluid] and the model's parameter names
+_CARREAU_KEYS = {"eta_0": "eta_0", "eta_inf": "eta_inf", "lambda": "lam", "n": "n"}
 
 
 def _period(s: dict):
@@ -232,13 +234,36 @@ SCHEMA: tuple[Table, ...] = (
         Field("quadrature_degree", "int", doc="quadrature degree of the cut-cell rules",
               default=4, range="[2, 10]"),
     )),
-    Table("fluid", "the fluid (inertialess Stokes)", fields=(
-        Field("model", "choice", doc="rheology", default="newtonian", choices=("newtonian",),
-              unsupported={m: _NOT_IMPL_FLUID for m in ("carreau", "oldroyd_b", "giesekus")}),
-        Field("viscosity", "float", "Pa s", "dynamic viscosity eta", range="(0, inf)"),
+    Table("fluid", "the fluid (inertialess Stokes) and its constitutive model", fields=(
+        Field("model", "choice", doc="rheology: \"newtonian\" (sigma = 2 eta D - p I, eq. 2.5) "
+              "or \"carreau\" (generalised Newtonian, eta(gamma_dot) = eta_inf + (eta_0 - "
+              "eta_inf) (1 + (lambda gamma_dot)^2)^((n - 1)/2), eqs. 2.6/6.2 in the usual "
+              "form; fsi_cutfem.forms.rheology)", default="newtonian",
+              choices=("newtonian", "carreau"),
+              unsupported={m: _NOT_IMPL_FLUID for m in ("oldroyd_b", "giesekus")}),
+        Field("preset", "choice", doc="named carreau parameter set, overridable key by key: "
+              "\"saliva\" (thesis 6.1.2: n = 0.2, eta_0 = 70 Pa s, eta_inf = 1e-3 Pa s, "
+              "lambda = 100 s)", default=_OPTIONAL, choices=("saliva",),
+              note="carreau only"),
+        Field("viscosity", "float", "Pa s", "dynamic viscosity eta (newtonian)",
+              default=_OPTIONAL, range="(0, inf)", note="required for newtonian; not for "
+              "carreau"),
+        Field("eta_0", "float", "Pa s", "zero-shear viscosity (carreau)", default=_OPTIONAL,
+              range="(0, inf)", note="carreau only; required unless a preset gives it"),
+        Field("eta_inf", "float", "Pa s", "infinite-shear viscosity (carreau)",
+              default=_OPTIONAL, range="(0, inf)", note="carreau only, <= eta_0"),
+        Field("lambda", "float", "s", "time constant lambda (carreau)", default=_OPTIONAL,
+              range="[0, inf)", note="carreau only"),
+        Field("n", "float", "", "power-law index (carreau; < 1 shear thinning)",
+              default=_OPTIONAL, range="(0, 1]", note="carreau only"),
         Field("kappa", "float", "Pa s", "Gerstenberger-Wall interface parameter",
-              default=Derived("= viscosity", lambda s, _: s.get("fluid", {}).get("viscosity")),
+              default=Derived("= viscosity (newtonian); from kappa_viscosity (carreau)",
+                              lambda s, _: s.get("fluid", {}).get("viscosity")),
               range="(0, inf)"),
+        Field("kappa_viscosity", "choice", doc="which viscosity kappa is when it is not given "
+              "(carreau): \"local\" eta(gamma_dot) per cut cell, \"zero_shear\" eta_0, "
+              "\"infinite_shear\" eta_inf (measured by demos/shear_thinning.py kappa)",
+              default="local", choices=("local", "zero_shear", "infinite_shear")),
         Field("inertia", "bool", doc="Navier-Stokes inertia", default=False,
               unsupported={True: "not implemented: inertialess Stokes only"}),
         Field("interface_scheme", "choice", doc="\"conservative\": geometrically conservative "
@@ -314,9 +339,10 @@ SCHEMA: tuple[Table, ...] = (
         Field("field_interval", "float", "s", "ParaView output interval",
               default=Derived("period/20 if a period exists else end/20",
                               _default_field_interval, 2), range="(0, inf)"),
-        Field("fields", "str_list", doc="fields written",
+        Field("fields", "str_list", doc="fields written (log10_viscosity: log10 of the local "
+              "viscosity [log10 Pa s], always written for a non-Newtonian fluid)",
               default=["u", "p", "vorticity", "shear_rate"],
-              choices=("u", "p", "vorticity", "shear_rate")),
+              choices=("u", "p", "vorticity", "shear_rate", "log10_viscosity")),
         Field("format", "choice", doc="ParaView file format", default="vtk",
               choices=("vtk", "xdmf", "vtx")),
         Field("checkpoint_interval", "float", "s", "checkpoint interval",
@@ -383,6 +409,8 @@ CROSS_CHECKS: tuple[tuple[str, str], ...] = (
      f"(default {RESOLUTION_FACTOR}); the message gives an n (or grading "
      "ratio) that would be enough"),
     ("grading focus", "grading_x focus in [0, width], grading_y focus in [0, height]"),
+    ("fluid model", "newtonian needs viscosity and no carreau key; carreau needs eta_0, "
+     "eta_inf, lambda, n (from the preset unless given), no viscosity, eta_inf <= eta_0"),
     ("actuation", "valid force program; R4 only for rotating, exactly one of omega/R4 "
      "(both only if consistent); period only if it matches"),
     ("end time", "exactly one of cycles/end (both only if end = cycles * period); cycles "
@@ -683,6 +711,7 @@ def _validate(d, source, probs: _Problems) -> dict:
     sc = scene.setdefault("scene", {})
     if "name" not in sc and not any(k == "scene.name" for k in probs.keys()):
         sc["name"] = Path(source).stem if source is not None else "scene"
+    _cross_fluid(scene, probs)
     _fill_derived(scene, 1)
     _cross_cilia(scene, probs)
     _cross_mesh(scene, probs)
@@ -726,6 +755,60 @@ def _tidy(v: float) -> float:
 
 # ---------------------------------------------------------------------------------------------
 # cross-checks
+
+def fluid_viscosity_scale(scene: dict) -> float | None:
+    """The viscosity of the fluid's time scales t3 = eta / G_s (R4, R5, ...): eta of a
+    newtonian fluid, eta_0 of a carreau fluid [Pa s] (None if not known)."""
+    fl = scene.get("fluid") if isinstance(scene.get("fluid"), dict) else {}
+    return fl.get("viscosity") if fl.get("model", "newtonian") == "newtonian" else fl.get("eta_0")
+
+
+def fluid_model(scene: dict):
+    """The :class:`~fsi_cutfem.forms.rheology.FluidModel` of a validated scene."""
+    from fsi_cutfem.forms.rheology import make_model
+    fl = scene["fluid"]
+    if fl["model"] == "newtonian":
+        return make_model("newtonian", eta=fl["viscosity"], kappa=fl.get("kappa", "local"))
+    kappa = fl["kappa"] if "kappa" in fl else fl["kappa_viscosity"]
+    return make_model("carreau", kappa=kappa,
+                      **{p: fl[k] for k, p in _CARREAU_KEYS.items()})
+
+
+def _cross_fluid(scene: dict, probs: _Problems) -> None:
+    """The keys of the chosen fluid model (a preset fills the carreau keys not given)."""
+    fl = scene.get("fluid")
+    if not isinstance(fl, dict) or "model" not in fl:
+        return
+    carreau_given = [k for k in ("preset", *_CARREAU_KEYS) if k in fl]
+    if fl["model"] == "newtonian":
+        if "viscosity" not in fl and "fluid.viscosity" not in probs.keys():
+            probs.add("fluid.viscosity", "missing required key 'viscosity' (float, Pa s) for "
+                      "model 'newtonian'")
+        for k in carreau_given:
+            probs.add(f"fluid.{k}", f"{k!r} is a carreau key; it is not allowed for model "
+                      "'newtonian'")
+        return
+    if "viscosity" in fl:
+        probs.add("fluid.viscosity", "model 'carreau' has eta_0 / eta_inf instead of "
+                  "'viscosity'; remove it")
+    from fsi_cutfem.forms.rheology import PRESETS, make_model
+    if "preset" in fl:
+        for k, p in _CARREAU_KEYS.items():
+            if k not in fl:
+                fl[k] = PRESETS[fl["preset"]][1][p]
+    missing = [k for k in _CARREAU_KEYS if k not in fl]
+    for k in missing:
+        if f"fluid.{k}" in probs.keys():  # given, but invalid (reported already)
+            continue
+        probs.add(f"fluid.{k}", f"missing key {k!r} for model 'carreau' (give it, or a preset)")
+    if missing:
+        return
+    try:
+        make_model("carreau", **{p: fl[k] for k, p in _CARREAU_KEYS.items()})
+    except ValueError as exc:
+        key = "eta_inf" if "eta_inf" in str(exc) else "eta_0"
+        probs.add(f"fluid.{key}", str(exc))
+
 
 def _cross_cilia(scene: dict, probs: _Problems) -> None:
     cilia = scene.get("cilium", [])
@@ -936,7 +1019,7 @@ def _cross_actuation(scene: dict, probs: _Problems, table_bad: bool) -> None:
                 ok = False
     R4, period_in = vals.get("R4"), vals.get("period")
     c0 = (scene.get("cilium") or [{}])[0]
-    G, eta = c0.get("modulus"), _get(scene, "fluid", "viscosity")
+    G, eta = c0.get("modulus"), fluid_viscosity_scale(scene)
     known = G is not None and eta is not None
     if "R4" in vals and kind != "rotating":
         probs.add("actuation.R4", f"R4 is only allowed for type 'rotating', got type {kind!r}")

@@ -12,7 +12,8 @@ x = X + d.
 Strong form (inertialess Stokes fluid, quasi-static incompressible neo-Hookean solid):
 
 - fluid, current configuration (eqs. 4.45-4.46 with rho = 0, eq. 2.5):
-  ``div sigma_f = 0``, ``div u = 0``, ``sigma_f = 2 eta D(u) - p_f I``;
+  ``div sigma_f = 0``, ``div u = 0``, ``sigma_f = 2 eta D(u) - p_f I`` (or the fluid model's
+  stress, :mod:`fsi_cutfem.forms.rheology`: ``2 eta(gamma_dot) D - p_f I`` for Carreau);
 - solid, total Lagrangian (eqs. 4.47-4.48, eq. 2.10 with G_sII = 0):
   ``Div P(F, p_s) = 0``, ``det F = 1``, ``P = G_s (F - F^-T) - p_s F^-T`` (J = 1), F = I + Grad d;
 - mesh motion (eq. 4.49): ``Laplace d = 0`` (or ``div(kappa Grad d) = 0``, see
@@ -31,11 +32,13 @@ is discontinuous across Gamma_fs. Residual rows (test functions w, v, q_f, q_s):
 
 - ``v``-rows: fluid momentum mapped to the reference mesh (ALE form of eq. 4.45)
   ``(J_m sigma_f F_m^-T, Grad v)_Omega_f + (p_1 n, v)_left + (p_2 n, v)_right`` with
-  ``sigma_f = -p_f I + eta (Grad u F_m^-1 + F_m^-T Grad u^T)``, plus the solid momentum
+  ``sigma_f = -p_f I + eta (Grad u F_m^-1 + F_m^-T Grad u^T)`` (the model's stress of the
+  current velocity gradient ``L = Grad u F_m^-1``), plus the solid momentum
   ``(P(F, p_s), Grad v)_Omega_s`` (eq. 4.43 / 4.47). On interface nodes the two add up: the
   same test function tests both, which is the weak form of the traction condition 2.12 (no
   interface integral is needed, and none is approximated).
-- ``q_f``-rows: ``-(q_f, J_m tr(Grad u F_m^-1))_Omega_f`` (eq. 4.46), scaled by eta / T_c.
+- ``q_f``-rows: ``-(q_f, J_m tr(Grad u F_m^-1))_Omega_f`` (eq. 4.46), scaled by eta / T_c
+  (eta the model's zero-shear viscosity).
 - ``q_s``-rows: ``-(q_s, det F - 1)_Omega_s`` (eq. 4.44/4.48), scaled by G_s / T_c.
 - ``w``-rows: in Omega_s the kinematic relation ``(d - d_n - dt u, w)_Omega_s`` scaled by
   G_s / T_c^2 (an L2 projection between identical P2 spaces on the solid cells, hence
@@ -73,6 +76,7 @@ import basix.ufl
 import dolfinx.fem as fem
 import dolfinx.fem.petsc as fpetsc
 import dolfinx.la
+from fsi_cutfem.fluid.models import as_model, model_constants
 from fsi_cutfem.forms import solid as sf
 from fsi_cutfem.geometry.conforming import (BOTTOM, CLAMP, FLUID, INTERFACE, LEFT, RIGHT,
                                             SOLID_CELLS, TOP, ConformingMesh, channel_with_beam)
@@ -152,7 +156,8 @@ class MBFMSolver:
 
     Args:
         geometry: the conforming mesh (:func:`thesis_mesh` or ``channel_with_beam``).
-        eta: fluid viscosity (Pa s, > 0).
+        fluid: the fluid model (:class:`~fsi_cutfem.forms.rheology.FluidModel`) or a Newtonian
+            viscosity (Pa s, > 0); default water, 1e-3 Pa s.
         G_s: neo-Hookean shear modulus G_sI of the solid (Pa, > 0).
         pressure_drop: p_1 - p_2 (Pa); p_1 on the left, p_2 = ``p_right`` on the right.
         p_right: outlet pressure p_2 (Pa).
@@ -172,11 +177,13 @@ class MBFMSolver:
             layer at the tip that inverts the tip cells at ~3 T_c deflection).
     """
 
-    def __init__(self, geometry: ConformingMesh, *, eta: float = 1e-3, G_s: float = 1e6,
+    def __init__(self, geometry: ConformingMesh, *, fluid=1e-3, G_s: float = 1e6,
                  pressure_drop: float = 10.0, p_right: float = 0.0, dt: float = 1e-4,
                  quadrature_degree: int = 4, rtol: float = 1e-10, atol: float | None = None,
                  stol: float = 1e-10, max_iterations: int = 15, mesh_stiffening: float = 1.0):
-        for k, v in dict(eta=eta, G_s=G_s, dt=dt, rtol=rtol).items():
+        self.model = as_model(fluid)
+        eta = self.model.zero_shear_viscosity
+        for k, v in dict(G_s=G_s, dt=dt, rtol=rtol).items():
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{k} must be > 0 and finite, got {v!r}")
         if not (math.isfinite(mesh_stiffening) and 0.0 <= mesh_stiffening <= 3.0):
@@ -235,7 +242,8 @@ class MBFMSolver:
 
         # --- constants ------------------------------------------------------------------------
         c = lambda val: fem.Constant(m, PETSc.ScalarType(val))  # noqa: E731
-        self.c_eta, self.c_G, self.c_dt = c(eta), c(G_s), c(dt)
+        self.P = model_constants(m, self.model)
+        self.c_G, self.c_dt = c(G_s), c(dt)
         self.c_p1, self.c_p2 = c(p_right + pressure_drop), c(p_right)
         c_q, c_s, c_k, c_m = c(eta / T), c(G_s / T), c(G_s / T**2), c(G_s)
 
@@ -245,7 +253,7 @@ class MBFMSolver:
         Jm = ufl.det(Fm)
         Fm_inv = ufl.inv(Fm)
         Lu = ufl.grad(u) * Fm_inv                        # current velocity gradient
-        sigma_f = -pf * I2 + self.c_eta * (Lu + Lu.T)    # eq. 2.5
+        sigma_f = self.model.stress(Lu, pf, self.P)      # eq. 2.5 / 2.6
         self._Fm, self._Jm, self._Lu, self._sigma_f = Fm, Jm, Lu, sigma_f
 
         # --- residual ---------------------------------------------------------------------------
@@ -569,7 +577,7 @@ class MBFMSolver:
             dict with ``s`` (arc length along the current boundary, m), ``s_ref`` (along the
             exact reference boundary, m), ``X``, ``Y`` (reference point, m), ``x``, ``y``
             (current point x = X + d, m), ``ux``, ``uy`` (m/s), ``p`` (fluid pressure, Pa),
-            ``tau_xy`` (fluid shear stress eta (L + L^T)_xy, Pa, L = Grad u F_m^-1).
+            ``tau_xy`` (fluid shear stress tau(L)_xy of the model, Pa, L = Grad u F_m^-1).
         """
         m = self.mesh
         tdim, fdim = 2, 1
@@ -588,7 +596,7 @@ class MBFMSolver:
         Lu = self._Lu
         expr_ufl = ufl.as_vector([X[0], X[1], X[0] + self._d[0], X[1] + self._d[1],
                                   self._u[0], self._u[1], self._pf,
-                                  self.c_eta * (Lu[0, 1] + Lu[1, 0])])
+                                  self.model.viscous_stress(Lu, self.P)[0, 1]])
         cells_by_edge = {0: [], 1: [], 2: []}
         for f in facets:
             cs = f2c.links(f)

@@ -116,6 +116,8 @@ class GWLocal:
         self._wi, self._li, self._Sn = wi, li, Sn
         self._p2 = p2
         self._minv_H = None
+        self._iface_pts = interface.points
+        self._grad_iface = None
 
     def _check_invertible(self, comm):
         """Collective: every cut cell's local mass must be invertible (a fluid part of zero
@@ -152,14 +154,37 @@ class GWLocal:
         return np.einsum("cq,cqk,cqsj,cqj->cks", self._wi, self._li, self._Sn,
                          w_pts).reshape(self.cells.size, self.ne)
 
-    def modified(self, kappa: float, u_fs: np.ndarray | None = None):
-        """Cell matrices 2 kappa H^T M^-1 H (c, 12, 12) and vectors 2 kappa H^T M^-1 H(u_fs)."""
+    @property
+    def grad_basis_interface(self) -> np.ndarray:
+        """Physical gradients of the 6 P2 basis functions at the interface points,
+        float[nc, nq, 6, 2] (computed once per cut)."""
+        if self._grad_iface is None:
+            nc, nq = self._wi.shape
+            t = _tab(self._p2, self._iface_pts, 1)[1:3]  # (2 ref derivs, nc, nq, 6)
+            self._grad_iface = np.einsum("rcqa,cri->cqai", t, self.Jinv)
+        return self._grad_iface
+
+    def velocity_gradient_interface(self, u_loc: np.ndarray) -> np.ndarray:
+        """grad u at the interface points, float[nc, nq, 2, 2] (grad u[i, j] = d u_i / d x_j),
+        for the cells' velocity dofs ``u_loc[nc, 12]`` ordered (node, component)."""
+        return np.einsum("cai,cqaj->cqij", u_loc.reshape(-1, 6, 2), self.grad_basis_interface)
+
+    def modified(self, kappa, u_fs: np.ndarray | None = None):
+        """Cell matrices 2 kappa H^T M^-1 H (c, 12, 12) and vectors 2 kappa H^T M^-1 H(u_fs).
+
+        Args:
+            kappa: the stabilisation viscosity [Pa s], a number or one value per cut cell.
+            u_fs: interface velocity at the interface points, float[nc, nq, 2], or None.
+        """
         if self._minv_H is None:
             self._minv_H = self._Minv(self.H)
-        K = 2.0 * kappa * np.einsum("cei,cej->cij", self.H, self._minv_H)
+        k = np.asarray(kappa, dtype=float)
+        kc = k if k.ndim == 0 else k[:, None]
+        K = 2.0 * (kc if k.ndim == 0 else k[:, None, None]) * np.einsum(
+            "cei,cej->cij", self.H, self._minv_H)
         f = None
         if u_fs is not None:
-            f = 2.0 * kappa * np.einsum("cei,ce->ci", self.H, self._Minv(self.h_of(u_fs)))
+            f = 2.0 * kc * np.einsum("cei,ce->ci", self.H, self._Minv(self.h_of(u_fs)))
         return K, f
 
     def e_minus_d(self, Hu_minus_ufs: np.ndarray) -> np.ndarray:

@@ -1,0 +1,115 @@
+"""The fluid model on the dolfinx side: parameters as Constants, stresses at interface points.
+
+The constitutive laws themselves are in :mod:`fsi_cutfem.forms.rheology` (pure UFL, one
+definition per law). This module gives the solvers what UFL cannot reach:
+
+* :func:`as_model` (a number is shorthand for a Newtonian viscosity) and
+  :func:`model_constants` (one ``fem.Constant`` per model parameter, so a continuation changes
+  a value without recompiling);
+* :func:`viscosity_and_slope` and :func:`stress_and_tangent`: the viscous stress and its
+  derivative with respect to the velocity gradient at arbitrary points, from the same law
+  evaluated on numpy arrays; d eta / d(gamma_dot^2) by the complex step (exact to round-off
+  for the analytic laws here, no second definition of the law). The cross-mesh FSI blocks
+  (fluid traction tested by the solid basis at the interface points) use them;
+* :func:`interface_kappa`: the per-cut-cell Gerstenberger-Wall viscosity of the ``"local"``
+  choice, kappa_K = eta(mean of gamma_dot^2 over the interface points of K), and its
+  derivative with respect to the cell's velocity dofs (a consistent Newton linearisation).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+import dolfinx.fem as fem
+from fsi_cutfem.forms.rheology import FluidModel, Newtonian
+
+__all__ = ["as_model", "model_constants", "viscosity_and_slope", "stress_and_tangent",
+           "interface_kappa", "local_viscosity_range"]
+
+#: complex-step size relative to 1 + gamma_dot^2: the derivative has no cancellation error,
+#: its truncation error is O(h^2) relative
+_CS_STEP = 1e-30
+
+
+def as_model(fluid) -> FluidModel:
+    """A :class:`~fsi_cutfem.forms.rheology.FluidModel`; a positive number is a Newtonian
+    viscosity [Pa s]."""
+    if isinstance(fluid, FluidModel):
+        return fluid
+    if isinstance(fluid, bool) or not isinstance(fluid, (int, float, np.floating)):
+        raise TypeError(f"fluid must be a FluidModel or a viscosity [Pa s], got {fluid!r}")
+    return Newtonian(float(fluid))
+
+
+def model_constants(msh, model: FluidModel) -> dict:
+    """One ``fem.Constant`` per parameter of ``model`` (the ``P`` of the form functions)."""
+    return {k: fem.Constant(msh, float(v)) for k, v in model.parameters.items()}
+
+
+def viscosity_and_slope(model: FluidModel, s, P: dict | None = None):
+    """eta(s) [Pa s] and d eta / ds [Pa s^3] at gamma_dot^2 = s (numpy arrays)."""
+    P = model.parameters if P is None else P
+    s = np.asarray(s, dtype=float)
+    if model.linear:
+        eta = np.broadcast_to(np.asarray(model.viscosity(s, P), dtype=float), s.shape)
+        return eta.copy(), np.zeros_like(s)
+    h = _CS_STEP * (1.0 + np.abs(s))
+    z = np.asarray(model.viscosity(s + 1j * h, P), dtype=complex)
+    return z.real.copy(), z.imag / h
+
+
+def stress_and_tangent(model: FluidModel, G: np.ndarray, P: dict | None = None):
+    """Viscous stress tau(G) = 2 eta(s) D and d tau_ij / d G_kl at velocity gradients G.
+
+    With D = sym G and s = 2 D : D: d tau_ij / d G_kl = eta (d_ik d_jl + d_jk d_il)
+    + 8 (d eta / ds) D_ij D_kl.
+
+    Args:
+        G: velocity gradients float[..., 2, 2] (G[i, j] = d u_i / d x_j).
+
+    Returns:
+        (tau[..., 2, 2], dtau[..., 2, 2, 2, 2], eta[...]).
+    """
+    D = 0.5 * (G + np.swapaxes(G, -1, -2))
+    s = 2.0 * np.einsum("...ij,...ij->...", D, D)
+    eta, deta = viscosity_and_slope(model, s, P)
+    tau = 2.0 * eta[..., None, None] * D
+    e = np.eye(2)
+    sym4 = np.einsum("ik,jl->ijkl", e, e) + np.einsum("jk,il->ijkl", e, e)
+    dtau = (eta[..., None, None, None, None] * sym4
+            + 8.0 * deta[..., None, None, None, None] * np.einsum("...ij,...kl->...ijkl", D, D))
+    return tau, dtau, eta
+
+
+def interface_kappa(model: FluidModel, gw, u_loc: np.ndarray, P: dict | None = None):
+    """Per-cut-cell GW viscosity kappa_K and d kappa_K / d u_K (choice ``"local"``).
+
+    kappa_K = eta(s_K), s_K the interface-weighted mean of gamma_dot^2 = 2 D : D over the
+    interface points of K (the shear the weak no-slip acts on).
+
+    Args:
+        gw: the cut's :class:`~fsi_cutfem.assembly.gerstenberger_wall.GWLocal`.
+        u_loc: velocity dofs of the cut cells, float[nc, 12] ((node, component) order).
+
+    Returns:
+        (kappa[nc], dkappa[nc, 12]).
+    """
+    G = gw.velocity_gradient_interface(u_loc)  # (nc, nq, 2, 2)
+    D = 0.5 * (G + np.swapaxes(G, -1, -2))
+    w = gw._wi
+    wsum = np.maximum(w.sum(axis=1), 1e-300)
+    s_pts = 2.0 * np.einsum("cqij,cqij->cq", D, D)
+    s_K = (w * s_pts).sum(axis=1) / wsum
+    eta, deta = viscosity_and_slope(model, s_K, P)
+    # d s / d u_(a, alpha) = 4 D : d D = 4 sum_j D_alpha,j d_j psi_a
+    ds = 4.0 * np.einsum("cqij,cqaj->cqai", D, gw.grad_basis_interface)  # (nc, nq, 6, 2)
+    ds_K = np.einsum("cq,cqai->cai", w, ds).reshape(-1, 12) / wsum[:, None]
+    return eta, deta[:, None] * ds_K
+
+
+def local_viscosity_range(model: FluidModel, G: np.ndarray, P: dict | None = None):
+    """(min, max) of eta over velocity gradients G[..., 2, 2] (rank-local; (inf, -inf) if empty)."""
+    if G.size == 0:
+        return np.inf, -np.inf
+    _, _, eta = stress_and_tangent(model, G, P)
+    return float(eta.min()), float(eta.max())

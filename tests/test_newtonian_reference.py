@@ -1,0 +1,60 @@
+"""Newtonian results do not move (issue 19): the fluid-model layer reproduces the stored states
+of the commit before it, tests/data/newtonian_reference.npz (written by
+benchmarks/newtonian_reference.py, which names the runs and the commit).
+
+Tolerance 1e-12 relative: the Newtonian path assembles the same forms and cell matrices as
+before, but some products are now formed in a different order (the GW viscosity inside the
+cell sums, the model's stress expression), which changes round-off (~1e-16 per operation);
+the Newton iterations are the same, so the states agree to ~1e-13.
+"""
+
+import csv
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+ROOT = Path(__file__).resolve().parents[1]
+REF = ROOT / "tests" / "data" / "newtonian_reference.npz"
+
+
+def _rel(a, b):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300))
+
+
+@pytest.fixture(scope="module")
+def ref():
+    return np.load(REF)
+
+
+def test_default_scene_first_30_steps(ref):
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from _default_scene import default_scene_after
+    sim, out, _ = default_scene_after(30, MPI.COMM_SELF, "newtonian_test_")
+    with open(out / "timeseries.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [int(r["newton"]) for r in rows] == list(ref["default_newton"])
+    t = np.array([float(r["t"]) for r in rows])
+    assert _rel(t, ref["default_t"]) < 1e-12
+    tip = np.array([[float(r["tip_x"]), float(r["tip_y"])] for r in rows])
+    assert _rel(tip, ref["default_tip"]) < 1e-12
+    Q = np.array([[float(r["Q_left"]), float(r["Q_right"])] for r in rows])
+    assert _rel(Q, ref["default_Q"]) < 1e-12
+    assert _rel(sim.fsi.solid.w.x.array, ref["default_solid"]) < 1e-12
+    u = np.linalg.norm(sim.fsi.fluid.w.sub(0).collapse().x.array)
+    assert _rel(u, ref["default_u_norm"]) < 1e-12
+
+
+def test_beam_n51(ref):
+    spec = importlib.util.spec_from_file_location("bpd", ROOT / "demos" / "beam_pressure_drop.py")
+    bpd = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bpd)
+    r = bpd.run_xfem(51, nsteps=3, graded=False)
+    assert list(r["iterations"]) == list(ref["beam_newton"])
+    assert _rel(r["tip"], ref["beam_tip"]) < 1e-12
+    for k in ("s", "ux", "p", "tau_xy"):
+        assert _rel(r["fields"][k], ref[f"beam_{k}"]) < 1e-12, k
