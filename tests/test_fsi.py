@@ -49,15 +49,20 @@ def _state_vec(fsi, J):
     return J.createVecRight()
 
 
-def test_finite_difference_jacobian(stepped):
-    """Hand-assembled coupling blocks (frozen geometry) equal the FD derivative of the residual."""
-    fsi, _ = stepped
+def fd_jacobian_error(fsi) -> float:
+    """||J d - FD(d)|| / ||J d|| for a random direction d (central differences of the
+    residual with the geometry frozen, as the Newton Jacobian)."""
     J, r0, store, extra = fsi._system()
     rng = np.random.default_rng(0)
     d = J.createVecRight()
     vals = rng.standard_normal(d.getLocalSize())
+    # no perturbation of constrained dofs (their rows are identities; a nonlinear fluid's
+    # residual is evaluated with their constrained values). Serial layout of the monolithic
+    # vector: the fluid's owned dofs, then the solid's
+    assert fsi.comm.size == 1 and fsi.periodic is None
+    nf = fsi.fluid.W.dofmap.index_map.size_local
+    vals[np.concatenate([fsi.fluid._bc_mask[:nf], fsi._sbc])] = 0.0
     d.setArray(vals)
-    # no perturbation of constrained dofs (their rows are identities)
     Jd = J.createVecLeft()
     J.mult(d, Jd)
 
@@ -85,11 +90,18 @@ def test_finite_difference_jacobian(stepped):
     diff = fd.copy()
     diff.axpy(-1.0, Jd)
     rel = diff.norm() / Jd.norm()
-    # central differences of the (nonlinear) solid terms: O(eps^2) ~ 1e-12 relative, plus
-    # round-off ~ 1e-16 |r| / eps: 1e-6 is a safe bound
-    assert rel < 1e-6, rel
     for m in [J, r0, d, Jd, rp, rm, fd, diff, *extra]:
         m.destroy()
+    return rel
+
+
+def test_finite_difference_jacobian(stepped):
+    """Hand-assembled coupling blocks (frozen geometry) equal the FD derivative of the residual."""
+    fsi, _ = stepped
+    # central differences of the (nonlinear) solid terms: O(eps^2) ~ 1e-12 relative, plus
+    # round-off ~ 1e-16 |r| / eps: 1e-6 is a safe bound
+    rel = fd_jacobian_error(fsi)
+    assert rel < 1e-6, rel
 
 
 def test_flux_conservation(stepped):

@@ -231,3 +231,22 @@ def _err_u(st, exact):
     e2 = ci.form(ufl.inner(uh - ue, uh - ue) * ci.dx, follow=False).assemble_scalar()
     n2 = ci.form(ufl.inner(ue, ue) * ci.dx, follow=False).assemble_scalar()
     return float(np.sqrt(e2 / n2))
+
+
+# ---------------------------------------------------------------------------- monolithic FSI
+@pytest.mark.parametrize("kappa", ["local", "zero_shear"])
+def test_fsi_jacobian_with_carreau_is_the_fd_derivative(kappa):
+    """The hand-built cross-mesh blocks with a Carreau fluid (the traction tangent at the
+    interface points from the model, the local kappa_K(u) in the GW terms on both sides of
+    Gamma) equal the finite-difference derivative of the monolithic residual (geometry frozen,
+    as the Newton Jacobian)."""
+    from test_fsi import fd_jacobian_error, make
+    fsi = make(eta=CARREAU, kappa=kappa)
+    fsi.step(fsi.dt)
+    # the beam case is shear-thinned (kappa_K ~ 0.17 ... 0.29 eta_0 over the cut cells,
+    # measured): the viscosity varies along Gamma, so every derivative term is exercised
+    kap, _ = fsi.fluid.gw_kappa()
+    if kappa == "local":
+        assert kap.max() > 1.5 * kap.min() and kap.max() < 0.5 * CARREAU.eta_0
+    # central differences of the nonlinear terms: O(eps^2) ~ 1e-12 relative plus round-off
+    assert fd_jacobian_error(fsi) < 1e-6

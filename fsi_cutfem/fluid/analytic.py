@@ -6,7 +6,9 @@ G = -dp/dx [Pa m^-1]. The momentum balance across the gap gives a shear stress l
 distance y from one plate, tau_xy(y) = G (H/2 - y), and the shear rate follows from inverting
 tau = eta(gamma_dot) gamma_dot, which is monotone for the Carreau law with n > 0 (its slope is
 d tau / d gamma_dot >= n eta > 0). The velocity is u(y) = int_0^y gamma_dot(s) ds, symmetric
-about the centre line.
+about the centre line. Beyond a wall (y < 0 or y > H, up to H/2) the profile continues with the
+same linear stress, the smooth extension of the solution that Dirichlet data on nodes
+outside a cut fluid domain must take.
 
 The inversion is a vectorised bisection in log(gamma_dot) to round-off, and the integral is a
 composite Gauss-Legendre rule on a fine partition of [0, H/2], so the profile is exact to
@@ -61,7 +63,7 @@ def channel_profile(model, G: float, H: float, pieces: int = 400, order: int = 1
         pieces, order: composite Gauss-Legendre rule on [0, H/2] (pieces x order points).
 
     Returns:
-        A callable u(y) (numpy arrays; y outside [0, H] is an error) with attributes
+        A callable u(y) (numpy arrays) with attributes
         ``wall_shear_rate`` [s^-1] and ``mean_velocity`` [m/s].
     """
     model = as_model(model)
@@ -69,7 +71,7 @@ def channel_profile(model, G: float, H: float, pieces: int = 400, order: int = 1
     edges = np.linspace(0.0, half, pieces + 1)
     xg, wg = np.polynomial.legendre.leggauss(order)
 
-    def gdot(y):  # shear rate du/dy for 0 <= y <= H/2 (>= 0 for G > 0)
+    def gdot(y):  # shear rate du/dy at distance y from the wall (y < 0: beyond it)
         return np.sign(G) * shear_rate_at_stress(model, G * (half - y))
 
     a, b = edges[:-1], edges[1:]
@@ -79,15 +81,27 @@ def channel_profile(model, G: float, H: float, pieces: int = 400, order: int = 1
 
     def u(y):
         y = np.asarray(y, dtype=float)
-        if np.any(y < -1e-12 * H) or np.any(y > H * (1 + 1e-12)):
-            raise ValueError("channel_profile: y outside [0, H]")
-        z = np.minimum(np.clip(y, 0.0, H), H - np.clip(y, 0.0, H))  # distance to the wall
-        k = np.clip(np.searchsorted(edges, z, side="right") - 1, 0, pieces - 1)
+        if np.any(y < -0.5 * H) or np.any(y > 1.5 * H):
+            raise ValueError("channel_profile: y outside [-H/2, 3H/2]")
+        z = np.minimum(y, H - y)  # signed distance to the nearer wall (< 0 beyond it)
+        inside = z >= 0
+        zi = np.where(inside, z, 0.0)
+        k = np.clip(np.searchsorted(edges, zi, side="right") - 1, 0, pieces - 1)
         lo = edges[k]
         # Gauss rule on [lo, z] for the remainder of the interval
-        s = 0.5 * (lo + z)[..., None] + 0.5 * (z - lo)[..., None] * xg
-        rem = (0.5 * (z - lo)[..., None] * wg * gdot(s)).sum(axis=-1)
-        return cum[k] + rem
+        s = 0.5 * (lo + zi)[..., None] + 0.5 * (zi - lo)[..., None] * xg
+        rem = (0.5 * (zi - lo)[..., None] * wg * gdot(s)).sum(axis=-1)
+        out = cum[k] + rem
+        # beyond a wall: the same momentum balance continued (tau linear in the distance),
+        # u(z) = -int_z^0 gamma_dot, on composite Gauss pieces: the smooth extension that
+        # Dirichlet data at nodes outside a cut fluid domain need
+        zo = np.where(inside, 0.0, z)
+        sub = np.linspace(0.0, 1.0, 9)
+        ext = np.zeros_like(zo)
+        for a, b in zip(sub[:-1], sub[1:]):
+            s = (zo * a)[..., None] + (zo * (b - a))[..., None] * 0.5 * (xg + 1.0)
+            ext += (0.5 * (b - a) * zo)[...] * (wg * gdot(s)).sum(axis=-1)
+        return np.where(inside, out, ext)
 
     u.wall_shear_rate = float(abs(gdot(np.array([0.0]))[0]))
     # mean velocity: (2 / H) int_0^{H/2} u dy = (2 / H) int_0^{H/2} (H/2 - s) gdot(s) ds
