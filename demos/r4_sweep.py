@@ -306,7 +306,7 @@ def main(argv=None):
         plot_sweep([c["R4"] for c in fin],
                    {"q (last cycle) [m$^2$]": [c["q_last"] for c in fin],
                     r"q $\omega$ [m$^2$/s]": [c["mean_flow_rate"] for c in fin],
-                    "periodic after cycle": {
+                    "periodic after cycle [-]": {
                         "tip path change / L": [c["periodic_after_cycle"] for c in fin],
                         "tip path change / path size":
                             [c["periodic_after_cycle_rel"] for c in fin],
@@ -316,7 +316,7 @@ def main(argv=None):
                                                     c["periodic_after_cycle_rel"],
                                                     c["q_periodic_after_cycle"]) else None
                             for c in fin]}},
-                   path.with_name(path.stem + ".png"), xlabel="$R_4 = \\omega t_3$")
+                   path.with_name(path.stem + ".png"), xlabel="$R_4 = \\omega t_3$ [-]")
     write_json(path, data)
     ck = data["checks"]
     cc = data["checks_at_common_cycle"]

@@ -61,8 +61,8 @@ def _report(s, out) -> int:
         _print(f"net flow per cycle q [m^2]: {qs}")
         _print(f"mean flow rate q*omega (last cycle) [m^2/s]: {s['mean_flow_rate']:.6g}; "
                f"periodic after cycle: {s['periodic_after_cycle']}")
-    _print(f"results: {out}/summary.json, {out}/timeseries.csv; ParaView: {out}/fluid.pvd, "
-           f"{out}/solid.pvd")
+    _print(f"results: {out}/summary.json, {out}/timeseries.csv; ParaView: "
+           f"{out}/{s['files']['fluid']}, {out}/{s['files']['solid']}")
     if s["status"] == "interrupted":
         _print(f"continue with: fsi-cutfem resume {out}")
         return 130
@@ -121,6 +121,7 @@ def _parse_values(text: str):
 
 def _cmd_sweep(a) -> int:
     from fsi_cutfem.io import plot_sweep, write_json
+    from fsi_cutfem.io.plots import scene_key_label, unit_label
     from fsi_cutfem.scenes.runner import Simulation, stored_run
     key, _, vals = a.param.partition("=")
     if not vals:
@@ -174,7 +175,10 @@ def _cmd_sweep(a) -> int:
     if MPI.COMM_WORLD.rank == 0:
         try:
             num = all(isinstance(v, (int, float)) for v in values)
-            plot_sweep(values, metrics, out / "sweep.png", xlabel=key,
+            units = {"q_per_cycle (last)": "m$^2$", "mean_flow_rate": "m$^2$/s",
+                     "swept_area": "m$^2$", "periodic_after_cycle": "-"}
+            plot_sweep(values, {unit_label(m, units[m]): c for m, c in metrics.items()},
+                       out / "sweep.png", xlabel=scene_key_label(key),
                        logx=num and min(values) > 0)
         except Exception as e:
             _print(f"(sweep plot failed: {e})")
@@ -205,14 +209,15 @@ def _cmd_info(a) -> int:
     for m in [J, r, dx, *extra]:
         m.destroy()
     it_cost = (t1 - t0) + tim["factor"] + tim["solve"] + sim.fsi.fluid.timings.get("cut", 0.0)
+    from fsi_cutfem.io.progress import cost_estimate  # the model that seeds a run's ETA
     tm = scene["time"]
-    est_steps = (tm["end"] / tm["dt_max"] if tm["adaptive"] else tm["end"] / tm["dt"])
+    est = cost_estimate(tm, it_cost)
     info = {"scene": scene["scene"]["name"], "fluid_cells": cells, "cut_cells": ncut,
             "solid_cells": int(sim.sp.num_cells()), "dofs": sim.dofs, "ranks": comm.size,
             "setup_s": sim.setup_time, "newton_iteration_s": it_cost,
             "end_time_s": tm["end"], "period_s": sim.period,
-            "steps_estimate_min": est_steps,
-            "cost_estimate_s": est_steps * 4 * it_cost,
+            "steps_estimate_min": est["steps"],
+            "cost_estimate_s": est["seconds"],
             "note": "cost estimate = steps x 4 Newton iterations x measured iteration cost; "
                     "adaptive runs take more steps in the fast start-up phase"}
     _print(json.dumps(info, indent=2))

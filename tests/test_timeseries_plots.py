@@ -1,5 +1,7 @@
 """CSV time series (bit-exact, crash-safe, resumable) and the PNG figures."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from matplotlib.image import imread
@@ -137,5 +139,46 @@ def test_plots(tmp_path):
                           solid_polygons=[np.array([[0.9, 0], [1.1, 0], [1.1, 0.6],
                                                     [0.9, 0.6]])]))
     assert _has(img, (0.6, 0.6, 0.6))  # the grey solid
-    _png(plot_sweep([1e-4, 3e-4, 1e-3], {"q": [1.0, 0.8, 0.2], "Q": [1e-4, None, 2e-4]},
-                    tmp_path / "sweep.png", xlabel="$R_4$"))
+    _png(plot_sweep([1e-4, 3e-4, 1e-3], {"q [m$^2$]": [1.0, 0.8, 0.2],
+                                         "Q [m$^2$/s]": [1e-4, None, 2e-4]},
+                    tmp_path / "sweep.png", xlabel="$R_4$ [-]"))
+
+
+def test_every_axis_has_a_unit(tmp_path, monkeypatch):
+    """Every axis of every figure (colour bars included) names its unit in brackets."""
+    from fsi_cutfem.io import plots
+    figs = []
+    save = plots._save
+
+    def keep(fig, path):
+        figs.append((Path(path).name, fig))
+        return save(fig, path)
+
+    monkeypatch.setattr(plots, "_save", keep)
+    t = np.linspace(0, 2, 50)
+    tip = np.c_[0.1 * np.cos(6 * t), 0.5 + 0.05 * np.sin(6 * t)]
+    plots.plot_tip_path(tip, np.cos(6 * t), tmp_path / "tip.png", base=(0.0, 0.0))
+    plots.plot_tip_paths([{"tip_xy": tip, "fx": np.cos(6 * t)}] * 2, tmp_path / "tips.png")
+    plots.plot_flow_rate(t, {"right": np.sin(t)}, tmp_path / "Q.png", period=1.0)
+    xs, ys = np.meshgrid(np.linspace(0, 1, 4), np.linspace(0, 1, 4))
+    pts = np.c_[xs.ravel(), ys.ravel()]
+    from matplotlib.tri import Triangulation
+    plots.plot_field(pts, Triangulation(*pts.T).triangles, pts[:, 0], tmp_path / "f.png")
+    plots.plot_sweep([1.0, 2.0], {"q [m$^2$]": [1.0, 2.0],
+                                  "change [-]": {"a": [0.1, 0.2], "> b": [None, 3]}},
+                     tmp_path / "s.png", xlabel=plots.scene_key_label("actuation.f0"))
+    plots.plot_stretch({"a": (t, 1 + t)}, tmp_path / "l.png", line=tip, box=((0, 1), (0, 1)),
+                       period=1.0)
+    assert len(figs) == 6
+    for name, fig in figs:
+        for ax in fig.axes:
+            assert plots.has_unit(ax.get_ylabel()), (name, ax.get_ylabel())
+            shown = [x for x in ax.get_xticklabels() if x.get_visible() and x.get_text()]
+            if shown:  # an x axis with numbers (shared axes label only the bottom one)
+                assert plots.has_unit(ax.get_xlabel()), (name, ax.get_xlabel())
+    # caller-given labels: a scene key gets the schema's unit; a label without a unit fails
+    assert plots.scene_key_label("actuation.f0") == "actuation.f0 [N m^-3]"
+    assert plots.scene_key_label("cilium.0.modulus") == "cilium.0.modulus [Pa]"
+    assert plots.scene_key_label("actuation.R4") == "actuation.R4 [-]"
+    with pytest.raises(ValueError, match="unit"):
+        plots.plot_sweep([1.0], {"q": [1.0]}, tmp_path / "bad.png", xlabel="R4 [-]")

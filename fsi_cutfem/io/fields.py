@@ -278,8 +278,8 @@ class FieldWriter:
                 name = f"{self.stem}_resume{comm.bcast(k, root=0)}.bp"
             self._vtx_name = name
             self.filename = self.folder / name
-            self._vtx = dolfinx.io.VTXWriter(comm, self.filename, [g for _, g in self._point],
-                                             mesh_policy=dolfinx.io.VTXMeshPolicy.reuse)
+        if self.entries:
+            self._index()  # a resumed series: the index drops the frames after the checkpoint
 
     # ---------------------------------------------------------------- output spaces
     def _space(self, deg: int, disc: bool, shape: tuple):
@@ -323,6 +323,12 @@ class FieldWriter:
                     xf.write_function(g, t)
             self.entries.append((float(t), (rel / f"{stem}.xdmf").as_posix()))
         else:
+            if self._vtx is None:  # opened at the first frame (the file is created then)
+                if any(f == self._vtx_name for _, f in self.entries):
+                    raise RuntimeError(f"{self.filename} was closed: reopening would erase it")
+                self._vtx = dolfinx.io.VTXWriter(self.comm, self.filename,
+                                                 [g for _, g in self._point],
+                                                 mesh_policy=dolfinx.io.VTXMeshPolicy.reuse)
             self._vtx.write(t)
             self.entries.append((float(t), self._vtx_name))
         self.comm.barrier()  # every rank's piece is on disk before the index names it
@@ -389,13 +395,16 @@ class FieldWriter:
         for d in doc.iter("DataItem"):
             if d.get("Format") == "HDF":
                 d.text = (prefix / d.text.strip()).as_posix()
+                # dolfinx stores 8-byte floats and ints; XDMF's default precision is 4
+                # bytes, which an XDMF2 reader (VTK's vtkXdmfReader) applies
+                d.set("Precision", "8")
         mesh = doc.find("./Domain/Grid[@GridType='Uniform']")
         attrs = [a for g in doc.findall("./Domain/Grid[@GridType='Collection']")
                  for a in g.iter("Attribute")]
         return mesh.find("Topology"), mesh.find("Geometry"), attrs
 
     def close(self) -> None:
-        """Close the file (idempotent; VTX only holds one open)."""
+        """Close the file (idempotent; only VTX holds one open, from its first frame on)."""
         if self._vtx is not None:
             self._vtx.close()
             self._vtx = None

@@ -4,10 +4,15 @@ Figures are drawn on matplotlib's Agg canvas directly (``matplotlib.figure.Figur
 ``FigureCanvasAgg``), without pyplot: no global backend switch, no window, nothing left open,
 safe in batch jobs and under MPI (call from one rank). Every function saves a PNG, creating
 the parent folder, and returns its path.
+
+Every axis label carries its SI unit in brackets, ``"t [s]"``, ``"Q [m$^2$/s]"``, and ``[-]``
+for a dimensionless quantity; labels given by the caller (:func:`plot_sweep`) must follow it
+(:func:`unit_label`, :func:`scene_key_label` build them).
 """
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -22,9 +27,53 @@ from mpl_toolkits.axes_grid1 import make_axes_locatable
 
 from fsi_cutfem.metrics.cycles import cycle_boundaries
 
-__all__ = ["plot_tip_path", "plot_tip_paths", "plot_flow_rate", "plot_field", "plot_sweep", "plot_stretch"]
+__all__ = ["plot_tip_path", "plot_tip_paths", "plot_flow_rate", "plot_field", "plot_sweep",
+           "plot_stretch", "unit_label", "scene_key_label", "has_unit"]
 
 RED, BLUE, GREY = "#ff0000", "#0000ff", "#808080"
+
+
+_UNIT = re.compile(r"\[[^\[\]]+\]")
+
+
+def has_unit(label: str) -> bool:
+    """Whether an axis label names its unit in brackets (``"t [s]"``, ``"l / l0 [-]"``)."""
+    return bool(_UNIT.search(str(label)))
+
+
+def unit_label(name: str, unit: str) -> str:
+    """``"name [unit]"``; an empty unit is dimensionless: ``"name [-]"``."""
+    return f"{name} [{unit or '-'}]"
+
+
+#: units of the force-program keys, which the schema's free-form ``[actuation]`` table passes
+#: to :func:`fsi_cutfem.actuation.force_program` (units as documented there)
+_ACTUATION_UNITS = {"f": "N m^-3", "f0": "N m^-3", "f1": "N m^-3", "f2": "N m^-3",
+                    "omega": "Hz", "phase": "rad", "t0": "s", "dt1": "s", "dt2": "s",
+                    "direction": "-", "epsilon": "F m^-1", "voltage": "V", "thickness": "m",
+                    "floor_y": "m", "dielectric": "m", "h_min": "m"}
+
+
+def scene_key_label(key: str) -> str:
+    """Axis label of a scene key (``"actuation.R4"``, ``"cilium.0.modulus"``) with the unit
+    the scene schema gives it (the force-program keys: the units of
+    :mod:`fsi_cutfem.actuation`). Raises ValueError for a key without a known unit."""
+    from fsi_cutfem.scenes.schema import SCHEMA
+    parts = [q for q in re.split(r"[.\[\]]", key) if q and not q.isdigit()]
+    if len(parts) >= 2:
+        table = next((t for t in SCHEMA if t.name == parts[0]), None)
+        f = table.field(parts[-1]) if table is not None else None
+        if f is not None:
+            return unit_label(key, f.unit)
+        if parts[0] == "actuation" and parts[-1] in _ACTUATION_UNITS:
+            return unit_label(key, _ACTUATION_UNITS[parts[-1]])
+    raise ValueError(f"{key!r} is not a scene key with a known unit (for the axis label)")
+
+
+def _need_units(*labels) -> None:
+    bad = [str(x) for x in labels if not has_unit(x)]
+    if bad:
+        raise ValueError(f"axis labels need a unit in brackets ('q [m^2]', 'R4 [-]'), got {bad}")
 
 
 def _save(fig: Figure, path) -> Path:
@@ -69,8 +118,8 @@ def _draw_tip_path(ax, tip_xy, fx, base=None, title=None, legend=True) -> None:
         handles.append(Line2D([], [], color="k", marker="s", ls="none", label="base"))
     if handles and legend:
         ax.legend(handles=handles, loc="best", fontsize=8)
-    ax.set_xlabel("x")
-    ax.set_ylabel("y")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
     if title:
         ax.set_title(title)
 
@@ -134,15 +183,15 @@ def plot_flow_rate(t, Q_by_name: dict, path, period=None, t0: float = 0.0) -> Pa
     if period is not None and tmax is not None:
         for tb in cycle_boundaries(tmax, period, t0):
             ax.axvline(tb, color="k", ls=":", lw=0.8)
-    ax.set_xlabel("t")
-    ax.set_ylabel("Q")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("Q [m$^2$/s]")  # flow rate per unit depth of the 2D channel
     if Q_by_name:
         ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
     return _save(fig, path)
 
 
-def plot_field(points, triangles, values, path, solid_polygons=(), label="|u|") -> Path:
+def plot_field(points, triangles, values, path, solid_polygons=(), label="|u| [m/s]") -> Path:
     """A P1 field on a triangulation, with the solid regions filled grey on top.
 
     Args:
@@ -151,8 +200,9 @@ def plot_field(points, triangles, values, path, solid_polygons=(), label="|u|") 
         values: one value per vertex (P1, Gouraud shading) or per triangle (flat).
         solid_polygons: iterable of ``(m, 2)`` polygons (e.g. the cilia outlines) drawn
             filled grey above the field.
-        label: colour-bar label.
+        label: colour-bar label, with its unit (``"|u| [m/s]"``).
     """
+    _need_units(label)
     X = np.asarray(points, dtype=float)[:, :2]
     tri = Triangulation(X[:, 0], X[:, 1], np.asarray(triangles, dtype=np.int64))
     v = np.asarray(values, dtype=float).ravel()
@@ -173,8 +223,8 @@ def plot_field(points, triangles, values, path, solid_polygons=(), label="|u|") 
     ax.set_aspect("equal")
     cax = make_axes_locatable(ax).append_axes("right", size="3%", pad=0.1)
     fig.colorbar(im, cax=cax, label=label)
-    ax.set_xlabel("x")
-    ax.set_ylabel("y")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
     fig.tight_layout()
     return _save(fig, path)
 
@@ -188,11 +238,16 @@ def plot_sweep(values, metrics: dict, path, xlabel: str, logx: bool = True) -> P
     ``{label: values}``: several series in one subplot, with a legend (a label starting with
     ``">"`` is drawn as markers only, ``^``: lower bounds such as "not periodic within the
     cycles run").
+
+    The metric names and ``xlabel`` are the axis labels and need their unit in brackets
+    (``"q [m$^2$]"``, ``"periodic after cycle [-]"``; :func:`scene_key_label` for a scene
+    key); a label without one raises ValueError.
     """
     x = np.asarray(values, dtype=float)
     names = list(metrics)
     if not names:
         raise ValueError("plot_sweep needs at least one metric")
+    _need_units(xlabel, *names)
     fig = Figure(figsize=(6.0, 2.4 * len(names) + 0.6), dpi=100)
     axes = fig.subplots(len(names), 1, sharex=True, squeeze=False)[:, 0]
     for ax, name in zip(axes, names):
@@ -239,8 +294,8 @@ def plot_stretch(curves: dict, path, line=None, outline=None, box=None, period=N
     if period:
         for tb in cycle_boundaries(tmax, period, 0.0):
             ax.axvline(tb, color="k", ls=":", lw=0.8)
-    ax.set_xlabel("t")
-    ax.set_ylabel("l / l0")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("l / l0 [-]")
     if lo > 0 and hi / lo > 3:  # exponential growth reads best on a log axis
         ax.set_yscale("log")
     if curves:
@@ -258,6 +313,8 @@ def plot_stretch(curves: dict, path, line=None, outline=None, box=None, period=N
             ax2.set_xlim(x0, x1)
             ax2.set_ylim(y0, y1)
         ax2.set_aspect("equal")
+        ax2.set_xlabel("x [m]")
+        ax2.set_ylabel("y [m]")
         ax2.set_title("material line at the end")
     fig.tight_layout()
     return _save(fig, path)

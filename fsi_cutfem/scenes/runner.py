@@ -13,10 +13,13 @@ One run writes everything into one folder ``DIR``:
 * ``summary.json``    cycles, q per cycle, mean flow rate, periodicity, swept area, efficiency,
                       wall time, dofs, status (``finished``, ``interrupted``, ``failed: ...``)
 * ``fluid.pvd``       ParaView index of the fluid frames (u, p, vorticity, shear rate and the
-                      cell fluid fraction: threshold ``fluid_fraction > 0`` hides the solid)
+                      cell fluid fraction: threshold ``fluid_fraction > 0`` hides the solid);
+                      ``fluid.xdmf`` / ``fluid.bp`` with ``output.format = "xdmf"`` / ``"vtx"``
+                      (see :mod:`fsi_cutfem.io.fields`)
 * ``solid.pvd``       ParaView index of the solid frames (displacement d on the reference
                       mesh: *Warp By Vector* shows the deformed cilium; solid pressure)
-* ``frames/``         the VTK pieces; ``checkpoint/`` the last checkpoint; ``run.log``;
+* ``frames/``         the frame files (binary VTU, or XDMF + HDF5); ``checkpoint/`` the last
+                      checkpoint; ``run.log``;
 * ``tip_path.png``, ``flow_rate.png``, ``field.png`` (if ``output.plots``).
 
 Physics built (only what the scene asks for): inertialess Stokes on the cut background mesh,
@@ -43,10 +46,10 @@ import ufl
 from mpi4py import MPI
 
 import dolfinx.fem as fem
-import dolfinx.io
 from fsi_cutfem.coupling.monolithic import FSINewtonError, MonolithicFSI, ThinSolidError
 from fsi_cutfem.geometry import BOTTOM, LEFT, RIGHT, SOLID, TOP, box_mesh, cilia
-from fsi_cutfem.io.fields import write_json, write_pvd
+from fsi_cutfem.io.fields import FieldWriter, write_json
+from fsi_cutfem.io.progress import RunProgress, model_step
 from fsi_cutfem.logging import get_logger
 from fsi_cutfem.metrics import SectionFlux, flow_rate_vertical
 from fsi_cutfem.scenes.tracking import SceneTracking
@@ -147,54 +150,6 @@ class RunInterrupted(KeyboardInterrupt):
 
 def _zero(x):
     return np.zeros((2, x.shape[1]))
-
-
-class _Frames:
-    """ParaView time series written frame by frame, indexed by a ``.pvd`` that is rewritten
-    (atomically) after every frame, so a crash leaves a valid index and a resume can drop the
-    frames after the checkpoint."""
-
-    def __init__(self, comm, out: Path, name: str, fields, existing: list | None = None):
-        self.comm, self.out, self.name, self.fields = comm, out, name, fields
-        self.entries = list(existing or [])  # (t, relative file)
-        self._out_fns = None
-
-    def _outputs(self):
-        if self._out_fns is None:
-            msh = self.fields[0].function_space.mesh
-            # one VTK file needs one output space: the highest degree, DG if any field is DG
-            els = [f.function_space.ufl_element() for f in self.fields]
-            deg = max(max(el.embedded_superdegree for el in els), 1)
-            disc = any(el.discontinuous for el in els)
-            fam = "DG" if disc else "Lagrange"
-            outs = []
-            for f in self.fields:
-                shape = f.function_space.value_shape
-                V = fem.functionspace(msh, (fam, deg, shape) if shape else (fam, deg))
-                outs.append(fem.Function(V, name=f.name))
-            self._out_fns = outs
-        return self._out_fns
-
-    def write(self, t: float):
-        outs = self._outputs()
-        for f, g in zip(self.fields, outs):
-            g.interpolate(f)
-        k = len(self.entries)
-        stem = f"{self.name}_{k:05d}"
-        path = self.out / "frames" / f"{stem}.pvd"
-        with dolfinx.io.VTKFile(self.comm, path, "w") as vf:
-            vf.write_function(outs, t)
-        piece = f"frames/{stem}000000.pvtu" if self.comm.size > 1 else f"frames/{stem}_p0_000000.vtu"
-        self.entries.append((float(t), piece))
-        self._index()
-
-    def truncate(self, t: float):
-        self.entries = [e for e in self.entries if e[0] <= t * (1 + 1e-12) + 1e-300]
-        self._index()
-
-    def _index(self):
-        if self.comm.rank == 0:
-            write_pvd(self.out / f"{self.name}.pvd", self.entries)
 
 
 class Simulation:
@@ -542,9 +497,7 @@ class Simulation:
             next_out, next_ckpt = meta["next_out"], meta["next_ckpt"]
             self._wall_before = meta["wall_before"]
             ffr = comm.bcast(meta["fluid_frames"] if comm.rank == 0 else None, root=0)
-            self._fframes = _Frames(comm, self.out, "fluid", self._fluid_fields, ffr)
-            self._sframes = _Frames(MPI.COMM_SELF, self.out, "solid", self._solid_fields,
-                                    meta["solid_frames"])
+            self._open_frames(ffr, meta["solid_frames"])
             self.ts = TimeSeriesWriter(self.out / "timeseries.csv", self.columns, comm=comm,
                                        resume_from=self.fsi.t)
             if extended and comm.rank == 0:
@@ -553,8 +506,7 @@ class Simulation:
                       f", end extended to {self.t_end:.6g} s" if extended else "")
         else:
             step, tip_prev = 0, None
-            self._fframes = _Frames(comm, self.out, "fluid", self._fluid_fields)
-            self._sframes = _Frames(MPI.COMM_SELF, self.out, "solid", self._solid_fields)
+            self._open_frames(None, None)
             self.ts = TimeSeriesWriter(self.out / "timeseries.csv", self.columns, comm=comm)
             row, tip_prev = self._row(0, 0.0, None, 0.0, None)
             self.ts.append(row)
@@ -567,6 +519,8 @@ class Simulation:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 old[sig] = signal.signal(sig, self._request_stop)
         steps_here = 0
+        self._bar = (RunProgress(self.fsi.t, self.t_end, model_step(self.scene["time"]))
+                     if self.progress and comm.rank == 0 else None)
         try:
             while self.fsi.t < self.t_end * (1 - 1e-12):
                 t = self.fsi.t
@@ -632,13 +586,34 @@ class Simulation:
             self._finish(old)
             raise
         finally:
-            if self.progress and comm.rank == 0:
-                sys.stderr.write("\n")
+            if self._bar is not None:
+                self._bar.close()
         summary = self.summarize(status)
         self._finish(old)
         return summary
 
+    def _open_frames(self, fluid_entries, solid_entries):
+        """The fluid (all ranks) and solid (rank 0, serial mesh) series in ``output.format``."""
+        fmt = self.scene["output"]["format"]
+        self._fframes = FieldWriter(self.comm, self.out / "fluid", self._fluid_fields, fmt,
+                                    frames_dir="frames", entries=fluid_entries)
+        self._sframes = FieldWriter(MPI.COMM_SELF, self.out / "solid", self._solid_fields, fmt,
+                                    frames_dir="frames", entries=solid_entries) \
+            if self.comm.rank == 0 else None
+
+    def _frame_files(self) -> dict:
+        """The files to open in ParaView (a resumed VTX series adds files, see FieldWriter)."""
+        out = {}
+        for key, w in (("fluid", self._fframes), ("solid", self._sframes)):
+            out[key] = w.files[0]
+            if len(w.files) > 1:
+                out[f"{key}_resumed"] = w.files[1:]
+        return out
+
     def _finish(self, old):
+        for w in (getattr(self, "_fframes", None), getattr(self, "_sframes", None)):
+            if w is not None:
+                w.close()
         for sig, h in old.items():
             signal.signal(sig, h)
         h = getattr(self, "_log_handler", None)
@@ -666,19 +641,8 @@ class Simulation:
                              "checkpoint...\n")
 
     def _progress(self, step, row):
-        if not self.progress or self.comm.rank != 0:
-            return
-        el = self._wall_before + time.perf_counter() - self._t_start
-        frac = min(self.fsi.t / self.t_end, 1.0)
-        eta = el * (1 - frac) / frac if frac > 0 else float("nan")
-        n = 24
-        bar = "#" * int(frac * n) + "-" * (n - int(frac * n))
-        msg = (f"\r[{bar}] t = {self.fsi.t:.4g}/{self.t_end:.4g} s  step {step}  dt {row['dt']:.2e}"
-               f"  newton {row['newton']}  elapsed {el:.0f} s  ETA {eta:.0f} s ")
-        sys.stderr.write(msg)
-        if not sys.stderr.isatty():
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+        if self._bar is not None:  # rank 0 (see fsi_cutfem.io.progress)
+            self._bar.update(self.fsi.t, step, row["dt"], row["newton"])
 
     # ------------------------------------------------------------------------------ summary
     def summarize(self, status: str) -> dict:
@@ -753,8 +717,8 @@ class Simulation:
                 + [[float(ts[f"tip{i}_x"][-1]), float(ts[f"tip{i}_y"][-1])]
                    for i in range(1, len(self.cilia))],
                 "sections": self.sections,
-                "files": {"timeseries": "timeseries.csv", "fluid": "fluid.pvd",
-                          "solid": "solid.pvd", "scene": "scene.json", "log": "run.log"},
+                "files": {"timeseries": "timeseries.csv", **self._frame_files(),
+                          "scene": "scene.json", "log": "run.log"},
             }
             if self.scene["output"]["plots"]:
                 summary["files"].update(self._plots(ts))
