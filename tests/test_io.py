@@ -16,8 +16,10 @@ from fsi_cutfem.io import FieldWriter, write_json
 
 FORMATS = ("vtk", "xdmf", "vtx")  # the scene schema's output.format choices
 
-vtk_xml = pytest.importorskip("vtkmodules.vtkIOXML")  # test extra: pip install vtk
-from vtkmodules.util.numpy_support import vtk_to_numpy  # noqa: E402
+# test extras (pyproject.toml): vtk (VTK's readers, as in ParaView), adios2 (VTX files)
+import adios2
+import vtkmodules.vtkIOXML as vtk_xml
+from vtkmodules.util.numpy_support import vtk_to_numpy
 
 # exact fields of the test: u quadratic (P2 holds it exactly), p and v linear, c = x at the
 # cell midpoints (DG0 interpolation point): every written value is exact up to round-off
@@ -160,7 +162,6 @@ def test_xdmf_readback(comm, tmp_path_shared):
 
 @pytest.mark.mpi
 def test_vtx_readback(comm, tmp_path_shared):
-    adios2 = pytest.importorskip("adios2")  # test extra: pip install adios2
     m, u, p, v, c = _fields(comm)
     with FieldWriter(comm, tmp_path_shared / "h", [u, p, c], fmt="vtx") as w:
         w.write(0.0)
@@ -295,7 +296,6 @@ def test_run_writes_its_format(tmp_path, fmt):
         r.Update()
         assert r.GetOutputDataObject(0).GetNumberOfCells() == sim.sp.num_cells()
     else:
-        adios2 = pytest.importorskip("adios2")
         # the resumed invocation continues in a new file; its first frame is the first
         # after the checkpoint at t = 0.004
         assert s["files"]["fluid"] == "fluid.bp"

@@ -1,5 +1,6 @@
 """CSV time series (bit-exact, crash-safe, resumable) and the PNG figures."""
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -144,6 +145,9 @@ def test_plots(tmp_path):
                     tmp_path / "sweep.png", xlabel="$R_4$ [-]"))
 
 
+UNIT = re.compile(r"\[[^\[\]]+\]")  # "t [s]", "l / l0 [-]": the unit in brackets
+
+
 def test_every_axis_has_a_unit(tmp_path, monkeypatch):
     """Every axis of every figure (colour bars included) names its unit in brackets."""
     from fsi_cutfem.io import plots
@@ -166,16 +170,16 @@ def test_every_axis_has_a_unit(tmp_path, monkeypatch):
     plots.plot_field(pts, Triangulation(*pts.T).triangles, pts[:, 0], tmp_path / "f.png")
     plots.plot_sweep([1.0, 2.0], {"q [m$^2$]": [1.0, 2.0],
                                   "change [-]": {"a": [0.1, 0.2], "> b": [None, 3]}},
-                     tmp_path / "s.png", xlabel=plots.scene_key_label("actuation.f0"))
+                     tmp_path / "s.png", xlabel="actuation.f0 [N m^-3]")
     plots.plot_stretch({"a": (t, 1 + t)}, tmp_path / "l.png", line=tip, box=((0, 1), (0, 1)),
                        period=1.0)
     assert len(figs) == 6
     for name, fig in figs:
         for ax in fig.axes:
-            assert plots.has_unit(ax.get_ylabel()), (name, ax.get_ylabel())
+            assert UNIT.search(ax.get_ylabel()), (name, ax.get_ylabel())
             shown = [x for x in ax.get_xticklabels() if x.get_visible() and x.get_text()]
             if shown:  # an x axis with numbers (shared axes label only the bottom one)
-                assert plots.has_unit(ax.get_xlabel()), (name, ax.get_xlabel())
+                assert UNIT.search(ax.get_xlabel()), (name, ax.get_xlabel())
     # caller-given labels: a scene key gets the schema's unit; a label without a unit fails
     assert plots.scene_key_label("actuation.f0") == "actuation.f0 [N m^-3]"
     assert plots.scene_key_label("cilium.0.modulus") == "cilium.0.modulus [Pa]"
