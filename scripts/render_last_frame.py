@@ -10,7 +10,9 @@ Usage (ParaView 5.10 or later; ``pvpython`` is ParaView's Python, not the projec
     xvfb-run -a pvpython scripts/render_last_frame.py RUN_DIR      # no display (servers, CI)
 
 or with an offscreen (EGL/OSMesa) ParaView build: ``pvbatch scripts/render_last_frame.py
-RUN_DIR``. The PNG goes to ``RUN_DIR/last_frame.png`` unless ``--out`` is given. Runs with
+RUN_DIR``. On Debian/Ubuntu: ``apt-get install paraview python3-paraview xvfb`` (ParaView 5.11,
+with which this script was run). Under a heavy machine load Xvfb may not be up in time
+("bad X server connection"): run the command again. The PNG goes to ``RUN_DIR/last_frame.png`` unless ``--out`` is given. Runs with
 ``output.format = "xdmf"`` are read from ``fluid.xdmf``/``solid.xdmf`` instead (the Xdmf3
 reader; VTX ``.bp`` files need ParaView's ADIOS2 reader and are not handled here).
 """
@@ -72,8 +74,10 @@ def main(argv=None):
     if solid is not None:
         warped = pv.WarpByVector(Input=solid, Vectors=["POINTS", "displacement"])
         sd = pv.Show(warped, view)
-        pv.ColorBy(sd, None)
+        sd.ColorArrayName = ["POINTS", ""]  # solid colour, no array
         sd.AmbientColor = sd.DiffuseColor = [0.55, 0.55, 0.55]
+        b = fluid.GetDataInformation().GetBounds()
+        sd.Position = [0.0, 0.0, 1e-3 * max(b[1] - b[0], b[3] - b[2])]  # above the fluid
     text = pv.Text(Text=f"t = {t_last:.4g} s")
     td = pv.Show(text, view)
     td.Color = [0.0, 0.0, 0.0]
