@@ -13,6 +13,10 @@ __all__ = ["get_logger"]
 def get_logger(name: str) -> logging.Logger:
     """Return a logger that is silent on ranks > 0 (unless ``FSI_CUTFEM_DEBUG=1``).
 
+    Records go to one console handler on ``sys.stderr`` (the ``fsi_cutfem`` logger's); while a
+    run's progress bar is drawn, :class:`fsi_cutfem.io.progress.RunProgress` routes that
+    handler through ``tqdm.write`` so that a record never lands on the bar's line.
+
     Args:
         name: logger name, usually ``__name__``.
     """

@@ -12,7 +12,9 @@ Usage (ParaView 5.10 or later; ``pvpython`` is ParaView's Python, not the projec
 or with an offscreen (EGL/OSMesa) ParaView build: ``pvbatch scripts/render_last_frame.py
 RUN_DIR``. On Debian/Ubuntu: ``apt-get install paraview python3-paraview xvfb`` (ParaView 5.11,
 with which this script was run). Under a heavy machine load Xvfb may not be up in time
-("bad X server connection"): run the command again. The PNG goes to ``RUN_DIR/last_frame.png`` unless ``--out`` is given. Runs with
+("bad X server connection"): run the command again.
+
+The PNG goes to ``RUN_DIR/last_frame.png`` unless ``--out`` is given. Runs with
 ``output.format = "xdmf"`` are read from ``fluid.xdmf``/``solid.xdmf`` instead (the Xdmf3
 reader; VTX ``.bp`` files need ParaView's ADIOS2 reader and are not handled here).
 """

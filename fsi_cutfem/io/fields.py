@@ -112,15 +112,12 @@ def _data_array(name, dtype: str, ncomp: int, offset: int) -> str:
             f'offset="{offset}"/>')
 
 
-_VTK_DTYPE = {"<f8": "Float64", "<i8": "Int64", "|u1": "UInt8", "u1": "UInt8"}
-
-
 class _VTKPieceWriter:
     """The points and cells of one rank's piece (owned cells) of an output space, and the
     writer of its binary ``.vtu`` frames. The compressed points/cells are reused while the
     mesh coordinates do not change (the usual case: a fixed mesh)."""
 
-    def __init__(self, V: fem.FunctionSpace | None, msh):
+    def __init__(self, V: fem.FunctionSpace, msh):
         tdim = msh.topology.dim
         nc = msh.topology.index_map(tdim).size_local
         self.num_cells = nc
@@ -165,9 +162,9 @@ class _VTKPieceWriter:
               for n, a in cell_data]
         pts = _data_array(None, "Float64", 3, add(xbytes))
         c_conn, c_off, c_type = self._static_cells
-        cells = [f'<DataArray type="Int64" Name="connectivity" format="appended" offset="{add(c_conn)}"/>',
-                 f'<DataArray type="Int64" Name="offsets" format="appended" offset="{add(c_off)}"/>',
-                 f'<DataArray type="UInt8" Name="types" format="appended" offset="{add(c_type)}"/>']
+        cells = [_data_array("connectivity", "Int64", 1, add(c_conn)),
+                 _data_array("offsets", "Int64", 1, add(c_off)),
+                 _data_array("types", "UInt8", 1, add(c_type))]
         head = "\n".join([
             '<?xml version="1.0"?>',
             '<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" '
@@ -373,7 +370,6 @@ class FieldWriter:
     def _xdmf_index(self) -> str:
         """A temporal collection of the frames' grids, their HDF5 paths made relative to the
         index folder (each frame file holds its mesh and its fields at one time)."""
-        ET.register_namespace("xi", "https://www.w3.org/2001/XInclude")
         coll = ET.Element("Grid", Name=self.stem, GridType="Collection",
                           CollectionType="Temporal")
         for t, f in self.entries:
