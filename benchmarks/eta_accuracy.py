@@ -8,7 +8,7 @@ accepted attempt of each step; rejected attempts and frame output are left out, 
 little less than the live elapsed time), and the true remaining time is the sum over the steps
 after k.
 
-Run:  PYTHONPATH=$PWD .venv/bin/python benchmarks/eta_accuracy.py RUN_DIR
+Run:  PYTHONPATH=$PWD .venv/bin/python benchmarks/eta_accuracy.py RUN_DIR [--run "how"]
       (RUN_DIR: a finished run, e.g. ``fsi-cutfem run scenes/default.toml --out RUN_DIR``)
 Writes results/eta_accuracy.json.
 """
@@ -34,6 +34,7 @@ from fsi_cutfem.io.progress import EtaEstimator, model_step  # noqa: E402
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run_dir")
+    ap.add_argument("--run", help="the command that made the run (recorded in the JSON)")
     a = ap.parse_args()
     run = Path(a.run_dir)
     scene = json.loads((run / "scene.json").read_text())
@@ -59,6 +60,7 @@ def main() -> None:
                          "eta_now_s": float(new), "before_over_true": float(old / true),
                          "now_over_true": float(new / true)})
     data = {"command": f"PYTHONPATH=$PWD .venv/bin/python benchmarks/eta_accuracy.py {run}",
+            "run": a.run,
             "scene": scene["scene"]["name"], "steps": n, "ranks": summ.get("ranks"),
             "total_step_wall_s": float(el[-1]), "wall_time_s": summ.get("wall_time_s"),
             "newton_iterations_mean": float(np.mean(newton)),
