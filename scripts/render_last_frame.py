@@ -79,7 +79,7 @@ def main(argv=None):
         sd.ColorArrayName = ["POINTS", ""]  # solid colour, no array
         sd.AmbientColor = sd.DiffuseColor = [0.55, 0.55, 0.55]
         b = fluid.GetDataInformation().GetBounds()
-        sd.Position = [0.0, 0.0, 1e-3 * max(b[1] - b[0], b[3] - b[2])]  # above the fluid
+        sd.Position = [0.0, 0.0, 0.05 * max(b[1] - b[0], b[3] - b[2])]  # above the fluid
     text = pv.Text(Text=f"t = {t_last:.4g} s")
     td = pv.Show(text, view)
     td.Color = [0.0, 0.0, 0.0]

@@ -115,15 +115,45 @@ def test_vtk_binary_readback(comm, tmp_path_shared):
     assert np.allclose(U[:, :2], 2 * _u(Y), rtol=0, atol=1e-10)  # interpolation round-off
 
 
-def test_vtk_continuous_points(tmp_path):
-    """Continuous fields only: the points are the P2 nodes, each once (serial piece)."""
+def _collapsed(m):
+    """u (P2 vector) and p (P1) on the collapsed sub-spaces of a Taylor-Hood mixed space,
+    as the runner's fields: same elements as fresh spaces, other dof numbers."""
+    import basix.ufl
+    el = basix.ufl.mixed_element([basix.ufl.element("Lagrange", "triangle", 2, shape=(2,)),
+                                  basix.ufl.element("Lagrange", "triangle", 1)])
+    W = fem.functionspace(m, el)
+    (Vu, _), (Vp, _) = W.sub(0).collapse(), W.sub(1).collapse()
+    u, p = fem.Function(Vu, name="u"), fem.Function(Vp, name="p")
+    u.interpolate(lambda x: np.vstack([x[0] ** 2, x[0] * x[1]]))
+    p.interpolate(lambda x: 1 + x[1])
+    fresh = fem.functionspace(m, ("Lagrange", 2, (2,)))
+    assert not np.array_equal(Vu.dofmap.list, fresh.dofmap.list)  # the case under test
+    return u, p
+
+
+@pytest.mark.parametrize("collapsed", [False, True])
+def test_vtk_continuous_points(tmp_path, collapsed):
+    """Continuous fields only: the points are the P2 nodes, each once (serial piece); fields
+    on collapsed sub-spaces are written at the right nodes (their dofs are numbered
+    differently; the solid's displacement was written scrambled before this was checked)."""
     m, u, p, v, c = _fields(MPI.COMM_SELF)
+    if collapsed:
+        u, p = _collapsed(m)
     with FieldWriter(MPI.COMM_SELF, tmp_path / "g", [u, p]) as w:
         w.write(1.0)
     g = _read_vtu(tmp_path / "g_00000.vtu")
     X = vtk_to_numpy(g.GetPoints().GetData())
     assert X.shape[0] == (2 * 6 + 1) * (2 * 5 + 1)
-    assert np.allclose(_arrays(g.GetPointData())["u"][:, :2], _u(X), rtol=0, atol=TOL)
+    pd = _arrays(g.GetPointData())
+    assert np.allclose(pd["u"][:, :2], _u(X), rtol=0, atol=TOL)
+    assert np.allclose(pd["p"], 1 + X[:, 1], rtol=0, atol=TOL)
+    if collapsed:  # the same through VTX (one dof numbering for all its fields)
+        with FieldWriter(MPI.COMM_SELF, tmp_path / "h", [u, p], fmt="vtx") as w:
+            w.write(1.0)
+        with adios2.FileReader(str(tmp_path / "h.bp")) as f:
+            Xb, Ub, Pb = f.read("geometry"), f.read("u"), f.read("p")
+        assert np.allclose(Ub[:, :2], _u(Xb), rtol=0, atol=TOL)
+        assert np.allclose(np.ravel(Pb), 1 + Xb[:, 1], rtol=0, atol=TOL)
 
 
 @pytest.mark.mpi
@@ -273,6 +303,17 @@ def test_run_writes_its_format(tmp_path, fmt):
         assert set(pd) == {"u", "p", "vorticity", "shear_rate"}
         assert np.array_equal(cd["fluid_fraction"], ff[:ncells])
         assert np.min(ff) == 0.0 and np.max(ff) == 1.0  # solid-covered cells exist
+        # the solid's last frame: the displacement at each written node (reference mesh)
+        ds = [d.attrib for d in ET.parse(out / "solid.pvd").getroot().iter("DataSet")]
+        g = _read_vtu(out / ds[-1]["file"])
+        X = vtk_to_numpy(g.GetPoints().GetData())
+        d = sim._d
+        d.x.array[:] = sim.sp.w.x.array[sim._d_map]
+        D = d.x.array.reshape(-1, 2)[_nearest(X, d.function_space.tabulate_dof_coordinates())]
+        dscale = np.max(np.abs(d.x.array))
+        assert dscale > 0
+        assert np.max(np.abs(_arrays(g.GetPointData())["displacement"][:, :2] - D)) \
+            <= 1e-14 * dscale
     elif fmt == "xdmf":
         from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline as S
         from vtkmodules.vtkIOXdmf2 import vtkXdmfReader

@@ -254,18 +254,19 @@ class FieldWriter:
             deg = max([gdeg] + [_degree(f) for f in pf])
             disc = any(_is_discontinuous(f) for f in pf)
             V = self._space(deg, disc, ())
-            self._point = [(f, self._output(f, deg, disc)) for f in pf]
+            self._point = [(f, self._output(f, V)) for f in pf]
             self._cell = [f for f in self.fields if _is_dg0(f)]
             self._piece = _VTKPieceWriter(V, self.mesh)
             self.filename = self.folder / f"{self.stem}.pvd"
         elif fmt == "xdmf":
-            self._point = [(f, f if _is_dg0(f) else self._output(f, gdeg, False))
-                           for f in self.fields]
+            V = self._space(gdeg, False, ())
+            self._point = [(f, f if _is_dg0(f) else self._output(f, V)) for f in self.fields]
             self.filename = self.folder / f"{self.stem}.xdmf"
         else:
             deg = max([gdeg] + [_degree(f) for f in self.fields])
             disc = any(_is_discontinuous(f) for f in self.fields)
-            self._point = [(f, self._output(f, deg, disc)) for f in self.fields]
+            V = self._space(deg, disc, ())
+            self._point = [(f, self._output(f, V)) for f in self.fields]
             name = f"{self.stem}.bp"
             if self.entries:  # a resumed series: a new file (see the module docstring)
                 k = 1
@@ -283,12 +284,21 @@ class FieldWriter:
         fam = "DG" if disc else "Lagrange"
         return fem.functionspace(self.mesh, (fam, deg, shape) if shape else (fam, deg))
 
-    def _output(self, f: fem.Function, deg: int, disc: bool) -> fem.Function:
-        """``f`` itself if it lives in the output space, else a Function there to interpolate
-        into before each frame."""
-        if _degree(f) == deg and _is_discontinuous(f) == disc:
+    def _output(self, f: fem.Function, V: fem.FunctionSpace) -> fem.Function:
+        """``f`` itself if its space has the element and the dof numbering of the scalar
+        output space ``V`` (the written node order is ``V``'s), else a Function on ``V``'s
+        element with ``f``'s value shape, interpolated into before each frame. A space of the
+        same element can number its dofs differently: a collapsed sub-space of a mixed space
+        (the runner's velocity and displacement) does."""
+        el, Vf = V.ufl_element(), f.function_space
+        nc = self.mesh.topology.index_map(self.mesh.topology.dim).size_local
+        if (_degree(f) == el.embedded_superdegree and _is_discontinuous(f) == el.discontinuous
+                and np.array_equal(np.asarray(Vf.dofmap.list)[:nc],
+                                   np.asarray(V.dofmap.list)[:nc])):
             return f
-        return fem.Function(self._space(deg, disc, f.function_space.value_shape), name=f.name)
+        shape = Vf.value_shape
+        W = V if not shape else self._space(el.embedded_superdegree, el.discontinuous, shape)
+        return fem.Function(W, name=f.name)
 
     def _refresh(self) -> None:
         for f, g in self._point:
