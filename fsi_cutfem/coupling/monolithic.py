@@ -204,6 +204,7 @@ class MonolithicFSI:
         self.dt = float(dt)
         self.rtol, self.max_iterations = float(rtol), int(max_iterations)
         self.max_split_cells = int(max_split_cells)
+        self._split_reported = 0  # the largest split-cell count logged so far (rank 0)
         self.t = 0.0
         self.gcl, self.interface_continuity = bool(gcl), bool(interface_continuity)
         self.solid.dt.value = self.dt
@@ -680,9 +681,18 @@ class MonolithicFSI:
                 m.destroy()
         self._run_ref = [max(a, b) for a, b in zip(self._run_ref, ref)]
         if split and self.comm.rank == 0:
-            _log.warning("t = %.6g: %d cut cell(s) near a tip hold fluid on both sides of the "
-                         "solid; their shared dofs smear the jump across the tip locally",
-                         t_new, split)
+            if split > self._split_reported:  # the first time, or more cells than so far
+                _log.info("t = %.6g s: %d cut cell(s) at a cilium tip hold fluid on both sides "
+                          "of the solid. This is expected while the fluid cell size is "
+                          "comparable to the tip radius, and accepted up to max_split_cells = "
+                          "%d (more stop the run); the shared velocity dofs of those cells "
+                          "smooth the velocity jump across the tip within about one cell "
+                          "(refine the fluid mesh at the tip to remove it). Steps with at most "
+                          "this many such cells are logged at DEBUG level.", t_new, split,
+                          self.max_split_cells)
+                self._split_reported = split
+            else:
+                _log.debug("t = %.6g s: %d tip cell(s) with fluid on both sides", t_new, split)
         self.split_cells = split
         # parallel petsc4py objects that Python collected are destroyed only here (collective)
         PETSc.garbage_cleanup(self.comm)
