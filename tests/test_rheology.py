@@ -250,3 +250,30 @@ def test_fsi_jacobian_with_carreau_is_the_fd_derivative(kappa):
         assert kap.max() > 1.5 * kap.min() and kap.max() < 0.5 * CARREAU.eta_0
     # central differences of the nonlinear terms: O(eps^2) ~ 1e-12 relative plus round-off
     assert fd_jacobian_error(fsi) < 1e-6
+
+
+@pytest.mark.mpi
+def test_carreau_parallel_equals_serial(comm):
+    """2 ranks equal serial for a Carreau fluid: the tilted cut-wall channel (Newton to
+    1e-10) and one monolithic FSI step of the beam with the local kappa (tip to 1e-9)."""
+    import importlib.util
+    from pathlib import Path
+    spec = importlib.util.spec_from_file_location(
+        "shear_thinning", Path(__file__).resolve().parents[1] / "demos" / "shear_thinning.py")
+    st = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(st)
+    e, hist, _ = st.channel_tilted(8, comm=comm)
+    from test_fsi import make
+    fsi = make(comm, N=16, rtol=1e-10, eta=CARREAU)
+    fsi.step(fsi.dt)
+    tip = fsi.tip_displacement([0.5, 0.5])
+    if comm.size > 1:
+        e1, _, _ = st.channel_tilted(8, comm=MPI.COMM_SELF)
+        # Newton stops at 1e-10 relative: the errors agree far below their size (2e-3)
+        assert abs(e - e1) < 1e-9 * e1
+        ref = make(MPI.COMM_SELF, N=16, rtol=1e-10, eta=CARREAU)
+        ref.step(ref.dt)
+        assert np.allclose(tip, ref.tip_displacement([0.5, 0.5]), rtol=0,
+                           atol=1e-9 * abs(tip[0]))
+    # the P2 error of the N = 8 tilted channel (measured 2.1e-3): the solve is right
+    assert e < 3e-3 and tip[0] > 0

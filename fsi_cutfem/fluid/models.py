@@ -84,7 +84,7 @@ def stress_and_tangent(model: FluidModel, G: np.ndarray, P: dict | None = None):
 def interface_kappa(model: FluidModel, gw, u_loc: np.ndarray, P: dict | None = None):
     """Per-cut-cell GW viscosity kappa_K and d kappa_K / d u_K (choice ``"local"``).
 
-    kappa_K = eta(s_K), s_K the interface-weighted mean of gamma_dot^2 = 2 D : D over the
+    kappa_K = kappa_factor eta(s_K), s_K the interface-weighted mean of gamma_dot^2 = 2 D : D over the
     interface points of K (the shear the weak no-slip acts on).
 
     Args:
@@ -101,10 +101,11 @@ def interface_kappa(model: FluidModel, gw, u_loc: np.ndarray, P: dict | None = N
     s_pts = 2.0 * np.einsum("cqij,cqij->cq", D, D)
     s_K = (w * s_pts).sum(axis=1) / wsum
     eta, deta = viscosity_and_slope(model, s_K, P)
+    f = float(model.kappa_factor)
     # d s / d u_(a, alpha) = 4 D : d D = 4 sum_j D_alpha,j d_j psi_a
     ds = 4.0 * np.einsum("cqij,cqaj->cqai", D, gw.grad_basis_interface)  # (nc, nq, 6, 2)
     ds_K = np.einsum("cq,cqai->cai", w, ds).reshape(-1, 12) / wsum[:, None]
-    return eta, deta[:, None] * ds_K
+    return f * eta, f * deta[:, None] * ds_K
 
 
 def local_viscosity_range(model: FluidModel, G: np.ndarray, P: dict | None = None):

@@ -664,7 +664,7 @@ class CutStokes:
 
     def newton(self) -> list[float]:
         """Newton's method for a nonlinear model from the current state, with a backtracking
-        line search on the residual norm (collective).
+        line search on the residual norm after the first update (collective).
 
         Returns the residual norms of every iteration. Raises :class:`FluidNewtonError` when
         the residual is not finite, the line search finds no decrease, or ``max_newton``
@@ -727,7 +727,11 @@ class CutStokes:
                 r_try = self._with_multiplier(self.residual())
                 rn_try = self._residual_norm(r_try)
                 r_try.destroy()
-                if np.isfinite(rn_try) and rn_try <= (1.0 - 1e-4 * step) * rn:
+                # the first update from the start state is taken whole: it is the solution of
+                # the problem linearised there (from rest: the Newtonian fluid of viscosity
+                # eta_0), a better start than any fraction of it, even where its residual is
+                # larger (a measured merit only after it)
+                if np.isfinite(rn_try) and (rn_try <= (1.0 - 1e-4 * step) * rn or it == 0):
                     break
                 step *= 0.5
             else:

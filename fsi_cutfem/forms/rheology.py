@@ -75,12 +75,15 @@ class FluidModel:
             for generalised Newtonian fluids.
         kappa: the choice of the GW stabilisation viscosity, one of :data:`KAPPA_CHOICES` or a
             number [Pa s].
+        kappa_factor: a factor on the chosen viscosity (kappa = kappa_factor x eta_choice;
+            the kappa studies scan it), default 1.
     """
 
     name: ClassVar[str] = ""
     linear: ClassVar[bool] = False
     fields: ClassVar[tuple] = ()
     kappa: str | float
+    kappa_factor: float
 
     # ------------------------------------------------------------------ parameters
     @property
@@ -103,16 +106,17 @@ class FluidModel:
 
     def kappa_value(self) -> float | None:
         """kappa [Pa s] when it is a constant (None for ``"local"``)."""
+        f = float(self.kappa_factor)
         if isinstance(self.kappa, (int, float)):
-            return float(self.kappa)
+            return f * float(self.kappa)
         if self.kappa == "zero_shear":
-            return self.zero_shear_viscosity
+            return f * self.zero_shear_viscosity
         if self.kappa == "infinite_shear":
-            return self.infinite_shear_viscosity
-        return None if not self.linear else self.zero_shear_viscosity
+            return f * self.infinite_shear_viscosity
+        return None if not self.linear else f * self.zero_shear_viscosity
 
-    def with_kappa(self, kappa) -> "FluidModel":
-        return replace(self, kappa=kappa)
+    def with_kappa(self, kappa, factor: float | None = None) -> "FluidModel":
+        return replace(self, kappa=kappa, **({} if factor is None else {"kappa_factor": factor}))
 
     def describe(self) -> str:
         ps = ", ".join(f"{k} = {v:g}" for k, v in self.parameters.items())
@@ -138,6 +142,10 @@ class FluidModel:
                                                               and math.isfinite(k) and k > 0)):
             raise ValueError(f"kappa must be one of {KAPPA_CHOICES} or a positive viscosity "
                              f"[Pa s], got {k!r}")
+        f = self.kappa_factor
+        if isinstance(f, bool) or not (isinstance(f, (int, float)) and math.isfinite(f)
+                                       and f > 0):
+            raise ValueError(f"kappa_factor must be a positive number, got {f!r}")
 
 
 @dataclass(frozen=True)
@@ -148,10 +156,12 @@ class Newtonian(FluidModel):
         eta: viscosity [Pa s] > 0 (positional: ``Newtonian(1e-3)``).
         kappa: GW stabilisation viscosity; for a Newtonian fluid every choice except a number
             is eta itself (kappa = eta is the original scheme, section 4.2.3).
+        kappa_factor: factor on the chosen viscosity (default 1).
     """
 
     eta: float = 1.0
     kappa: str | float = "local"
+    kappa_factor: float = 1.0
     name: ClassVar[str] = "newtonian"
     linear: ClassVar[bool] = True
 
@@ -168,7 +178,8 @@ class Newtonian(FluidModel):
         return P["viscosity"]
 
     def kappa_value(self) -> float:
-        return float(self.kappa) if isinstance(self.kappa, (int, float)) else float(self.eta)
+        k = float(self.kappa) if isinstance(self.kappa, (int, float)) else float(self.eta)
+        return k if self.kappa_factor == 1.0 else k * float(self.kappa_factor)
 
 
 @dataclass(frozen=True)
@@ -181,6 +192,7 @@ class Carreau(FluidModel):
         lam: time constant lambda [s] >= 0 (lambda = 0 or eta_inf = eta_0: Newtonian eta_0).
         n: power-law index, 0 < n <= 1 (n < 1 shear thinning).
         kappa: GW stabilisation viscosity choice (:data:`KAPPA_CHOICES` or a number).
+        kappa_factor: factor on the chosen viscosity (default 1).
     """
 
     eta_0: float = 1.0
@@ -188,6 +200,7 @@ class Carreau(FluidModel):
     lam: float = 0.0
     n: float = 1.0
     kappa: str | float = "local"
+    kappa_factor: float = 1.0
     name: ClassVar[str] = "carreau"
 
     def __post_init__(self):

@@ -1,0 +1,371 @@
+"""Shear-thinning (Carreau) fluids on cut cells and in the cilium FSI (issue 19; thesis 2.1.1,
+6.1-6.2, 7.1).
+
+The fluid model is :class:`fsi_cutfem.forms.rheology.Carreau`, eta(gamma_dot) = eta_inf +
+(eta_0 - eta_inf) (1 + (lambda gamma_dot)^2)^((n - 1) / 2) (the usual form; the module doc of
+``fsi_cutfem.forms.rheology`` says why not eq. 2.6 as printed).
+
+Studies (positional ``STUDY``; default ``all`` = channel, newton, kappa, cost):
+
+* ``channel``: pressure-driven plane channel flow (the pressure gradient G as a body force,
+  walls no-slip, inflow/outflow the exact profile) against the semi-analytic profile of
+  :func:`fsi_cutfem.fluid.analytic.channel_profile`: once on a fitted mesh (walls on the mesh
+  boundary, strong no-slip) and once between two parallel walls tilted by 20 degrees that cut
+  the background mesh (weak no-slip, modified GW with the local kappa).
+  ``CHANNEL_MODEL``: eta_0 = 1 Pa s, eta_inf = 0.01 Pa s, lambda = 1 s, n = 0.5, G = 10 Pa/m
+  (the wall shear rate 23 s^-1 of the H = 1 m channel: lambda gamma_dot from 0 at the centre to
+  23 at the walls).
+* ``newton``: Newton's residuals for eta_0 / eta_inf = 1, 10, 1e3, 7e4 (n = 0.2, the saliva
+  index) on the fitted channel (N = 16) and on one cilium step of the default scene with the
+  same viscosity ratios; the automatic continuation in eta_0 / eta_inf is reported where it
+  ran.
+* ``kappa``: the choice of the GW parameter kappa for a shear-rate-dependent viscosity. A
+  manufactured cylinder: the velocity and pressure of the Stokes cylinder of thesis eq. 4.57
+  (``demos/cylinder.py``) with the body force that makes them a Carreau solution
+  (f = -div sigma_carreau(u, p)); eta_0 = 1, n = 0.2, lambda = 100 s, eta_0 / eta_inf = 1e3
+  and 7e4 (saliva's ratio): the local viscosity at the cylinder is 1e-3 ... 2e-2 eta_0. For
+  each choice (local, zero_shear, infinite_shear) kappa is scaled by 1e-2 ... 1e3 and the
+  relative L2 velocity error measured on two meshes.
+* ``cost``: the default scene's first ``COST_STEPS`` steps with the Newtonian fluid and with
+  ``COST_MODEL`` (a Carreau fluid with the same zero-shear viscosity, thinned ~3x at the
+  cilium), run one after the other in this process: time per step and Newton iterations.
+
+Usage:
+    .venv/bin/python demos/shear_thinning.py [STUDY] [--quick] [--json PATH]
+
+JSON (default ``results/shear_thinning.json``; a run updates the keys of its studies and
+keeps the others):
+
+* ``channel``: ``h`` (cell size of the N x N meshes), ``err_u`` (relative L2 velocity error),
+  ``rate`` (log2 ratio of the last two), ``newton`` (residual histories), ``tilted`` (the same
+  for the cut-wall channel, plus ``angle_deg``), ``model``.
+* ``newton``: ``{ratio: [residuals]}`` for the channel, ``quadratic`` ({ratio: r_{k+1} / r_k^2
+  of the last iterations}), ``continuation`` ({ratio: stages}), ``cilium`` ({ratio:
+  {"iterations", "residuals" [fluid, solid] per iteration, "fluid_only" (the cut Carreau
+  Newton on the frozen cilium geometry of that step: residuals)}}).
+* ``kappa``: ``{ratio: {choice: {"factor": [...], "err_u": {h: [...]}, "kappa_range": [min,
+  max] of kappa_K over the cut cells}}}``, ``accurate_factor_range`` ({ratio: {choice: [lo,
+  hi] of the factors whose error is within 2x of the best of all choices at the finest h}}),
+  ``h``.
+* ``cost_ratio`` (Carreau / Newtonian time per step), ``cost`` ({model: {"steps",
+  "newton_per_step", "seconds_per_step"}}).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import fsi_cutfem  # noqa: F401  (dolfinx_solver first)
+import numpy as np
+import ufl
+from mpi4py import MPI
+
+import dolfinx.fem as fem
+from fsi_cutfem.cut import SolidBoundary
+from fsi_cutfem.fluid import CutStokes
+from fsi_cutfem.fluid.analytic import channel_profile
+from fsi_cutfem.forms.rheology import Carreau, cauchy_stress
+from fsi_cutfem.geometry import BOTTOM, LEFT, RIGHT, TOP, box_mesh
+from fsi_cutfem.io import write_json
+
+ROOT = Path(__file__).resolve().parents[1]
+CHANNEL_MODEL = Carreau(eta_0=1.0, eta_inf=0.01, lam=1.0, n=0.5)
+CHANNEL_G = 10.0
+TILT_DEG, TILT_WIDTH = 20.0, 0.5
+RATIOS = (1.0, 10.0, 1e3, 7e4)
+KAPPA_FACTORS = (1e-2, 1e-1, 1.0, 10.0, 1e2, 1e3)
+KAPPA_CHOICES = ("local", "zero_shear", "infinite_shear")
+COST_STEPS = 30
+#: Carreau of the cost study: eta_0 = the default scene's eta = 1 Pa s; the default scene's
+#: shear rates at the cilium, ~1e3 s^-1, thin it ~3x (lambda gamma_dot ~ 1 ... 10)
+COST_MODEL = {"eta_0": 1.0, "eta_inf": 0.1, "lambda": 1e-3, "n": 0.5}
+
+
+def _log(msg):
+    if MPI.COMM_WORLD.rank == 0:
+        print(msg, flush=True)
+
+
+def _rel_l2(st, exact) -> float:
+    """Relative L2 velocity error over Omega_f against ``exact`` (callable or UFL)."""
+    if callable(exact):
+        V = fem.functionspace(st.msh, ("Lagrange", 6, (2,)))
+        ue = fem.Function(V)
+        ue.interpolate(exact)
+    else:
+        ue = exact
+    uh = ufl.split(st.w)[0]
+    ci = st.ci
+    e2 = ci.form(ufl.inner(uh - ue, uh - ue) * ci.dx, follow=False).assemble_scalar()
+    n2 = ci.form(ufl.inner(ue, ue) * ci.dx, follow=False).assemble_scalar()
+    return float(np.sqrt(e2 / n2))
+
+
+# ---------------------------------------------------------------------------- channel
+def channel_fitted(N: int, model=CHANNEL_MODEL, G: float = CHANNEL_G, comm=MPI.COMM_WORLD):
+    """The fitted channel on [0, 1] x [0, 1]: (error, Newton residuals, continuation)."""
+    H = 1.0
+    prof = channel_profile(model, G, H)
+
+    def ex(x):
+        return np.stack([prof(np.clip(x[1], 0.0, H)), 0 * x[0]])
+    msh, ft = box_mesh((0, 0), (1.0, H), (N, N), comm=comm)
+    # no solid inside the box: every cell is an uncut fluid cell
+    st = CutStokes(msh, SolidBoundary.circle((5.0, 5.0), 0.1), model,
+                   dirichlet=(ft, {t: ex for t in (BOTTOM, TOP, LEFT, RIGHT)}),
+                   body_force=(G, 0.0), max_newton=40)
+    res = st.solve()
+    return _rel_l2(st, ex), res.newton, res.continuation
+
+
+def channel_tilted(N: int, model=CHANNEL_MODEL, G: float = CHANNEL_G, comm=MPI.COMM_WORLD,
+                   angle_deg: float = TILT_DEG, width: float = TILT_WIDTH):
+    """The channel between two parallel cut walls (solid slabs outside the strip)."""
+    th = np.deg2rad(angle_deg)
+    t = np.array([np.cos(th), np.sin(th)])
+    m = np.array([-np.sin(th), np.cos(th)])
+    lo = np.array([0.5, 0.5]) - 0.5 * width * m  # a point on the lower wall
+    prof = channel_profile(model, G, width)
+
+    def ex(x):  # the profile across the strip, continued beyond its walls
+        xi = (x[0] - lo[0]) * m[0] + (x[1] - lo[1]) * m[1]
+        U = prof(np.clip(xi, -0.5 * width, 1.5 * width))
+        return np.stack([U * t[0], U * t[1]])
+
+    def slab(off, side):  # the solid beyond the wall line lo + off m (counter-clockwise)
+        p0, Lb = lo + off * m, 3.0
+        P = np.array([p0 - Lb * t, p0 + Lb * t, p0 + Lb * t + side * Lb * m,
+                      p0 - Lb * t + side * Lb * m])
+        area = 0.5 * np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1])
+        return P if area > 0 else P[::-1]
+    b = SolidBoundary.merge([SolidBoundary.polygon(slab(0.0, -1)),
+                             SolidBoundary.polygon(slab(width, 1))])
+    msh, ft = box_mesh((0, 0), (1.0, 1.0), (N, N), comm=comm)
+    st = CutStokes(msh, b, model, dirichlet=(ft, {tg: ex for tg in (BOTTOM, TOP, LEFT, RIGHT)}),
+                   body_force=(G * t[0], G * t[1]), max_newton=40)
+    res = st.solve()
+    return _rel_l2(st, ex), res.newton, res.continuation
+
+
+def study_channel(quick: bool) -> dict:
+    Ns = (8, 16) if quick else (8, 16, 32)
+    out = {"model": CHANNEL_MODEL.parameters, "G": CHANNEL_G}
+    for name, fn, Ns_ in (("fitted", channel_fitted, Ns), ("tilted", channel_tilted, Ns)):
+        rows = {"h": [], "err_u": [], "newton": [], "continuation": []}
+        for N in Ns_:
+            t0 = time.perf_counter()
+            e, hist, cont = fn(N)
+            rows["h"].append(1.0 / N)
+            rows["err_u"].append(e)
+            rows["newton"].append(hist)
+            rows["continuation"].append(cont)
+            _log(f"channel {name} N={N}: err_u {e:.3e}, Newton {len(hist) - 1} its, "
+                 f"continuation {cont}, {time.perf_counter() - t0:.1f} s")
+        rows["rate"] = float(np.log2(rows["err_u"][-2] / rows["err_u"][-1]))
+        if name == "tilted":
+            rows["angle_deg"], rows["width"] = TILT_DEG, TILT_WIDTH
+            out["tilted"] = rows
+        else:
+            out.update(rows)
+    return out
+
+
+# ---------------------------------------------------------------------------- newton
+def _ratio_model(ratio: float, lam: float) -> Carreau:
+    return Carreau(eta_0=1.0, eta_inf=1.0 / ratio, lam=lam, n=0.2)
+
+
+def _quadratic_constants(hist):
+    """r_{k+1} / r_k^2 over the iterations after the first (quadratic convergence: bounded)."""
+    h = [v for v in hist if v > 0]
+    return [h[k + 1] / h[k] ** 2 for k in range(1, len(h) - 1)]
+
+
+def _cilium_step(ratio: float, steps: int) -> dict:
+    """The default scene with a Carreau fluid of eta_0 / eta_inf = ratio (n = 0.2, lambda =
+    1e-3 s: lambda gamma_dot ~ 1 ... 10 at the cilium): ``steps`` steps of 2e-4 s; the
+    monolithic residuals of each step, then the cut Carreau Newton alone on the last step's
+    frozen geometry with the solid's velocity as interface data (fluid-only residuals)."""
+    from fsi_cutfem.scenes import load_scene
+    from fsi_cutfem.scenes.runner import Simulation
+    sc = load_scene(ROOT / "scenes" / "default.toml", ["output.plots=false"])
+    sc["fluid"] = {"model": "carreau", "eta_0": 1.0, "eta_inf": 1.0 / ratio, "lambda": 1e-3,
+                   "n": 0.2, "kappa_viscosity": "local", "inertia": False,
+                   "interface_scheme": "conservative"}
+    from fsi_cutfem.scenes.schema import validate_scene
+    sc = validate_scene(sc)
+    tmp = tempfile.mkdtemp(prefix="shear_thinning_newton_")
+    sim = Simulation(sc, out=Path(tmp) / "run", comm=MPI.COMM_SELF, progress=False)
+    fsi = sim.fsi
+    out = {"iterations": [], "residuals": []}
+    t, dt = 0.0, 2e-4
+    for _ in range(steps):
+        rep = fsi.step(t + dt)
+        t += dt
+        out["iterations"].append(rep.iterations)
+        out["residuals"].append(rep.residuals)
+    return out
+
+
+def study_newton(quick: bool) -> dict:
+    out = {"channel": {}, "quadratic": {}, "continuation": {}, "cilium": {}}
+    ratios = RATIOS[:2] if quick else RATIOS
+    for r in ratios:
+        e, hist, cont = channel_fitted(16, model=_ratio_model(r, 1.0))
+        out["channel"][f"{r:g}"] = hist
+        out["quadratic"][f"{r:g}"] = _quadratic_constants(hist)
+        out["continuation"][f"{r:g}"] = cont
+        _log(f"newton channel ratio {r:g}: residuals {['%.2e' % v for v in hist]}, "
+             f"continuation {cont}")
+        t0 = time.perf_counter()
+        try:
+            c = _cilium_step(r, 2 if quick else 3)
+        except Exception as exc:  # reported: a failed cilium step is a result of this study
+            c = {"failed": str(exc)}
+        out["cilium"][f"{r:g}"] = c
+        _log(f"newton cilium ratio {r:g}: {c.get('iterations', c)} ({time.perf_counter() - t0:.0f} s)")
+    return out
+
+
+# ---------------------------------------------------------------------------- kappa
+def _cylinder_module():
+    spec = importlib.util.spec_from_file_location("cylinder", ROOT / "demos" / "cylinder.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def kappa_case(n: int, ratio: float, kappa, factor: float = 1.0,
+               comm=MPI.COMM_WORLD) -> tuple[float, list]:
+    """The manufactured Carreau cylinder on an n x n mesh of [-1, 1]^2: (err_u, kappa range)."""
+    cyl = _cylinder_module()
+    model = Carreau(eta_0=1.0, eta_inf=1.0 / ratio, lam=100.0, n=0.2, kappa=kappa,
+                    kappa_factor=factor)
+    msh, ft = box_mesh((-1, -1), (1, 1), (n, n), comm=comm)
+    x = ufl.SpatialCoordinate(msh)
+    ue, pe = cyl.exact_ufl(x)
+    f = -ufl.div(cauchy_stress(model, ue, pe, model.parameters))
+
+    def g(X):
+        return cyl.exact_np(X)[0]
+    st = CutStokes(msh, SolidBoundary.circle((0.0, 0.0), cyl.R), model,
+                   dirichlet=(ft, {t: g for t in (LEFT, RIGHT, BOTTOM, TOP)}), body_force=f,
+                   max_newton=40)
+    st.solve()
+    kap, _ = st.gw_kappa()
+    lo = comm.allreduce(float(kap.min()) if kap.size else np.inf, MPI.MIN)
+    hi = comm.allreduce(float(kap.max()) if kap.size else -np.inf, MPI.MAX)
+    return _rel_l2(st, ue), [lo, hi]
+
+
+def study_kappa(quick: bool) -> dict:
+    ns = (32,) if quick else (32, 64)
+    ratios = (1e3,) if quick else (1e3, 7e4)
+    factors = (1e-1, 1.0, 10.0) if quick else KAPPA_FACTORS
+    out = {"h": [2.0 / n for n in ns], "cases": {}, "accurate_factor_range": {}}
+    for r in ratios:
+        res = {}
+        for choice in KAPPA_CHOICES:
+            rows = {"factor": list(factors), "err_u": {}, "kappa_range": None}
+            # kappa = factor x the choice's viscosity (per cut cell for "local")
+            for n in ns:
+                errs = []
+                for fac in factors:
+                    t0 = time.perf_counter()
+                    e, krange = kappa_case(n, r, choice, factor=fac)
+                    errs.append(e)
+                    if fac == 1.0:
+                        rows["kappa_range"] = krange
+                    _log(f"kappa ratio {r:g} {choice} x{fac:g} n={n}: err_u {e:.3e} "
+                         f"kappa {krange[0]:.3g}..{krange[1]:.3g} "
+                         f"({time.perf_counter() - t0:.0f} s)")
+                rows["err_u"][f"{2.0 / n:g}"] = errs
+            res[choice] = rows
+        out["cases"][f"{r:g}"] = res
+        hf = f"{2.0 / ns[-1]:g}"
+        best = min(min(res[c]["err_u"][hf]) for c in KAPPA_CHOICES)
+        out["accurate_factor_range"][f"{r:g}"] = {
+            c: _range([f for f, e in zip(factors, res[c]["err_u"][hf]) if e <= 2.0 * best])
+            for c in KAPPA_CHOICES}
+    return out
+
+
+def _range(vals):
+    return [min(vals), max(vals)] if vals else None
+
+
+# ---------------------------------------------------------------------------- cost
+def study_cost(quick: bool) -> dict:
+    from fsi_cutfem.scenes import load_scene
+    from fsi_cutfem.scenes.runner import Simulation
+    from fsi_cutfem.scenes.schema import validate_scene
+    steps = 6 if quick else COST_STEPS
+    out = {}
+    for name in ("newtonian", "carreau"):
+        sc = load_scene(ROOT / "scenes" / "default.toml", ["output.plots=false"])
+        if name == "carreau":
+            sc["fluid"] = {"model": "carreau", **COST_MODEL, "kappa_viscosity": "local",
+                           "inertia": False, "interface_scheme": "conservative"}
+            sc = validate_scene(sc)
+        tmp = tempfile.mkdtemp(prefix=f"shear_thinning_cost_{name}_")
+        comm = MPI.COMM_WORLD
+        tmp = comm.bcast(tmp, root=0)
+        sim = Simulation(sc, out=Path(tmp) / "run", comm=comm, stop_after=steps, progress=False)
+        t0 = time.perf_counter()
+        sim.run()
+        wall = time.perf_counter() - t0
+        from fsi_cutfem.io import read_timeseries
+        ts = read_timeseries(Path(tmp) / "run" / "timeseries.csv")
+        nit = np.asarray(ts["newton"])[1:]
+        out[name] = {"steps": int(nit.size), "newton_per_step": float(nit.mean()),
+                     "seconds_per_step": wall / max(nit.size, 1), "ranks": comm.size}
+        _log(f"cost {name}: {out[name]}")
+    return {"cost": out, "cost_ratio": out["carreau"]["seconds_per_step"]
+            / out["newtonian"]["seconds_per_step"],
+            "newton_ratio": out["carreau"]["newton_per_step"]
+            / out["newtonian"]["newton_per_step"]}
+
+
+STUDIES = {"channel": study_channel, "newton": study_newton, "kappa": study_kappa,
+           "cost": study_cost}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("study", nargs="?", default="all", choices=[*STUDIES, "all"])
+    ap.add_argument("--quick", action="store_true", help="small meshes and few cases (< 2 min)")
+    ap.add_argument("--json", default=None, help="results file (default results/"
+                    "shear_thinning.json; --quick: output/shear_thinning_quick.json)")
+    a = ap.parse_args(argv)
+    path = Path(a.json) if a.json else (ROOT / ("output/shear_thinning_quick.json" if a.quick
+                                                else "results/shear_thinning.json"))
+    names = list(STUDIES) if a.study == "all" else [a.study]
+    data = {}
+    if path.exists():
+        data = json.loads(path.read_text())
+    for name in names:
+        t0 = time.perf_counter()
+        res = STUDIES[name](a.quick)
+        if name == "channel":
+            data["channel"] = res
+        elif name == "cost":
+            data.update(res)
+        else:
+            data[name] = res
+        data.setdefault("wall_time_s", {})[name] = time.perf_counter() - t0
+        data["quick"] = a.quick
+        if MPI.COMM_WORLD.rank == 0:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_json(path, data)
+    _log(f"wrote {path}")
+    return data
+
+
+if __name__ == "__main__":
+    main()
