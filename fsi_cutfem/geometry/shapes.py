@@ -131,20 +131,37 @@ def _cilium_params(length: float, thickness: float, tip_radius: float | None,
 
 
 def _add_cilium(length: float, thickness: float, r: float, base, angle_deg: float,
-                h: float) -> tuple[int, list[int], int]:
-    """Add one rounded cilium to the gmsh geo model: (base curve, wet curves, surface)."""
+                h: float, kernel=None, root: float = 0.0,
+                tip_vertex: bool = False) -> tuple[int, list[int], int]:
+    """Add one rounded cilium to a gmsh CAD kernel: (base curve, wet curves, surface).
+
+    Args:
+        kernel: ``gmsh.model.geo`` (default) or ``gmsh.model.occ`` (same calls).
+        root: the straight sides start ``root`` behind the base point (along -axis); the
+            body-fitted channel builder (:mod:`fsi_cutfem.geometry.conforming`) buries this
+            root in the wall or obstacle it clamps the cilium to. 0: the base facet passes
+            through ``base``.
+        tip_vertex: put a vertex at the tip point (0, length) of the axis (splits the top line
+            of a flat or rounded-corner tip; the semicircular tip has one anyway).
+    """
     t2 = 0.5 * thickness
     Q = _rot(math.radians(angle_deg - 90.0))
     b = np.asarray(base, dtype=float)
     # the tip arcs get a finer size so P2 arcs stay accurate (the rest of the mesh uses h)
     h_tip = min(h, 0.5 * r) if r > 0 else h
-    geo = gmsh.model.geo
+    geo = gmsh.model.geo if kernel is None else kernel
 
     def P(x, y, lc=h):  # local (x across, y along the axis) -> gmsh point
         gx, gy = b + Q @ np.array([x, y])
         return geo.addPoint(gx, gy, 0.0, lc)
 
-    p0, p1 = P(-t2, 0.0), P(t2, 0.0)
+    def top_line(a, c):  # the flat top, split at the tip point when asked
+        if not tip_vertex:
+            return [geo.addLine(a, c)]
+        m = P(0.0, length, h_tip)
+        return [geo.addLine(a, m), geo.addLine(m, c)]
+
+    p0, p1 = P(-t2, -root), P(t2, -root)
     base_l = geo.addLine(p0, p1)
     if r > 0:
         p2 = P(t2, length - r, h_tip)
@@ -155,9 +172,9 @@ def _add_cilium(length: float, thickness: float, r: float, base, angle_deg: floa
         if r < t2:
             p3, p4 = P(t2 - r, length, h_tip), P(-t2 + r, length, h_tip)
             arc_r = geo.addCircleArc(p2, c_r, p3)
-            top = geo.addLine(p3, p4)
+            top = top_line(p3, p4)
             arc_l = geo.addCircleArc(p4, c_l, p5)
-            tip = [arc_r, top, arc_l]
+            tip = [arc_r, *top, arc_l]
         else:  # semicircle: split in two arcs (gmsh arcs must be < pi)
             p3 = P(0.0, length, h_tip)
             tip = [geo.addCircleArc(p2, c_r, p3), geo.addCircleArc(p3, c_l, p5)]
@@ -165,7 +182,7 @@ def _add_cilium(length: float, thickness: float, r: float, base, angle_deg: floa
     else:
         p2, p3 = P(t2, length), P(-t2, length)
         right = geo.addLine(p1, p2)
-        tip = [geo.addLine(p2, p3)]
+        tip = top_line(p2, p3)
         left = geo.addLine(p3, p0)
     wet = [right, *tip, left]
     loop = geo.addCurveLoop([base_l, *wet])
