@@ -5,12 +5,15 @@ well under two minutes; the physics is the thesis case (H = 1 cm, eta = 1 mPa s,
 dt = 1e-4 s) unless a test changes the load.
 """
 
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 from mpi4py import MPI
 
+from fsi_cutfem.forms.rheology import Carreau
 from fsi_cutfem.geometry.conforming import ConformingMesh, channel_with_beam
 from fsi_cutfem.solvers import MBFMNewtonError, MBFMSolver, MeshInversionError, thesis_mesh
 
@@ -22,12 +25,59 @@ def geo() -> ConformingMesh:
     return thesis_mesh(RES, comm=MPI.COMM_WORLD)
 
 
+#: results of the code before the general-geometry MBFM (tests/data/mbfm_beam_reference.py,
+#: commit c605289 of branch fluid-models) on thesis_mesh(RES), serial
+REFERENCE = json.loads((Path(__file__).parent / "data" / "mbfm_beam_reference.json").read_text())
+assert REFERENCE["resolution"] == RES
+
+
 @pytest.fixture(scope="module")
 def thesis_run(geo):
-    """The thesis load (10 Pa) over six steps of 1e-4 s."""
+    """The thesis load (10 Pa) over six steps of 1e-4 s; the state after the reference's
+    steps is recorded on the way."""
     s = MBFMSolver(geo)
-    reps = s.run(6)
+    reps, tips = [], []
+    for k in range(6):
+        reps.append(s.step())
+        tips.append(s.tip_displacement())
+        if k + 1 == REFERENCE["steps"]:
+            s.at_reference = dict(tip=np.array(tips), fields=s.interface_fields(),
+                                  fluxes=s.fluxes(), iterations=[r.iterations for r in reps])
     return s, reps
+
+
+def _check_reference(rec: dict, ref: dict) -> None:
+    """The generalised solver reproduces the old code's results: 1e-10 relative (both stop
+    Newton at the same iteration, so they differ by round-off only: measured <= 1e-12)."""
+    assert rec["iterations"] == ref["iterations"]
+    rt = np.asarray(ref["tip"])
+    assert np.max(np.abs(np.asarray(rec["tip"]) - rt)) <= 1e-10 * np.max(np.abs(rt))
+    if "fields" in rec:
+        for k in ("s_ref", "ux", "p", "tau_xy"):
+            a, b = np.asarray(rec["fields"][k]), np.asarray(ref["interface"][k])
+            assert a.shape == b.shape
+            assert np.max(np.abs(a - b)) <= 1e-10 * np.max(np.abs(b)), k
+        f = rec["fluxes"]  # today's fluxes point out of the fluid; the old "left" was inflow
+        for new, old, sign in (("left", "left", -1.0), ("right", "right", 1.0),
+                               ("beam", "interface", 1.0)):
+            assert abs(sign * f[new] - ref["fluxes"][old]) <= 1e-10 * abs(ref["fluxes"]["left"])
+
+
+def test_reproduces_previous_results(thesis_run):
+    """(Issue 25) the thesis beam on the general solver equals the beam-only solver it
+    replaced: tip after each of 4 steps, Newton iterations, interface fields, fluxes."""
+    s, _ = thesis_run
+    _check_reference(s.at_reference, REFERENCE["default"])
+
+
+def test_reproduces_previous_results_carreau(geo):
+    """The same for a Carreau fluid (the nonlinear model path, no line search with solids)."""
+    s = MBFMSolver(geo, fluid=Carreau(eta_0=1e-3, eta_inf=2e-4, lam=0.05, n=0.5))
+    its, tips = [], []
+    for _ in range(REFERENCE["steps"]):
+        its.append(s.step().iterations)
+        tips.append(s.tip_displacement())
+    _check_reference(dict(tip=tips, iterations=its), REFERENCE["carreau"])
 
 
 def test_mesh_tags(geo):
@@ -65,7 +115,10 @@ def test_mesh_motion_harmonic_and_valid(geo):
     (rows off the interface and walls vanish to round-off, measured relative to the largest
     row entry) and no cell inverts."""
     s = MBFMSolver(geo, pressure_drop=2.0, mesh_stiffening=0.0)
-    s.run(1)
+    rep = s.run(1)[0]
+    ref = REFERENCE["harmonic"]  # the first step of the old code's harmonic reference
+    _check_reference(dict(tip=[s.tip_displacement()], iterations=[rep.iterations]),
+                     dict(tip=ref["tip"][:1], iterations=ref["iterations"][:1]))
     # Newton stops at a correction of 1e-10 relative; the mesh rows are linear in d, so they
     # hold to that level times the (O(1)) condition of the row scaling
     assert s.mesh_residual() < 1e-9
@@ -83,15 +136,17 @@ def test_stiffened_mesh_valid_at_thesis_load(thesis_run):
 
 def test_volume_conservation(thesis_run):
     s, reps = thesis_run
-    f = s.fluxes()
+    f = s.fluxes()  # out of the fluid through each boundary
+    inflow = -f["left"]
     # discrete identity (q_f = 1 is a fluid test function; the Piola identity is exact for the
-    # polynomial integrand at quadrature degree 4): left = right + interface to round-off
-    assert abs(f["left"] - f["right"] - f["interface"]) <= 1e-10 * abs(f["left"])
+    # polynomial integrand at quadrature degree 4): inflow = right + interface to round-off
+    assert abs(inflow - f["right"] - f["beam"]) <= 1e-10 * abs(inflow)
+    assert f["top"] == 0.0 and f["bottom"] == 0.0  # no-slip walls
     # physical statement: incompressible fluid and solid, so inflow = outflow once the beam has
     # settled (backward Euler leaves an O(|d - d_n|^2 / dt) interface flux; after six steps
     # |d - d_n| has decayed by ~0.27^5, giving ~1e-8 relative)
-    assert abs(f["left"] - f["right"]) <= 1e-6 * abs(f["left"])
-    assert f["left"] > 0  # flow from the high pressure (left) to the right
+    assert abs(inflow - f["right"]) <= 1e-6 * abs(inflow)
+    assert inflow > 0  # flow from the high pressure (left) to the right
 
 
 def test_tip_deflection_sign_and_monotone(thesis_run):
@@ -151,7 +206,7 @@ def test_interface_fields(thesis_run):
     # upstream side at higher pressure than the downstream side
     assert np.mean(f["p"][: n // 4]) > np.mean(f["p"][-n // 4:])
     # no-slip: velocity on the (quasi-static) beam is tiny compared with the gap flow
-    assert np.max(np.abs(f["ux"])) < 0.05 * s.fluxes()["left"] / (0.5 * s.params["H"])
+    assert np.max(np.abs(f["ux"])) < 0.05 * -s.fluxes()["left"] / (0.5 * s.params["H"])
 
 
 def test_failure_is_loud(geo):

@@ -1,7 +1,9 @@
-"""Solvers that drive whole FSI problems (currently the MBFM ALE reference solver)."""
+"""Solvers that drive whole FSI problems (currently the MBFM body-fitted ALE reference solver)."""
 
-from fsi_cutfem.solvers.mbfm import (MBFMNewtonError, MBFMSolver, MBFMStepReport,
-                                     MeshInversionError, thesis_mesh)
+from fsi_cutfem.solvers.mbfm import (Free, MBFMNewtonError, MBFMSolver, MBFMStepReport,
+                                     MeshInversionError, NoSlip, Pressure, Traction, Velocity,
+                                     parabolic_inflow, thesis_mesh)
 
 __all__ = ["MBFMSolver", "MBFMStepReport", "MBFMNewtonError", "MeshInversionError",
-           "thesis_mesh"]
+           "thesis_mesh", "NoSlip", "Velocity", "Traction", "Pressure", "Free",
+           "parabolic_inflow"]
