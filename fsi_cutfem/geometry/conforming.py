@@ -127,13 +127,6 @@ class Circle:
         """Diameter (m)."""
         return 2.0 * self.radius
 
-    def arclength(self, X: np.ndarray) -> np.ndarray:
-        """Arc length (m) of the points X (n, 2) projected on the circle, counter-clockwise
-        from the angle 0 (the point centre + (radius, 0))."""
-        X = np.atleast_2d(np.asarray(X, dtype=float))
-        th = np.arctan2(X[:, 1] - self.center[1], X[:, 0] - self.center[0])
-        return self.radius * np.mod(th, 2.0 * math.pi)
-
 
 def _segments_cross(p, q, r, s) -> bool:
     """Proper or touching intersection of the segments pq and rs (2D)."""
@@ -168,9 +161,6 @@ class Polygon:
         sides = np.linalg.norm(np.roll(P, -1, axis=0) - P, axis=1)
         if np.min(sides) <= 1e-12 * np.max(sides):
             raise ValueError(f"{what}: two consecutive corners coincide")
-        area = 0.5 * np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1])
-        if abs(area) <= 1e-12 * np.max(sides) ** 2:
-            raise ValueError(f"{what}: the polygon has zero area")
         n = len(pts)
         for a in range(n):
             for b in range(a + 2, n):
@@ -179,6 +169,9 @@ class Polygon:
                 if _segments_cross(P[a], P[(a + 1) % n], P[b], P[(b + 1) % n]):
                     raise ValueError(f"{what}: the polygon intersects itself (sides {a} and "
                                      f"{b})")
+        area = 0.5 * np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1])
+        if abs(area) <= 1e-12 * np.max(sides) ** 2:
+            raise ValueError(f"{what}: the polygon has zero area")
         h = float(np.min(sides)) / 4.0 if self.h is None else self.h
         _check_positive(**{f"{what}: h": h})
         return replace(self, points=pts, h=float(h))
@@ -557,11 +550,12 @@ def _build_model(box, h_far, growth, order, obstacles, solids) -> dict:
                                      f"{obstacles[k].name!r} overlap")
         if not obs_out[k] <= box_out:
             raise _GeometryError(f"obstacle {obstacles[k].name!r} reaches outside the box")
-    pieces = []
     for i, so in enumerate(solids):
         for j in range(i):
             if sol_out[i] & sol_out[j]:
                 raise _GeometryError(f"solids {solids[j].name!r} and {so.name!r} overlap")
+    pieces = []
+    for i, so in enumerate(solids):
         p = (sol_out[i] & box_out) - all_obs
         if len(p) != 1:
             raise _GeometryError(
@@ -769,8 +763,7 @@ def conforming_mesh(
     for k, ob in enumerate(obstacles):
         bodies[ob.name] = Body(ob.name, "obstacle", ob, facet_tag=tags[ob.name],
                                exact_area=info["obstacle_area"][k],
-                               exact_length=info["obstacle_length"][k],
-                               arclength=getattr(ob, "arclength", None))
+                               exact_length=info["obstacle_length"][k])
     for i, so in enumerate(solids):
         bodies[so.name] = Body(so.name, "solid", so, facet_tag=tags[so.name],
                                cell_tag=SOLID_CELLS + i, clamp_tag=tags[f"{so.name}:clamp"],

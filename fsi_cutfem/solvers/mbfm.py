@@ -1197,17 +1197,18 @@ class MBFMSolver:
         ranks (the only solid's wet boundary Gamma_fs without a name).
 
         Samples at ``points_per_facet`` Gauss-Legendre points on every facet of the body,
-        taken from the adjacent fluid cell. Order: a solid's wet boundary from its clamp
-        corner on the left of its axis, over the tip, to the other corner (clockwise around
-        the solid; for the thesis beam: from the left base corner (x_base - T_c/2, 0) up the
+        taken from the adjacent fluid cell, in the order of the facets along the boundary: a
+        solid's wet boundary clockwise around the solid, from one clamp corner over the tip to
+        the other (for the thesis beam: from the left base corner (x_base - T_c/2, 0) up the
         left side, over the tip, down to the right base corner; thesis figure 4.12 runs the
-        other way, s_thesis = s[-1] - s); an obstacle's boundary counter-clockwise from the
-        point at angle 0 around its centre.
+        other way, s_thesis = s[-1] - s); an obstacle's boundary counter-clockwise, from the
+        mesh vertex at angle 0 about its centre (a circle: the point centre + (R, 0)), or, if
+        a solid is clamped to it, from the clamp corner.
 
         Returns:
             dict with ``s`` (arc length along the current boundary from the start point, m),
-            ``s_ref`` (along the reference boundary: the exact curve when the body knows it
-            (the beam, circles), else along the mesh, m), ``X``, ``Y`` (reference point, m),
+            ``s_ref`` (along the reference boundary: along the mesh, or the exact curve's
+            when the body has an exact ``arclength`` (the beam of ``channel_with_beam``), m), ``X``, ``Y`` (reference point, m),
             ``x``, ``y`` (current point x = X + d, m), ``ux``, ``uy`` (m/s), ``p`` (fluid
             pressure, Pa), ``tau_xy`` (fluid shear stress tau(L)_xy of the model, Pa,
             L = Grad u F_m^-1), ``nx``, ``ny`` (unit normal out of the body, current),
@@ -1272,7 +1273,7 @@ class MBFMSolver:
         data = np.concatenate(self.comm.allgather(loc))   # (facets, ends + samples, values)
         order, rev, s_chain, start = self._chain(data[:, 0, :2], data[:, -1, :2],
                                                  data[:, 1:-1, 13] * (0.5 * gw)[None, :],
-                                                 0.5 * (g + 1.0), closed=not b.is_solid)
+                                                 0.5 * (g + 1.0), ccw=not b.is_solid)
         smp = data[:, 1:-1, :]                            # the Gauss samples
         w_cur = smp[:, :, 12] * (0.5 * gw)[None, :]
         rows = []
@@ -1280,12 +1281,8 @@ class MBFMSolver:
             idx = np.arange(points_per_facet)[::-1] if rev[k] else np.arange(points_per_facet)
             rows.append(np.column_stack([smp[fi, idx, :12], w_cur[fi, idx], s_chain[k][idx]]))
         A = np.concatenate(rows) if rows else np.zeros((0, 14))
-        if b.arclength is not None:
-            s_ref = np.asarray(b.arclength(A[:, :2]), dtype=float)
-            perm = np.argsort(s_ref, kind="stable")
-            A, s_ref = A[perm], s_ref[perm]
-        else:
-            s_ref = A[:, 13]
+        s_ref = (A[:, 13] if b.arclength is None
+                 else np.asarray(b.arclength(A[:, :2]), dtype=float))
         cur = A[:, 2:4]
         s = np.cumsum(np.linalg.norm(np.diff(np.vstack([start[None, :], cur]), axis=0), axis=1))
         keys = ("X", "Y", "x", "y", "ux", "uy", "p", "tau_xy", "nx", "ny", "tx", "ty")
@@ -1294,21 +1291,22 @@ class MBFMSolver:
         out["s"], out["s_ref"] = s, s_ref
         return out
 
-    def _chain(self, pa, pb, wref, tg, closed: bool):
-        """Order boundary facets along their curve.
+    def _chain(self, pa, pb, wref, tg, ccw: bool):
+        """Order boundary facets along their curve(s).
 
         Args:
             pa, pb: reference end points of each facet (n, 2).
             wref: reference-length quadrature weights of each facet's samples (n, k).
             tg: the samples' edge parameters in (0, 1) (k,).
-            closed: a closed curve (an obstacle: counter-clockwise from the point at angle 0
-                about the centroid) or open chains (a solid's wet boundary: clockwise around
-                the solid, i.e. the chain closed by the segment from its end to its start has
-                negative signed area).
+            ccw: orientation: counter-clockwise around the body (obstacles) or clockwise
+                (solids). An open curve (ends at a clamp) starts at the end that gives this
+                orientation (the curve closed by the segment from its end to its start has
+                positive / negative signed area); a closed one at the vertex closest to the
+                angle 0 about its centroid.
 
         Returns:
-            (facet order, reversed flags, reference arc length of each ordered facet's samples
-            in edge-parameter order, start point (reference = current: d = 0 there)).
+            (facet order, reversed flags, reference arc length (along the mesh) of each ordered
+            facet's samples in edge-parameter order, start point (a wall node: d = 0 there)).
         """
         n = len(pa)
         if n == 0:
@@ -1331,15 +1329,12 @@ class MBFMSolver:
         if np.any(deg > 2):
             raise RuntimeError("the body's boundary facets do not form simple curves")
         used = np.zeros(n, dtype=bool)
-        chains = []  # lists of (facet, reversed)
-        starts = ([v for v in range(nvert) if deg[v] == 1] if not closed else [])
+        chains = []  # (list of (facet, reversed), open)
+        ends = [v for v in range(nvert) if deg[v] == 1]
         while not used.all():
-            if starts:
-                v = starts.pop(0)
-                if not inc[v] or all(used[f] for f in inc[v]):
-                    continue
-            else:
-                v = int(va[np.flatnonzero(~used)[0]])
+            ends = [v for v in ends if any(not used[f] for f in inc[v])]
+            is_open = bool(ends)
+            v = ends[0] if is_open else int(va[np.flatnonzero(~used)[0]])
             chain = []
             while True:
                 nxt = [f for f in inc[v] if not used[f]]
@@ -1350,21 +1345,19 @@ class MBFMSolver:
                 rev = va[f] != v
                 chain.append((f, rev))
                 v = va[f] if rev else vb[f]
-            chains.append(chain)
+            chains.append((chain, is_open))
         ordered = []
-        for chain in chains:
-            verts = [coords[va[f]] if not r else coords[vb[f]] for f, r in chain]
-            verts.append(coords[vb[chain[-1][0]]] if not chain[-1][1] else
-                         coords[va[chain[-1][0]]])
-            V = np.asarray(verts)
+        for chain, is_open in chains:
+            V = np.asarray([coords[vb[f]] if r else coords[va[f]] for f, r in chain]
+                           + [coords[va[chain[-1][0]]] if chain[-1][1] else
+                              coords[vb[chain[-1][0]]]])
             area = 0.5 * np.sum(V[:, 0] * np.roll(V[:, 1], -1) - np.roll(V[:, 0], -1) * V[:, 1])
-            if (closed and area < 0) or (not closed and area > 0):
+            if (area > 0) != ccw:
                 chain = [(f, not r) for f, r in reversed(chain)]
                 V = V[::-1]
-            if closed:  # start at the vertex closest to angle 0 about the centroid
+            if not is_open:  # start at the vertex closest to angle 0 about the centroid
                 c = V[:-1].mean(axis=0)
-                ang = np.abs(np.arctan2(V[:-1, 1] - c[1], V[:-1, 0] - c[0]))
-                k0 = int(np.argmin(ang))
+                k0 = int(np.argmin(np.abs(np.arctan2(V[:-1, 1] - c[1], V[:-1, 0] - c[0]))))
                 chain = chain[k0:] + chain[:k0]
                 V = np.vstack([V[k0:-1], V[:k0], V[k0:k0 + 1]])
             ordered.append((chain, V[0]))
