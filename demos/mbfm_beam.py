@@ -34,8 +34,9 @@ JSON keys:
 - ``runs``: list, one per resolution, of {``resolution``, ``h_beam``, ``h_tip``, ``h_far`` (m),
   ``cells_fluid``, ``cells_solid``, ``dofs``, ``tip`` [dx, dy] (m) at t_end, ``tip_history``
   (list of [t, dx, dy]), ``newton_iterations`` (per step), ``residuals`` (per step, l2 of the
-  scaled residual, N/m), ``min_J_fluid``, ``min_J_solid`` (over all steps), ``flux_left``,
-  ``flux_right``, ``flux_interface`` (m^2/s at t_end), ``timings`` (s: assemble, factor, solve,
+  scaled residual, N/m), ``min_J_fluid``, ``min_J_solid`` (over all steps), ``flux_left``
+  (inflow through x = 0), ``flux_right`` (outflow through x = W), ``flux_interface`` (out of
+  the fluid through Gamma_fs) (m^2/s at t_end), ``timings`` (s: assemble, factor, solve,
   check, setup), ``seconds_per_step``}.
 - ``convergence``: ``resolutions``, ``tip_dx``, ``tip_dy`` (m), ``rel_diff_dx`` (|dx_i -
   dx_finest| / dx_finest), ``observed_order`` (from the three dx with the refinement ratios,
@@ -96,7 +97,7 @@ def run_one(res: float, comm: MPI.Comm, output: str | None) -> tuple[dict, MBFMS
                residuals=[r.residuals for r in reps],
                min_J_fluid=min(r.min_J_fluid for r in reps),
                min_J_solid=min(r.min_J_solid for r in reps),
-               flux_left=f["left"], flux_right=f["right"], flux_interface=f["interface"],
+               flux_left=-f["left"], flux_right=f["right"], flux_interface=f["beam"],
                timings=tim, seconds_per_step=float(np.mean([r.seconds for r in reps])))
     return rec, s
 

@@ -448,3 +448,24 @@ def test_bad_solver_input_is_reported(channel_cylinder, empty_channel):
         MBFMSolver(geo, bcs={"c": NoSlip()})
     with pytest.raises(ValueError, match="unknown solids"):
         MBFMSolver(geo, G_s={"d": 1e3})
+
+
+def test_demo_mbfm_obstacles_quick_runs(tmp_path_shared):
+    """demos/mbfm_obstacles.py executes with --quick (it asserts its own results: drags
+    downstream, the flap bent downstream, the two force methods within 3%, volume conserved,
+    the cylinder's drag within 1% of the cylinder alone) and writes its JSON."""
+    import importlib.util
+    import json
+    import pathlib
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "demos" / "mbfm_obstacles.py"
+    spec = importlib.util.spec_from_file_location("mbfm_obstacles_demo", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    js = pathlib.Path(tmp_path_shared) / "mbfm_obstacles.json"
+    mod.main(["--quick", "--json", str(js), "--out", str(pathlib.Path(tmp_path_shared) / "o")])
+    data = json.loads(js.read_text())
+    assert data["quick"] is True and len(data["runs"]) == 1
+    r = data["runs"][0]
+    assert r["steps"] == 3 and r["tip"][0] > 0
+    assert set(r["forces"]) == {"cylinder", "flap"}

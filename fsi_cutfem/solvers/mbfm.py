@@ -1208,8 +1208,8 @@ class MBFMSolver:
         Returns:
             dict with ``s`` (arc length along the current boundary from the start point, m),
             ``s_ref`` (along the reference boundary: along the mesh, or the exact curve's
-            when the body has an exact ``arclength`` (the beam of ``channel_with_beam``), m), ``X``, ``Y`` (reference point, m),
-            ``x``, ``y`` (current point x = X + d, m), ``ux``, ``uy`` (m/s), ``p`` (fluid
+            when the body has an exact ``arclength`` (the beam of ``channel_with_beam``), m),
+            ``X``, ``Y`` (reference point, m), ``x``, ``y`` (current point x = X + d, m), ``ux``, ``uy`` (m/s), ``p`` (fluid
             pressure, Pa), ``tau_xy`` (fluid shear stress tau(L)_xy of the model, Pa,
             L = Grad u F_m^-1), ``nx``, ``ny`` (unit normal out of the body, current),
             ``tx``, ``ty`` (traction sigma n of the fluid on the body, Pa), ``weights``
