@@ -14,6 +14,8 @@ Every mesh is small (<= 4k cells); the file takes ~1 minute serial.
 """
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,9 +29,6 @@ from fsi_cutfem.geometry.conforming import (BOX_SIDES, FLUID, Cilium, Circle, Cl
                                             Polygon, conforming_mesh)
 from fsi_cutfem.solvers import (Free, MBFMSolver, NoSlip, Pressure, Traction, Velocity,
                                 parabolic_inflow)
-
-R_CYL = 0.2  # the exact-solution cylinder (thesis 4.5.1)
-
 
 def _integral(m, form) -> float:
     return m.comm.allreduce(fem.assemble_scalar(fem.form(form)), MPI.SUM)
@@ -148,42 +147,8 @@ def test_bad_geometry_is_reported():
 
 
 # ---------------------------------------------------------- Stokes past a cylinder, exact
-def exact_np(x):
-    """(u) of thesis eq. 4.57 at points x[3, n] (cylinder of radius R_CYL at the origin)."""
-    r2 = x[0] ** 2 + x[1] ** 2
-    r = np.sqrt(r2)
-    co, si = x[0] / r, x[1] / r
-    return np.vstack([((R_CYL**2 - r2) * co**2 + r2 * np.log(r / R_CYL)
-                       + 0.5 * (r2 - R_CYL**2)) / r2, (R_CYL**2 - r2) * co * si / r2])
-
-
-def exact_ufl(x):
-    r2 = x[0] ** 2 + x[1] ** 2
-    r = ufl.sqrt(r2)
-    co, si = x[0] / r, x[1] / r
-    u = ufl.as_vector([((R_CYL**2 - r2) * co**2 + r2 * ufl.ln(r / R_CYL)
-                        + 0.5 * (r2 - R_CYL**2)) / r2, (R_CYL**2 - r2) * co * si / r2])
-    return u, -2.0 * co / r + 10.0
-
-
-def exact_cylinder(k: int, comm=MPI.COMM_WORLD, order: int = 2):
-    """The MBFM Stokes solve on the exact-solution cylinder; sizes divided by k (growth too,
-    so the meshes are self-similar). Returns (solver, relative L2 errors (4.58)-(4.59))."""
-    geo = conforming_mesh(((-1.0, -1.0), (1.0, 1.0)),
-                          obstacles=[Circle((0.0, 0.0), R_CYL, name="cylinder", h=0.08 / k)],
-                          h_far=0.25 / k, growth=0.3 / k, order=order, comm=comm)
-    p_corner = 2.0 / 2.0 + 10.0  # exact p at (-1, -1): -2 cos(theta) / r + 10
-    s = MBFMSolver(geo, fluid=1.0, bcs={n: Velocity(exact_np) for n in BOX_SIDES},
-                   pressure_point=((-1.0, -1.0), p_corner))
-    rep = s.solve()
-    x = ufl.SpatialCoordinate(geo.mesh)
-    ue, pe = exact_ufl(x)
-    dx = ufl.dx(domain=geo.mesh, metadata={"quadrature_degree": 8})
-    m = geo.mesh
-    eu = math.sqrt(_integral(m, ufl.inner(s._u - ue, s._u - ue) * dx)
-                   / _integral(m, ufl.inner(ue, ue) * dx))
-    ep = math.sqrt(_integral(m, (s._pf - pe) ** 2 * dx) / _integral(m, pe**2 * dx))
-    return s, rep, eu, ep
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from mbfm_validation import exact_cylinder  # noqa: E402  (eq. 4.57 of demos/cylinder.py)
 
 
 def test_stokes_cylinder_exact_solution_converges():
@@ -194,7 +159,7 @@ def test_stokes_cylinder_exact_solution_converges():
     F_exact = 4.0 * math.pi  # the force on the cylinder of eq. 4.57 with eta = 1
     rows = []
     for k in (1, 2, 4):
-        s, rep, eu, ep = exact_cylinder(k)
+        s, rep, eu, ep = exact_cylinder(k)  # (k: mesh sizes divided by k)
         Fr, Ft = s.forces()["cylinder"], s.forces("traction")["cylinder"]
         rows.append((eu, ep, abs(Fr[0] - F_exact) / F_exact, abs(Ft[0] - F_exact) / F_exact,
                      abs(Fr[1]) / F_exact))
