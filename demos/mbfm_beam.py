@@ -13,7 +13,7 @@ P1 p_f / P1 p_s on the whole mesh, stiffened harmonic mesh motion, ten backward-
 1e-4 s to t = 1e-3 s, monolithic Newton + MUMPS (``fsi_cutfem.solvers.MBFMSolver``).
 Study: the case on three meshes (sizes divided by ``resolution``), convergence of the tip
 displacement at t = 1e-3 s, fields along Gamma_fs on the finest mesh (the XFEM comparison
-data, thesis fig. 4.12).
+data, thesis fig. 4.12), and the same case built by the general ``conforming_mesh``.
 
 Usage:
     .venv/bin/python demos/mbfm_beam.py [--quick] [--json PATH] [--out DIR]
@@ -41,6 +41,9 @@ JSON keys:
 - ``convergence``: ``resolutions``, ``tip_dx``, ``tip_dy`` (m), ``rel_diff_dx`` (|dx_i -
   dx_finest| / dx_finest), ``observed_order`` (from the three dx with the refinement ratios,
   or null), ``richardson_dx`` (extrapolated dx, or null), ``tip_dx_over_H`` (finest).
+- ``conforming_builder``: the case on ``conforming_mesh`` (curved P2 cells, the beam a
+  ``Cilium``) with the finest resolution's sizes: ``resolution``, ``dofs``, ``tip`` [dx, dy]
+  (m) at t_end, ``rel_diff_dx`` (from the thesis mesh's tip), ``seconds``.
 - ``interface``: arrays along Gamma_fs on the finest mesh at t_end, ordered from the left base
   corner over the tip to the right base corner: ``s``, ``s_ref``, ``x``, ``y`` (m), ``ux``,
   ``uy`` (m/s), ``p`` (Pa), ``tau_xy`` (Pa).
@@ -100,6 +103,23 @@ def run_one(res: float, comm: MPI.Comm, output: str | None) -> tuple[dict, MBFMS
                flux_left=-f["left"], flux_right=f["right"], flux_interface=f["beam"],
                timings=tim, seconds_per_step=float(np.mean([r.seconds for r in reps])))
     return rec, s
+
+
+def run_conforming(res: float, comm: MPI.Comm) -> dict:
+    """The same case on the general builder (``conforming_mesh``: OpenCASCADE, curved P2
+    cells, the beam a ``Cilium`` clamped to the floor) with the sizes of ``thesis_mesh(res)``:
+    a check of the builder against the thesis mesh (different triangulations, same physics)."""
+    from fsi_cutfem.geometry.conforming import Cilium, conforming_mesh
+    t0 = time.perf_counter()
+    T, r = 0.02 * H, 0.0099 * H
+    geo = conforming_mesh(((0.0, 0.0), (H, H)),
+                          solids=[Cilium(0.5 * H, T, tip_radius=r, base=(0.5 * H, 0.0),
+                                         name="beam", h=T / 4 / res, h_tip=r / 6 / res)],
+                          h_far=H / 20 / res, growth=0.15, comm=comm)
+    s = MBFMSolver(geo, fluid=ETA, G_s=G_S, pressure_drop=DP, dt=DT, mesh_stiffening=STIFFENING)
+    s.run(N_STEPS)
+    return dict(resolution=res, dofs=s.num_dofs, tip=list(map(float, s.tip_displacement())),
+                seconds=time.perf_counter() - t0)
 
 
 def convergence(runs: list[dict]) -> dict:
@@ -163,6 +183,12 @@ def main(argv=None) -> dict:
                   f"Newton {rec['newton_iterations']}, {rec['seconds_per_step']:.2f} s/step, "
                   f"min J_fluid {rec['min_J_fluid']:.3f}", flush=True)
     conv = convergence(runs)
+    builder = run_conforming(resolutions[-1], comm)
+    builder["rel_diff_dx"] = abs(builder["tip"][0] - runs[-1]["tip"][0]) / abs(runs[-1]["tip"][0])
+    if comm.rank == 0:
+        print(f"conforming_mesh (P2, same sizes): {builder['dofs']} dofs, tip dx = "
+              f"{builder['tip'][0]:.6e} m, {builder['rel_diff_dx']:.2e} from the thesis mesh",
+              flush=True)
     jpath = Path(a.json)
     png = jpath.with_name("mbfm_beam.png")
     fin = fields[-1][1]
@@ -172,7 +198,7 @@ def main(argv=None) -> dict:
                   mesh_stiffening=STIFFENING,
                   modulus_note="thesis 'modulus of the cilium 1 MPa' taken as the neo-Hookean "
                                "G_sI (eq. 2.10), G_sII = 0; small-strain E = 3 G_s"),
-        runs=runs, convergence=conv,
+        runs=runs, convergence=conv, conforming_builder=builder,
         interface={k: fin[k] for k in ("s", "s_ref", "x", "y", "ux", "uy", "p", "tau_xy")},
         files=dict(plot=str(png), paraview=str(Path(a.out) / "mbfm_beam.pvd")),
         wall_time_s=time.perf_counter() - t0, ranks=comm.size, quick=a.quick)

@@ -237,3 +237,24 @@ def test_parallel_equals_serial(comm):
         # Newton stopping tolerance (1e-10 relative corrections)
         assert np.all(np.abs(tip - tref) <= 1e-9 * np.max(np.abs(tref)))
     assert tip[0] > 0 and math.isfinite(tip[1])
+
+
+@pytest.mark.slow
+def test_general_builder_reproduces_the_thesis_beam():
+    """The thesis beam built by conforming_mesh (OpenCASCADE, curved P2 cells, a Cilium
+    clamped to the floor) with the sizes of thesis_mesh(RES): a different triangulation of the
+    same problem, so the tips agree to the discretisation error (measured 3.9e-4 relative in
+    dx after 4 steps; 70 s on the shared machine)."""
+    from fsi_cutfem.geometry.conforming import Cilium, conforming_mesh
+    H = 0.01
+    T, r = 0.02 * H, 0.0099 * H
+    geo = conforming_mesh(((0.0, 0.0), (H, H)),
+                          solids=[Cilium(0.5 * H, T, tip_radius=r, base=(0.5 * H, 0.0),
+                                         name="beam", h=T / 4 / RES, h_tip=r / 6 / RES)],
+                          h_far=H / 20 / RES, growth=0.15)
+    s = MBFMSolver(geo)
+    s.run(REFERENCE["steps"])
+    ref = np.asarray(REFERENCE["default"]["tip"][-1])
+    tip = s.tip_displacement()
+    assert abs(tip[0] - ref[0]) < 2e-3 * ref[0]
+    assert abs(tip[1] - ref[1]) < 1e-2 * abs(ref[1])

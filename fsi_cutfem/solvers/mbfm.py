@@ -1138,9 +1138,12 @@ class MBFMSolver:
         (1 on its boundary, 1/k on nodes shared with k - 1 other walls). For the exact
         solution R_f(phi) = int n_f . sigma phi, so this is the boundary integral weighted by
         the trace of phi, computed from the volume stress: it converges like the energy error
-        squared, faster than the pointwise traction (measured on the exact Stokes cylinder:
-        tests/test_mbfm_geometry.py). ``method="traction"``: the boundary integral of
-        J sigma F_m^-T N over the body's facets (fluid side), the direct form.
+        squared (h^4 for P2/P1), faster than the pointwise traction (h^2); measured on the
+        exact Stokes cylinder by ``benchmarks/mbfm_validation.py`` (study ``exact``,
+        results/mbfm_validation.json). ``method="traction"``: the boundary integral of
+        J sigma F_m^-T N over the body's facets (fluid side), the direct form. The weights
+        make the split between bodies that touch (a flap clamped to a cylinder) a convention
+        at their shared nodes; the sum over all walls is exact.
         """
         if method not in ("reaction", "traction"):
             raise ValueError(f"method must be 'reaction' or 'traction', got {method!r}")
