@@ -120,7 +120,7 @@ def run_one(method, n, c=(0.0, 0.0), **kw):
     x = ufl.SpatialCoordinate(st.msh)
     eu, ep = st.l2_errors(*exact_ufl(x, c))
     wall = time.perf_counter() - t0
-    F = st.interface_force() if method != "nitsche" else np.array([np.nan, np.nan])
+    F = st.interface_force()
     return st, dict(err_u=eu, err_p=ep, force=list(map(float, F)), dofs=res.dofs, time_s=wall,
                     timings=res.timings)
 

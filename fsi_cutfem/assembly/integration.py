@@ -23,26 +23,48 @@ from collections.abc import Callable
 
 import numpy as np
 import ufl
+from ufl.measure import MeasureSum
 
 import dolfinx.mesh
 from fsi_cutfem.cut import CUT, FLUID, Cutter, CutMesh, SolidBoundary
 from fsi_cutfem.quadrature import CutForm, RuntimeRule, point_data
 
-__all__ = ["FLUID_ID", "CUT_ID", "IFACE_ID", "GP_ID", "CutIntegration"]
+__all__ = ["FLUID_ID", "CUT_ID", "IFACE_ID", "GP_ID", "CutIntegration", "FluidMeasure"]
 
 FLUID_ID, CUT_ID, IFACE_ID, GP_ID = 0, 1, 2, 3
 
 
-class _FluidMeasure:
-    """``expr * ci.dx`` = expr dx(FLUID_ID) + expr dx(CUT_ID) (with the given metadata)."""
+class FluidMeasure(MeasureSum):
+    """The measure of the fluid domain Omega_f: ``expr * ci.dx`` integrates over the uncut
+    fluid cells (standard kernels, subdomain id ``FLUID_ID``) and the fluid parts of the cut
+    cells (runtime rules, id ``CUT_ID``), nothing over the solid.
 
-    def __init__(self, mesh, degree):
-        md = {"quadrature_degree": degree} if degree is not None else {}
+    It composes with UFL as ``ufl.dx`` does: ``expr * ci.dx`` (and, for convenience,
+    ``ci.dx * expr``), sums with other measures (``expr * (ci.dx + ci.dGamma)``), and
+    ``ci.dx(degree=q)`` or ``ci.dx(metadata={...})`` sets the quadrature degree of the uncut
+    cells (the cut cells use the runtime rules of ``CutIntegration(degree=...)``).
+    """
+
+    def __init__(self, mesh, degree=None, metadata=None):
+        md = dict(metadata or {})
+        if degree is not None:
+            md["quadrature_degree"] = int(degree)
+        self._mesh = mesh
         self._std = ufl.Measure("dx", domain=mesh, subdomain_id=FLUID_ID, metadata=md)
         self._cut = ufl.Measure("dx", domain=mesh, subdomain_id=CUT_ID)
+        super().__init__(self._std, self._cut)
 
-    def __rmul__(self, expr):
-        return expr * self._std + expr * self._cut
+    def __call__(self, degree=None, metadata=None) -> "FluidMeasure":
+        md = {**self._std.metadata(), **(metadata or {})}
+        return FluidMeasure(self._mesh, degree, md)
+
+    def __mul__(self, other):
+        if isinstance(other, (ufl.core.expr.Expr, int, float)):
+            return other * self
+        return NotImplemented
+
+    def __repr__(self) -> str:
+        return f"FluidMeasure({self._std!r} + {self._cut!r})"
 
 
 class CutIntegration:
@@ -65,7 +87,7 @@ class CutIntegration:
         self.cutter = Cutter(msh)
         self.degree = degree
         self.interface_degree = interface_degree
-        self.dx = _FluidMeasure(msh, std_degree)
+        self.dx = FluidMeasure(msh, std_degree)
         self.dGamma = ufl.Measure("dx", domain=msh, subdomain_id=IFACE_ID)
         self.dS_gp = ufl.Measure("dS", domain=msh, subdomain_id=GP_ID, metadata=(
             {"quadrature_degree": std_degree} if std_degree is not None else {}))
