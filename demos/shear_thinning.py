@@ -93,8 +93,9 @@ def _log(msg):
 
 
 def _rel_l2(st, exact) -> float:
-    """Relative L2 velocity error over Omega_f against ``exact`` (callable or UFL)."""
-    if callable(exact):
+    """Relative L2 velocity error over Omega_f against ``exact`` (UFL, or a callable
+    interpolated in P6)."""
+    if not isinstance(exact, ufl.core.expr.Expr):
         V = fem.functionspace(st.msh, ("Lagrange", 6, (2,)))
         ue = fem.Function(V)
         ue.interpolate(exact)

@@ -79,3 +79,56 @@ def test_pure_velocity_boundary_fixes_the_mean_pressure():
     # a pressure boundary fixes the level itself: no mean constraint is added
     assert CutStokes(msh, SolidBoundary.circle((0, 0), cyl.R), 1.0,
                      dirichlet=(ft, {t: g for t in (LEFT, BOTTOM, TOP)})).pressure_mean is None
+
+
+def test_force_on_each_of_several_bodies():
+    """Two cylinders in one merged boundary (solid ids 1 and 2): the forces per body add up to
+    the total, and mirror-symmetric placement in a symmetric shear-free flow gives mirrored
+    forces."""
+    from fsi_cutfem.geometry import BOTTOM, LEFT, RIGHT, TOP
+    msh, ft = box_mesh((0, 0), (2, 1), (48, 24), comm=MPI.COMM_SELF)
+
+    def inflow(x):
+        return np.stack([4 * x[1] * (1 - x[1]), 0 * x[0]])
+    b = SolidBoundary.merge([SolidBoundary.circle((0.7, 0.5), 0.12, solid_id=1),
+                             SolidBoundary.circle((1.3, 0.5), 0.12, solid_id=2)])
+    st = CutStokes(msh, b, 1.0, dirichlet=(ft, {LEFT: inflow, RIGHT: inflow, TOP: inflow,
+                                                BOTTOM: inflow}))
+    st.solve()
+    f = st.forces()
+    assert sorted(f) == [1, 2]
+    total = st.interface_force()
+    assert np.allclose(f[1] + f[2], total, rtol=1e-12, atol=1e-12 * abs(total[0]))
+    # Stokes flow is reversible: the two bodies, mirror images about x = 1, feel the same
+    # drag (to the mesh's asymmetry, measured below 1e-3)
+    assert f[1][0] > 0 and abs(f[1][0] - f[2][0]) < 1e-2 * f[1][0]
+
+
+def test_boundary_conditions_by_name():
+    """FluidBoundaryConditions gives the solver exactly the tuples it takes (same solution),
+    refuses a tag twice and a tag that does not exist, and says what an untagged side is."""
+    from fsi_cutfem.fluid import FluidBoundaryConditions
+    from fsi_cutfem.geometry import BOTTOM, LEFT, RIGHT, TOP
+    msh, ft = box_mesh((0, 0), (2, 1), (32, 16), comm=MPI.COMM_SELF)
+
+    def inflow(x):
+        return np.stack([4 * x[1] * (1 - x[1]), 0 * x[0]])
+    body = SolidBoundary.circle((0.7, 0.5), 0.15)
+    bcs = FluidBoundaryConditions(ft).velocity(LEFT, inflow).no_slip(TOP, BOTTOM)
+    assert "stress-free" in bcs.describe()
+    a = CutStokes(msh, body, 1.0, bcs=bcs)
+    a.solve()
+
+    def zero(x):
+        return np.zeros((2, x.shape[1]))
+    b = CutStokes(msh, body, 1.0, dirichlet=(ft, {LEFT: inflow, TOP: zero, BOTTOM: zero}))
+    b.solve()
+    assert np.array_equal(a.w.x.array, b.w.x.array)
+    assert a.pressure_mean is None  # the stress-free outlet fixes the pressure level
+    with pytest.raises(ValueError, match="already"):
+        FluidBoundaryConditions(ft).no_slip(TOP).pressure(TOP, 0.0)
+    with pytest.raises(ValueError, match="does not occur"):
+        FluidBoundaryConditions(ft).no_slip(99)
+    with pytest.raises(ValueError, match="periodic"):
+        CutStokes(msh, body, 1.0, bcs=FluidBoundaryConditions(ft).no_slip(TOP).periodic_x())
+    assert RIGHT not in bcs.dirichlet[1]

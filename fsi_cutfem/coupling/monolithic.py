@@ -139,6 +139,9 @@ class MonolithicFSI:
             :data:`~fsi_cutfem.forms.rheology.KAPPA_CHOICES` (default: the model's choice,
             eta for a Newtonian fluid).
         dirichlet, pressure_bcs: outer fluid boundary data (see :class:`CutStokes`).
+        bcs: the outer boundary conditions by name
+            (:class:`~fsi_cutfem.fluid.boundary.FluidBoundaryConditions`), instead of
+            ``dirichlet``, ``pressure_bcs`` and ``periodic``.
         degree: cut-cell quadrature degree.
         rtol, max_iterations: Newton tolerance on the residual relative to its largest value
             in the step, and the iteration limit.
@@ -192,7 +195,12 @@ class MonolithicFSI:
                  predictor: bool = True, predictor_order: int = 2, chord: bool = False,
                  chord_ratio: float = 0.2,
                  final_correction: bool = True,
-                 gcl: bool = True, interface_continuity: bool = True):
+                 gcl: bool = True, interface_continuity: bool = True, bcs=None):
+        if bcs is not None:
+            if dirichlet is not None or pressure_bcs is not None or periodic is not None:
+                raise ValueError("give bcs or dirichlet/pressure_bcs/periodic, not both")
+            dirichlet, pressure_bcs = bcs.dirichlet, bcs.pressure_bcs
+            periodic = bcs.facet_tags if bcs.periodic else None
         if solid.mesh.comm.size != 1:
             raise ValueError("the solid must live on MPI.COMM_SELF (it is replicated on every "
                              "rank and owned by rank 0 in the monolithic system)")

@@ -146,6 +146,9 @@ class CutStokes:
             :data:`~fsi_cutfem.forms.rheology.KAPPA_CHOICES`; default the model's choice
             (eta for a Newtonian fluid).
         u_fs: interface velocity, callable x[..., 2] -> [..., 2]; default no-slip (0).
+        bcs: the outer boundary conditions by name
+            (:class:`~fsi_cutfem.fluid.boundary.FluidBoundaryConditions`: velocity, no-slip,
+            pressure; other tags stress-free); instead of ``dirichlet`` / ``pressure_bcs``.
         dirichlet: ``(facet_tags, {tag: callable(x[2, n]) -> values[2, n]})`` strong
             velocity data on outer boundary facets.
         pressure_point: (point, value) where the pressure is fixed, or None.
@@ -196,7 +199,14 @@ class CutStokes:
                  pressure_mean: float | None = None, gw_mass_floor: float = GW_MASS_FLOOR,
                  gw_e_degree: int = 2, pressure_bcs=None, interface_continuity: bool = False,
                  body_force=None, newton_rtol: float = 1e-10, newton_atol: float = 1e-12,
-                 max_newton: int = 30):
+                 max_newton: int = 30, bcs=None):
+        if bcs is not None:
+            if dirichlet is not None or pressure_bcs is not None:
+                raise ValueError("give bcs or dirichlet/pressure_bcs, not both")
+            if bcs.periodic:
+                raise ValueError("periodic_x: the periodic fluid is solved by MonolithicFSI "
+                                 "(periodic=); CutStokes has no periodic constraint")
+            dirichlet, pressure_bcs = bcs.dirichlet, bcs.pressure_bcs
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         model = as_model(fluid)
@@ -241,6 +251,7 @@ class CutStokes:
         ci = self.ci
         n = ci.n
         self._ufs_pd = ci.point_data((2,), "u_fs", self._ufs_values)
+        self._masks: dict = {}  # point-data masks of the bodies (interface_force)
         if model.linear:  # bilinear form a(u, p; v, q) and linear form L(v, q)
             u, p = ufl.TrialFunctions(W)
         else:  # residual F(w; v, q) of the current state
@@ -822,12 +833,18 @@ class CutStokes:
             vals.append(ci.form(expr * ci.dx, follow=False).assemble_scalar())
         return float(np.sqrt(vals[0] / vals[1])), float(np.sqrt(vals[2] / vals[3]))
 
-    def interface_force(self) -> np.ndarray:
-        """Force of the fluid on the solid, F = -int_Gamma t ds, from the method's weak traction.
+    def interface_force(self, solid_id: int | None = None) -> np.ndarray:
+        """Force of the fluid on the solid [N per unit depth], F = -int_Gamma t ds, from the
+        method's weak traction (collective).
 
         t = n . sigma(u, p) + 2 kappa n . (E - D) (modified GW), n . sigma_hat (original GW),
         n . sigma - gamma eta / h (u - u_fs) (Nitsche); n points out of the fluid and sigma is
         the model's stress.
+
+        Args:
+            solid_id: only the part of Gamma on the boundary segments of this solid
+                (``SolidBoundary.solid_id``: give each obstacle its own id when the boundary
+                is merged from several); None: all of Gamma.
         """
         uh, ph = ufl.split(self.w)
         ci = self.ci
@@ -837,14 +854,35 @@ class CutStokes:
                                  self.nitsche_gamma, ufl.CellDiameter(self.msh), self._ufs_pd)
         else:
             t = ufl.dot(sig, ci.n)
+        if solid_id is not None:
+            t = self._body_mask(int(solid_id)) * t
         F = np.array([ci.form(t[i] * ci.dGamma, follow=False).assemble_scalar()
                       for i in range(2)])
         if self.method in ("gw_modified", "gw_original"):
-            F += self._gw_traction_correction()
+            F += self._gw_traction_correction(solid_id)
         return -F
 
-    def _gw_traction_correction(self) -> np.ndarray:
-        """int_Gamma 2 kappa n . (E - D) ds (both GW variants: for kappa = eta they coincide)."""
+    def forces(self) -> dict[int, np.ndarray]:
+        """The force on every solid of the boundary, ``{solid_id: F}`` (see
+        :meth:`interface_force`; collective)."""
+        ids = np.unique(self.ci.boundary.solid_id[self.ci.boundary.wet])
+        return {int(i): self.interface_force(int(i)) for i in ids}
+
+    def _body_mask(self, solid_id: int):
+        """Point data: 1 at the interface points on segments of ``solid_id``, else 0."""
+        key = ("_body_mask", solid_id)
+        if key not in self._masks:
+            def values(x, n, seg, t):
+                b = self.ci.boundary
+                ok = seg >= 0
+                return np.where(ok, b.solid_id[np.where(ok, seg, 0)] == solid_id, False).astype(
+                    float)
+            self._masks[key] = self.ci.point_data((), f"solid {solid_id}", values)
+        return self._masks[key]
+
+    def _gw_traction_correction(self, solid_id: int | None = None) -> np.ndarray:
+        """int_Gamma 2 kappa n . (E - D) ds (both GW variants: for kappa = eta they coincide),
+        over the points of ``solid_id`` only if given."""
         cells = self.ci.cut.volume.cells
         gw = self._gw()
         vd = velocity_cell_dofs(self.W, cells).reshape(cells.size, 12)
@@ -853,6 +891,12 @@ class CutStokes:
                  else np.full(cells.size, self.eta))
         Hu = np.einsum("cei,ci->ce", gw.H, u_loc) - gw.h_of(self._ufs_at_interface())
         e = gw.e_minus_d(Hu).reshape(cells.size, gw.nb, 3)  # (k, s)
+        w = gw._wi
+        if solid_id is not None:
+            seg = self.ci.cut.interface.segment
+            ok = seg >= 0
+            w = w * np.where(ok, self.ci.boundary.solid_id[np.where(ok, seg, 0)] == solid_id,
+                             False)
         # n . (E - D) at the interface points: sum_k,s e_ks lambda_k (S_s n)
-        val = np.einsum("c,cks,cqk,cqsj,cq->j", kappa, e, gw._li, gw._Sn, gw._wi)
+        val = np.einsum("c,cks,cqk,cqsj,cq->j", kappa, e, gw._li, gw._Sn, w)
         return self.msh.comm.allreduce(2.0 * val, MPI.SUM)
