@@ -99,7 +99,8 @@ def channel_mbfm(k: float, fluid=1.0, comm=MPI.COMM_WORLD):
     geo = conforming_mesh(CHANNEL, obstacles=[Circle(C_CYL, R_CH, name="cyl", h=0.03 / k)],
                           h_far=0.15 / k, growth=0.3 / k, comm=comm)
     s = MBFMSolver(geo, fluid=fluid, bcs={"left": Velocity(parabolic_inflow(1.0, 0.0, 1.0)),
-                                          "right": "free"})
+                                          "right": "free", "bottom": "noslip",
+                                          "top": "noslip"})
     return s, s.solve()
 
 

@@ -69,7 +69,7 @@ from mpi4py import MPI
 
 from fsi_cutfem.geometry.conforming import Cilium, Circle, conforming_mesh
 from fsi_cutfem.io import write_json
-from fsi_cutfem.solvers import Free, MBFMSolver, Velocity, parabolic_inflow
+from fsi_cutfem.solvers import Free, MBFMSolver, NoSlip, Velocity, parabolic_inflow
 
 # %% [markdown]
 # ## Parameters
@@ -113,13 +113,15 @@ def build(resolution: float, comm=MPI.COMM_WORLD, flap: bool = True):
 # %% [markdown]
 # ## Solver
 #
-# Boundary conditions are given per name; sides that are not listed (the floor and the
-# ceiling) and the obstacle are no-slip walls. The solver builds the displacement, velocity
+# Boundary conditions are given per name (`geo.tags`); a box side that is not listed would
+# be stress-free (as in the cut solvers' `FluidBoundaryConditions`), an obstacle is a no-slip
+# wall. The solver builds the displacement, velocity
 # and the two pressures only because the geometry has a flexible solid: without one (the
 # cylinder alone, below) it is a Stokes solve on the fixed mesh with (u, p) only.
 
 # %%
-BCS = {"left": Velocity(parabolic_inflow(U, 0.0, H, ramp=RAMP)), "right": Free()}
+BCS = {"left": Velocity(parabolic_inflow(U, 0.0, H, ramp=RAMP)), "right": Free(),
+       "bottom": NoSlip(), "top": NoSlip()}
 
 
 def run(resolution: float, steps: int, comm=MPI.COMM_WORLD, out: str | None = None) -> dict:

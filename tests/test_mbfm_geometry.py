@@ -34,6 +34,10 @@ def _integral(m, form) -> float:
     return m.comm.allreduce(fem.assemble_scalar(fem.form(form)), MPI.SUM)
 
 
+#: no-slip floor and ceiling (an unlisted box side is stress-free)
+WALLS = {"bottom": NoSlip(), "top": NoSlip()}
+
+
 # ------------------------------------------------------------------------------- geometry
 def _many_bodies(comm):
     return conforming_mesh(
@@ -220,7 +224,8 @@ def flap_on_cylinder():
                                          angle_deg=90.0, name="flap", h=T / 2)],
                           h_far=H_CH / 6, growth=0.3)
     s = MBFMSolver(geo, fluid=1e-3, G_s=1e5, dt=1e-3,
-                   bcs={"left": Velocity(parabolic_inflow(0.2, 0.0, H_CH)), "right": Free()})
+                   bcs={"left": Velocity(parabolic_inflow(0.2, 0.0, H_CH)), "right": Free(),
+                         "bottom": NoSlip(), "top": NoSlip()})
     reps = s.run(3)
     return s, reps
 
@@ -271,7 +276,7 @@ def test_carreau_past_cylinder(channel_cylinder):
     """(Issue 25 d) shear thinning lowers the drag: Carreau (eta_0 = 1, eta_inf = 0.01,
     lambda = 1, n = 0.5) at u_max = 1 (wall shear ~ 7 / s): Newton converges quadratically;
     measured drag 10.12 vs 27.91 for the Newtonian eta_0 = 1 fluid (and 0.28 for eta_inf)."""
-    bcs = {"left": Velocity(parabolic_inflow(1.0, 0.0, 1.0)), "right": "free"}
+    bcs = {"left": Velocity(parabolic_inflow(1.0, 0.0, 1.0)), "right": "free", **WALLS}
     drag = {}
     for key, fl in (("eta_0", 1.0), ("eta_inf", 0.01),
                     ("carreau", Carreau(eta_0=1.0, eta_inf=0.01, lam=1.0, n=0.5))):
@@ -301,7 +306,7 @@ def test_body_force_poiseuille_is_exact(empty_channel):
     f, eta = 3.0, 0.5
     prof = lambda x: np.vstack([f * x[1] * (1.0 - x[1]) / (2 * eta), 0.0 * x[1]])  # noqa: E731
     s = MBFMSolver(empty_channel, fluid=eta, fluid_force=lambda t: (f, 0.0),
-                   bcs={"left": Velocity(prof), "right": Velocity(prof)})
+                   bcs={"left": Velocity(prof), "right": Velocity(prof), **WALLS})
     s.solve()
     X = s.V.tabulate_dof_coordinates()
     u = s.w.x.array[s._map["u"]].reshape(-1, 2)
@@ -318,10 +323,9 @@ def test_traction_pressure_and_timed_data(empty_channel):
     equals the constant at that time; the exact Poiseuille traction (callable of x, with its
     shear part) gives the exact flux; a ramped inflow carries the ramped flux."""
     p0, eta, L, H = 2.0, 1e-3, 2.0, 1.0
-    a = MBFMSolver(empty_channel, bcs={"left": Pressure(p0), "right": "free"})
-    b = MBFMSolver(empty_channel, bcs={"left": Traction((p0, 0.0)), "right": Free()})
-    c = MBFMSolver(empty_channel, bcs={"left": Pressure(lambda x, t: p0 * t), "right": "free"},
-                   dt=1.0)
+    a = MBFMSolver(empty_channel, bcs={"left": Pressure(p0), **WALLS})  # right: stress-free
+    b = MBFMSolver(empty_channel, bcs={"left": Traction((p0, 0.0)), "right": Free(), **WALLS})
+    c = MBFMSolver(empty_channel, bcs={"left": Pressure(lambda x, t: p0 * t), **WALLS}, dt=1.0)
     for s in (a, b):
         s.solve()
     c.step()  # t = 1: p = p0
@@ -337,7 +341,7 @@ def test_traction_pressure_and_timed_data(empty_channel):
     assert 1.0 < -a.fluxes()["left"] / q_exact < 1.1
     e = MBFMSolver(empty_channel, bcs={
         "left": Traction(lambda x: np.vstack([p0 + 0.0 * x[1], -eta * du(x[1])])),
-        "right": Traction(lambda x: np.vstack([0.0 * x[1], eta * du(x[1])]))})
+        "right": Traction(lambda x: np.vstack([0.0 * x[1], eta * du(x[1])])), **WALLS})
     e.solve()
     fe = e.fluxes()
     assert -fe["left"] == pytest.approx(q_exact, rel=1e-10)
@@ -345,7 +349,7 @@ def test_traction_pressure_and_timed_data(empty_channel):
     # a ramped parabolic inflow: half the flux at half the ramp time
     U, ramp = 0.3, 2.0
     s = MBFMSolver(empty_channel, bcs={"left": Velocity(parabolic_inflow(U, 0.0, 1.0, ramp)),
-                                       "right": "free"}, dt=1.0)
+                                       "right": "free", **WALLS}, dt=1.0)
     s.step()
     assert -s.fluxes()["left"] == pytest.approx(0.5 * 2.0 / 3.0 * U, rel=1e-12)
     s.step()
@@ -358,7 +362,7 @@ def test_solid_force_program_and_callable_agree():
     geo = conforming_mesh(((0.0, 0.0), (1.0, 1.0)),
                           solids=[Cilium(0.4, 0.04, base=(0.5, 0.0), name="c", h=0.02)],
                           h_far=0.2, comm=MPI.COMM_SELF)
-    kw = dict(fluid=1.0, G_s=1e3, dt=0.05, bcs={})
+    kw = dict(fluid=1.0, G_s=1e3, dt=0.05, bcs={n: "noslip" for n in BOX_SIDES})
     f0 = 2.0  # Euler-Bernoulli static tip deflection f0 T L^4 / (8 4 G I) = 0.3 T
     runs = [MBFMSolver(geo, solid_force={"type": "constant", "f": [f0, 0.0]}, **kw),
             MBFMSolver(geo, solid_force=lambda t: (f0, 0.0), **kw),
@@ -381,6 +385,30 @@ def test_solid_force_program_and_callable_agree():
     # f0 x area = 0.032 N/m; measured 0.026 after 2 steps)
     F = runs[0].forces()["c"]
     assert -f0 * 0.016 < F[0] < -0.5 * f0 * 0.016
+
+
+def test_cut_solver_boundary_conditions_accepted(channel_cylinder):
+    """The cut solvers' FluidBoundaryConditions (by integer tag, unlisted sides stress-free)
+    give the same solve as the named conditions; integer tags work in the dict too."""
+    from fsi_cutfem.fluid.boundary import FluidBoundaryConditions
+    from fsi_cutfem.geometry import BOTTOM, LEFT, TOP
+    g = parabolic_inflow(1.0, 0.0, 1.0)
+    geo = channel_cylinder
+    runs = [MBFMSolver(geo, bcs=FluidBoundaryConditions(geo.facet_tags).velocity(LEFT, g)
+                       .no_slip(BOTTOM, TOP)),
+            MBFMSolver(geo, bcs={"left": Velocity(g), "bottom": NoSlip(), "top": NoSlip()}),
+            MBFMSolver(geo, bcs={LEFT: Velocity(g), BOTTOM: "noslip", TOP: "noslip",
+                                 "right": Free(), geo.tags["cyl"]: NoSlip()})]
+    for s in runs:
+        s.solve()
+    ref = runs[1].w.x.array
+    for s in (runs[0], runs[2]):
+        assert np.allclose(s.w.x.array, ref, rtol=0, atol=1e-12 * np.max(np.abs(ref)))
+    assert runs[1].bc_specs["right"] == Free()  # the default of a box side
+    with pytest.raises(ValueError, match="periodic"):
+        MBFMSolver(geo, bcs=FluidBoundaryConditions(geo.facet_tags).periodic_x())
+    with pytest.raises(ValueError, match="two conditions"):
+        MBFMSolver(geo, bcs={"left": Free(), LEFT: NoSlip()})
 
 
 def test_bad_solver_input_is_reported(channel_cylinder, empty_channel):

@@ -23,10 +23,12 @@ Mooney-Rivlin / neo-Hookean solids):
 - interface (eqs. 2.11-2.12): ``u = (d - d_n) / dt`` (backward Euler, appendix A.1) and
   ``n_f . sigma_f + n_s . sigma_s = 0``; clamp: d = 0, u = 0;
 - boundary conditions per box side or obstacle (the ``bcs`` argument): :class:`NoSlip`
-  (u = 0, the default), :class:`Velocity` (u = g, e.g. :func:`parabolic_inflow`),
-  :class:`Traction` (sigma n = t), :class:`Pressure` (sigma n = -p n), :class:`Free`
-  (sigma n = 0). The box sides and obstacles do not move, so the reference and current
-  boundaries coincide there.
+  (u = 0, the default of an obstacle), :class:`Velocity` (u = g, e.g.
+  :func:`parabolic_inflow`), :class:`Traction` (sigma n = t), :class:`Pressure`
+  (sigma n = -p n), :class:`Free` (sigma n = 0, the default of a box side, as in the cut
+  solvers' :class:`~fsi_cutfem.fluid.boundary.FluidBoundaryConditions`, also accepted). The
+  box sides and obstacles do not move, so the reference and current boundaries coincide
+  there.
 
 Discretisation with solids: one mixed space on the whole mesh, ``d`` (P2 vector: solid
 displacement in Omega_s, mesh displacement in Omega_f, continuous), ``u`` (P2 vector: fluid
@@ -115,7 +117,7 @@ class MeshInversionError(RuntimeError):
 # --------------------------------------------------------------------- boundary conditions
 @dataclass(frozen=True)
 class NoSlip:
-    """u = 0 on a fixed wall (the default on every box side and obstacle)."""
+    """u = 0 on a fixed wall (the default on every obstacle)."""
 
 
 @dataclass(frozen=True)
@@ -148,7 +150,8 @@ class Pressure:
 
 @dataclass(frozen=True)
 class Free:
-    """Stress free, sigma n = 0 (the natural condition; an outflow)."""
+    """Stress free, sigma n = 0 (the natural condition; an outflow; the default on every box
+    side)."""
 
 
 _ALIASES = {"noslip": NoSlip(), "no-slip": NoSlip(), "no_slip": NoSlip(), "wall": NoSlip(),
@@ -353,7 +356,7 @@ class MBFMSolver:
                               solids=[Cilium(l, T, base=(x_f, 0), name="flap")])
         solver = MBFMSolver(geo, fluid=1e-3, G_s=1e5,
                             bcs={"left": Velocity(parabolic_inflow(U, 0, H)),
-                                 "right": Free()})
+                                 "right": Free(), "bottom": NoSlip(), "top": NoSlip()})
         solver.run(5)
         solver.forces()                      # {"cylinder": [Fx, Fy], "flap": [Fx, Fy]}
 
@@ -366,13 +369,16 @@ class MBFMSolver:
             solid name -> value.
         G_II: Mooney-Rivlin modulus G_sII (Pa, >= 0; 0 = neo-Hookean), one value or a dict.
         bcs: boundary conditions by name (``geometry.tags``: ``"left"``, ``"right"``,
-            ``"bottom"``, ``"top"``, obstacle names): :class:`NoSlip`, :class:`Velocity`,
-            :class:`Traction`, :class:`Pressure`, :class:`Free` or the strings ``"noslip"``,
-            ``"free"``. Unlisted sides and obstacles are no-slip walls. A solid's wet boundary
-            is the FSI interface and its clamp is fixed: they take no condition. Where a
-            velocity boundary meets a no-slip one, no-slip wins at the shared nodes. Default
-            (None): the pressure-driven channel of thesis 4.5.2, ``Pressure(p_right +
-            pressure_drop)`` left and ``Pressure(p_right)`` right.
+            ``"bottom"``, ``"top"``, obstacle names; or their integer tags):
+            :class:`NoSlip`, :class:`Velocity`, :class:`Traction`, :class:`Pressure`,
+            :class:`Free` or the strings ``"noslip"``, ``"free"``; or the cut solvers'
+            :class:`~fsi_cutfem.fluid.boundary.FluidBoundaryConditions` of
+            ``geometry.facet_tags``. As there, an unlisted box side is stress-free (sigma n =
+            0); an unlisted obstacle is a no-slip wall. A solid's wet boundary is the FSI
+            interface and its clamp is fixed: they take no condition. Where a velocity
+            boundary meets a no-slip one, no-slip wins at the shared nodes. Default (None):
+            the pressure-driven channel of thesis 4.5.2, ``Pressure(p_right +
+            pressure_drop)`` left, ``Pressure(p_right)`` right, no-slip bottom and top.
         pressure_drop: p_1 - p_2 (Pa) of the default ``bcs`` (default 10); only without bcs.
         p_right: outlet pressure p_2 (Pa) of the default ``bcs``.
         fluid_force: body force on the fluid f_f (N m^-3, uniform): a 2-vector, a callable
@@ -464,7 +470,7 @@ class MBFMSolver:
                     raise ValueError(f"{k} must be finite, got {v!r}")
             self.pressure_drop = float(pressure_drop)
             bcs = {"left": Pressure(self.p_right + self.pressure_drop),
-                   "right": Pressure(self.p_right)}
+                   "right": Pressure(self.p_right), "bottom": NoSlip(), "top": NoSlip()}
         elif pressure_drop is not None:
             raise ValueError("pressure_drop/p_right set the default bcs; with bcs give the "
                              "Pressure conditions there")
@@ -667,16 +673,34 @@ class MBFMSolver:
         self._writer = None
 
     # ------------------------------------------------------------------------------------------
-    def _resolve_bcs(self, bcs: dict) -> dict:
-        """Validated conditions of every fluid boundary: box sides and obstacles (default
-        no-slip), in the order given, the defaults after."""
-        if not isinstance(bcs, dict):
-            raise TypeError(f"bcs must be a dict name -> condition, got {type(bcs).__name__}")
+    def _resolve_bcs(self, bcs) -> dict:
+        """Validated conditions of every fluid boundary, by name, in the order given: the box
+        sides (default stress-free, as :class:`~fsi_cutfem.fluid.boundary.FluidBoundaryConditions`
+        of the cut solvers) and the obstacles (default no-slip), the defaults after."""
+        from fsi_cutfem.fluid.boundary import FluidBoundaryConditions
         geo = self.geometry
-        open_names = [n for n in ("left", "right", "bottom", "top")] + \
-            [b.name for b in geo.obstacles]
+        if isinstance(bcs, FluidBoundaryConditions):  # the cut solvers' object, by tag
+            if bcs.periodic:
+                raise ValueError("periodic_x: the body-fitted solver has no periodic "
+                                 "constraint")
+            spec = {}
+            if bcs.dirichlet is not None:
+                spec.update({t: Velocity(g) for t, g in bcs.dirichlet[1].items()})
+            if bcs.pressure_bcs is not None:
+                spec.update({t: Pressure(p) for t, p in bcs.pressure_bcs[1].items()})
+            bcs = spec
+        if not isinstance(bcs, dict):
+            raise TypeError(f"bcs must be a dict name -> condition or FluidBoundaryConditions, "
+                            f"got {type(bcs).__name__}")
+        sides = ["left", "right", "bottom", "top"]
+        open_names = sides + [b.name for b in geo.obstacles]
+        by_tag = {t: n for n, t in geo.tags.items()}
         out = {}
         for name, spec in bcs.items():
+            if isinstance(name, (int, np.integer)) and not isinstance(name, bool):
+                if int(name) not in by_tag:
+                    raise ValueError(f"bcs: unknown boundary tag {name}; known: {geo.tags}")
+                name = by_tag[int(name)]
             if isinstance(spec, str):
                 if spec.lower() not in _ALIASES:
                     raise ValueError(f"bcs[{name!r}]: unknown condition {spec!r}; use "
@@ -694,9 +718,13 @@ class MBFMSolver:
                                      f"(u = d_dot) and its clamp is fixed; they take no "
                                      f"condition")
                 raise ValueError(f"bcs: unknown boundary {name!r}; known: {open_names}")
+            if name in out:
+                raise ValueError(f"bcs: boundary {name!r} has two conditions")
             out[name] = spec
-        for name in open_names:
-            out.setdefault(name, NoSlip())
+        for name in sides:
+            out.setdefault(name, Free())
+        for b in geo.obstacles:
+            out.setdefault(b.name, NoSlip())
         return out
 
     def _facets(self, name: str) -> np.ndarray:
