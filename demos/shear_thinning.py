@@ -16,9 +16,10 @@ Studies (positional ``STUDY``; default ``all`` = channel, newton, kappa, cost):
   (the wall shear rate 23 s^-1 of the H = 1 m channel: lambda gamma_dot from 0 at the centre to
   23 at the walls).
 * ``newton``: Newton's residuals for eta_0 / eta_inf = 1, 10, 1e3, 7e4 (n = 0.2, the saliva
-  index) on the fitted channel (N = 16) and on one cilium step of the default scene with the
-  same viscosity ratios; the automatic continuation in eta_0 / eta_inf is reported where it
-  ran.
+  index) on the fitted channel (N = 16) and on the first steps of a chapter-7 cilium
+  (``CILIUM_STEP_SCENE``, the saliva parameters with eta_inf = eta_0 / ratio; at 7e4 also with
+  the monolithic line search); the automatic continuation in eta_0 / eta_inf is reported
+  where it ran.
 * ``kappa``: the choice of the GW parameter kappa for a shear-rate-dependent viscosity. A
   manufactured cylinder: the velocity and pressure of the Stokes cylinder of thesis eq. 4.57
   (``demos/cylinder.py``) with the body force that makes them a Carreau solution
@@ -41,8 +42,8 @@ keeps the others):
   for the cut-wall channel, plus ``angle_deg``), ``model``.
 * ``newton``: ``{ratio: [residuals]}`` for the channel, ``quadratic`` ({ratio: r_{k+1} / r_k^2
   of the last iterations}), ``continuation`` ({ratio: stages}), ``cilium`` ({ratio:
-  {"iterations", "residuals" [fluid, solid] per iteration, "fluid_only" (the cut Carreau
-  Newton on the frozen cilium geometry of that step: residuals)}}).
+  {"iterations" per step, "residuals" [fluid, solid] per iteration and step, "failed" (the
+  message, if a step failed)}}), ``cilium_line_search`` (the same at 7e4 with the line search).
 * ``kappa``: ``{ratio: {choice: {"factor": [...], "err_u": {h: [...]}, "kappa_range": [min,
   max] of kappa_K over the cut cells}}}``, ``accurate_factor_range`` ({ratio: {choice: [lo,
   hi] of the factors whose error is within 2x of the best of all choices at the finest h}}),
@@ -188,26 +189,46 @@ def _quadratic_constants(hist):
     return [h[k + 1] / h[k] ** 2 for k in range(1, len(h) - 1)]
 
 
-def _cilium_step(ratio: float, steps: int) -> dict:
-    """The default scene with a Carreau fluid of eta_0 / eta_inf = ratio (n = 0.2, lambda =
-    1e-3 s: lambda gamma_dot ~ 1 ... 10 at the cilium): ``steps`` steps of 2e-4 s; the
-    monolithic residuals of each step, then the cut Carreau Newton alone on the last step's
-    frozen geometry with the solid's velocity as interface data (fluid-only residuals)."""
-    from fsi_cutfem.scenes import load_scene
+#: the chapter-7 cilium (L = 0.5 mm, G_s = 1 MPa, two-stroke force f1 = 4e5 N m^-3, dt1 =
+#: 0.02 s, dt2 = 0.04 s, periodic 1 mm channel) at twice the thickness, T_c = 20 um, so that
+#: the mesh that resolves it (h < T_c / 1.5) has a quarter of the cells of the thesis' case
+CILIUM_STEP_SCENE = {
+    "scene": {"name": "newton_cilium_step"},
+    "domain": {"kind": "channel", "width": 1e-3, "height": 1e-3},
+    "mesh": {"n": [76, 54], "band_y": [0.0, 5e-4, 3.0]},
+    "cilium": [{"x": 5e-4, "length": 5e-4, "thickness": 2e-5, "model": "neo_hookean",
+                "modulus": 1e6}],
+    "actuation": {"type": "two_stroke", "f1": 4e5, "dt1": 0.02, "dt2": 0.04},
+    "time": {"cycles": 1, "dt": 1e-5, "adaptive": True, "tolerance": 0.75},
+    "output": {"plots": False},
+}
+
+
+def _cilium_steps(ratio: float, steps: int, line_search: bool) -> dict:
+    """``steps`` steps of 1e-5 s of :data:`CILIUM_STEP_SCENE` in a Carreau fluid with the
+    saliva parameters (eta_0 = 70 Pa s, lambda = 100 s, n = 0.2) but eta_inf = eta_0 / ratio:
+    the monolithic Newton's iterations and residuals [fluid, solid] of each step."""
     from fsi_cutfem.scenes.runner import Simulation
-    sc = load_scene(ROOT / "scenes" / "default.toml", ["output.plots=false"])
-    sc["fluid"] = {"model": "carreau", "eta_0": 1.0, "eta_inf": 1.0 / ratio, "lambda": 1e-3,
-                   "n": 0.2, "kappa_viscosity": "local", "inertia": False,
-                   "interface_scheme": "conservative"}
     from fsi_cutfem.scenes.schema import validate_scene
+    sc = json.loads(json.dumps(CILIUM_STEP_SCENE))
+    sc["fluid"] = {"model": "carreau", "eta_0": 70.0, "eta_inf": 70.0 / ratio,
+                   "lambda": 100.0, "n": 0.2}
+    sc["time"]["max_newton"] = 40
     sc = validate_scene(sc)
-    tmp = tempfile.mkdtemp(prefix="shear_thinning_newton_")
-    sim = Simulation(sc, out=Path(tmp) / "run", comm=MPI.COMM_SELF, progress=False)
+    comm = MPI.COMM_WORLD
+    tmp = comm.bcast(tempfile.mkdtemp(prefix="shear_thinning_newton_") if comm.rank == 0
+                     else None, root=0)
+    sim = Simulation(sc, out=Path(tmp) / "run", comm=comm, progress=False)
     fsi = sim.fsi
-    out = {"iterations": [], "residuals": []}
-    t, dt = 0.0, 2e-4
+    fsi.line_search = line_search
+    out = {"iterations": [], "residuals": [], "line_search": line_search}
+    t, dt = 0.0, 1e-5
     for _ in range(steps):
-        rep = fsi.step(t + dt)
+        try:
+            rep = fsi.step(t + dt)
+        except Exception as exc:  # a failed step is a result of this study
+            out["failed"] = str(exc)
+            break
         t += dt
         out["iterations"].append(rep.iterations)
         out["residuals"].append(rep.residuals)
@@ -225,12 +246,14 @@ def study_newton(quick: bool) -> dict:
         _log(f"newton channel ratio {r:g}: residuals {['%.2e' % v for v in hist]}, "
              f"continuation {cont}")
         t0 = time.perf_counter()
-        try:
-            c = _cilium_step(r, 2 if quick else 3)
-        except Exception as exc:  # reported: a failed cilium step is a result of this study
-            c = {"failed": str(exc)}
-        out["cilium"][f"{r:g}"] = c
-        _log(f"newton cilium ratio {r:g}: {c.get('iterations', c)} ({time.perf_counter() - t0:.0f} s)")
+        out["cilium"][f"{r:g}"] = c = _cilium_steps(r, 1 if quick else 3, False)
+        _log(f"newton cilium ratio {r:g}: {c['iterations']} {c.get('failed', '')} "
+             f"({time.perf_counter() - t0:.0f} s)")
+    if not quick:  # the line search at saliva's ratio
+        r = RATIOS[-1]
+        out["cilium_line_search"] = c = _cilium_steps(r, 3, True)
+        _log(f"newton cilium ratio {r:g} with the line search: {c['iterations']} "
+             f"{c.get('failed', '')}")
     return out
 
 

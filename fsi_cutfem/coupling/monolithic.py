@@ -178,6 +178,11 @@ class MonolithicFSI:
             the factors at hand (a back-substitution; default True): the state's Newton
             stopping error, which differs between rank counts, drops by the iteration's
             contraction (see :meth:`_final_correction`).
+        line_search: backtracking on the residual norm when an update raised it
+            (:meth:`_backtrack`); default off: it helps the strongly shear-thinning saliva
+            steps but slows moderately thinning ones, as the frozen-geometry Jacobian's update
+            is not always a descent direction of the residual norm (measured by
+            ``demos/shear_thinning.py newton``, results/shear_thinning.json ``newton.cilium``).
         gcl: geometrically conservative interface velocity u_s* = d_dot + alpha n (see
             :meth:`_interface_velocity_terms`): its flux through the current boundary is
             the area swept in the step. Default True; False is the thesis' d_dot.
@@ -195,7 +200,8 @@ class MonolithicFSI:
                  predictor: bool = True, predictor_order: int = 2, chord: bool = False,
                  chord_ratio: float = 0.2,
                  final_correction: bool = True,
-                 gcl: bool = True, interface_continuity: bool = True, bcs=None):
+                 gcl: bool = True, interface_continuity: bool = True, bcs=None,
+                 line_search: bool = False):
         if bcs is not None:
             if dirichlet is not None or pressure_bcs is not None or periodic is not None:
                 raise ValueError("give bcs or dirichlet/pressure_bcs/periodic, not both")
@@ -224,6 +230,10 @@ class MonolithicFSI:
                                ghost_penalty=ghost_penalty, pressure_point=pressure_point,
                                interface_continuity=self.interface_continuity)
         self.model = self.fluid.model
+        # the backtracking line search: off by default (plain Newton, as the thesis); see
+        # the ``line_search`` argument for what it does and does not help
+        self.line_search = bool(line_search)
+        self.line_search_steps = 0  # trial states taken by the line search over the run
         self.eta = self.fluid.eta  # the viscosity scale (eta of a Newtonian fluid) [Pa s]
         self.kappa = self.fluid.kappa  # constant GW viscosity, None when local per cut cell
         self.periodic = None
@@ -404,7 +414,8 @@ class MonolithicFSI:
             # the model's viscous stress tau(G) and its tangent at the points (eq. 6.1):
             # d(tau n)_alpha / d u_(a,gamma) = sum_j,l d tau_alpha,j / d G_gamma,l d_l psi_a n_j
             G = np.einsum("cai,cqaj->cqij", u_loc.reshape(nc, 6, 2), grad)
-            tau, dtau, _ = stress_and_tangent(self.model, G, fl.parameter_values())
+            tau, dtau, _ = stress_and_tangent(self.model, G, fl.parameter_values(),
+                                              float(fl.theta.value))
             Tu = np.einsum("cqijkl,cqal,cqj->cqiak", dtau, grad, n).reshape(nc, nq, 2, 12)
             t_visc = np.einsum("cqij,cqj->cqi", tau, n)
         lam = np.stack([1 - ref[..., 0] - ref[..., 1], ref[..., 0], ref[..., 1]], -1)
@@ -580,39 +591,27 @@ class MonolithicFSI:
         split = 0
         lu, kept = None, []
         rep.factorizations = 0
+        prev = None  # (state before the last update, the update, its merit) for the search
         for it in range(self.max_iterations + 1):
             t0 = time.perf_counter()
             if it > 0 or (self.predictor and self._rate is not None):
-                try:
-                    b = self._boundary()
-                except ValueError as e:  # boundary facets inverted by an overshooting iterate
-                    self._release(lu, kept)
-                    raise FSINewtonError(
-                        f"iterate {it} at t = {t_new} inverts solid boundary elements ({e}); "
-                        "reduce dt (the step is retried with half the step)") from e
-                try:
-                    self.fluid.recut(b)
-                except DegenerateCutError as e:  # collective: raised on every rank
-                    self._release(lu, kept)
-                    raise FSINewtonError(
-                        f"iterate {it} at t = {t_new}: the solid cannot be cut into the fluid "
-                        f"mesh ({e}); a smaller step helps when an overshooting iterate "
-                        "caused it; if the cilium really closes a fluid gap narrower than a "
-                        "cell (self-contact, contact with another cilium or a wall), refine "
-                        "the fluid mesh there") from e
-                self._check_thin()
-                self._check_periodic_sides()
+                self._recut_current(it, t_new, lu, kept)
             split = max(split, self.split_cells)
             t1 = time.perf_counter()
-            try:
-                J, r, store, extra = self._system()
-            except DegenerateCutError as e:  # collective (a singular cut-cell matrix)
-                self._release(lu, kept)
-                raise FSINewtonError(f"iterate {it} at t = {t_new}: {e}") from e
+            J, r, store, extra = self._system_or_fail(it, t_new, lu, kept)
             t2 = time.perf_counter()
             tim["cut"] += t1 - t0
             tim["assemble"] += t2 - t1
             rn = [float(v) for v in self._block_norms]
+            # backtracking (nonlinear fluids only; a Newtonian fluid's iteration is unchanged):
+            # when the update raised the residual, take a fraction of it. From the second
+            # update on: the first one brings the fluid traction into the solid residual
+            # (~0 before), whose rise is no sign of overshoot
+            if self.line_search and prev is not None and it >= 2:
+                merit = sum(v * v for v in rn)
+                if not np.isfinite(merit) or merit > prev[2]:
+                    J, r, store, extra, rn = self._backtrack(prev, J, r, store, extra, rn, it,
+                                                             t_new, lu, kept, tim)
             rep.residuals.append(rn)
             _log.debug("t = %g, iteration %d: residuals fluid %.3e solid %.3e, %d cut cells",
                        t_new, it, rn[0], rn[1], self.comm.allreduce(
@@ -676,7 +675,10 @@ class MonolithicFSI:
             r.scale(-1.0)
             lu.solve(r, dx)
             tim["solve"] += lu.timings["solve"]
+            x_before = (self.fluid.w.x.array.copy(), self.solid.w.x.array.copy())
             store(dx)
+            prev = (x_before, (self.fluid.w.x.array - x_before[0],
+                               self.solid.w.x.array - x_before[1]), sum(v * v for v in rn))
             dx.destroy()
             r.destroy()
             if not fresh:
@@ -712,6 +714,78 @@ class MonolithicFSI:
         self.t = t_new
         rep.timings = tim
         return rep
+
+    def _recut_current(self, it: int, t_new: float, lu, kept) -> None:
+        """Re-cut the fluid mesh with the current solid boundary (collective); a geometry
+        failure of the iterate is an :class:`FSINewtonError` (a failed step)."""
+        try:
+            b = self._boundary()
+        except ValueError as e:  # boundary facets inverted by an overshooting iterate
+            self._release(lu, kept)
+            raise FSINewtonError(
+                f"iterate {it} at t = {t_new} inverts solid boundary elements ({e}); "
+                "reduce dt (the step is retried with half the step)") from e
+        try:
+            self.fluid.recut(b)
+        except DegenerateCutError as e:  # collective: raised on every rank
+            self._release(lu, kept)
+            raise FSINewtonError(
+                f"iterate {it} at t = {t_new}: the solid cannot be cut into the fluid "
+                f"mesh ({e}); a smaller step helps when an overshooting iterate "
+                "caused it; if the cilium really closes a fluid gap narrower than a "
+                "cell (self-contact, contact with another cilium or a wall), refine "
+                "the fluid mesh there") from e
+        self._check_thin()
+        self._check_periodic_sides()
+
+    def _system_or_fail(self, it: int, t_new: float, lu, kept):
+        try:
+            return self._system()
+        except DegenerateCutError as e:  # collective (a singular cut-cell matrix)
+            self._release(lu, kept)
+            raise FSINewtonError(f"iterate {it} at t = {t_new}: {e}") from e
+
+    def _backtrack(self, prev, J, r, store, extra, rn, it: int, t_new: float, lu, kept, tim):
+        """The last update raised the residual (the sum of the squared block norms, both in
+        N/m): try half of it, a quarter, ... (up to 4 trials) and take the first trial below
+        the residual before the update. If none is, keep the trial (the full update included)
+        with the smallest residual: with a frozen-geometry Jacobian the update need not be a
+        descent direction, and a step that first raises the residual may still converge (a
+        beam in a moderately shear-thinning fluid rises 50x at its second update and
+        converges in 11), so failing to find a decrease must not stall the iteration."""
+        (xf0, xs0), (dxf, dxs), merit0 = prev
+        best = (sum(v * v for v in rn), 1.0, (J, r, store, extra, rn))
+        alpha = 1.0
+        for _ in range(4):
+            alpha *= 0.5
+            self.fluid.w.x.array[:] = xf0 + alpha * dxf
+            self.solid.w.x.array[:] = xs0 + alpha * dxs
+            t0 = time.perf_counter()
+            self._recut_current(it, t_new, lu, kept)
+            t1 = time.perf_counter()
+            sysm = self._system_or_fail(it, t_new, lu, kept)
+            tim["cut"] += t1 - t0
+            tim["assemble"] += time.perf_counter() - t1
+            trn = [float(v) for v in self._block_norms]
+            self.line_search_steps += 1
+            merit = sum(v * v for v in trn) if all(np.isfinite(trn)) else np.inf
+            if merit < best[0]:
+                for m in [best[2][0], best[2][1], *best[2][3]]:
+                    m.destroy()
+                best = (merit, alpha, (*sysm, trn))
+            else:
+                for m in [sysm[0], sysm[1], *sysm[3]]:
+                    m.destroy()
+            if merit <= (1 - 1e-4 * alpha) * merit0:
+                break
+        a = best[1]
+        if a != alpha:  # the state of the chosen trial (its system is the one kept)
+            self.fluid.w.x.array[:] = xf0 + a * dxf
+            self.solid.w.x.array[:] = xs0 + a * dxs
+            self._recut_current(it, t_new, lu, kept)
+        _log.debug("t = %g, iteration %d: line search took %.3g of the update", t_new, it, a)
+        J, r, store, extra, rn = best[2]
+        return J, r, store, extra, rn
 
     def _predictor_rates(self, dt: float):
         """Mean rates over the coming step of the extrapolated state (fluid, solid).

@@ -58,11 +58,13 @@ def viscosity_and_slope(model: FluidModel, s, P: dict | None = None):
     return z.real.copy(), z.imag / h
 
 
-def stress_and_tangent(model: FluidModel, G: np.ndarray, P: dict | None = None):
+def stress_and_tangent(model: FluidModel, G: np.ndarray, P: dict | None = None,
+                       theta: float = 1.0):
     """Viscous stress tau(G) = 2 eta(s) D and d tau_ij / d G_kl at velocity gradients G.
 
     With D = sym G and s = 2 D : D: d tau_ij / d G_kl = eta (d_ik d_jl + d_jk d_il)
-    + 8 (d eta / ds) D_ij D_kl.
+    + 8 theta (d eta / ds) D_ij D_kl (theta = 1: the derivative; theta < 1: the Newton-Picard
+    tangent of the solvers).
 
     Args:
         G: velocity gradients float[..., 2, 2] (G[i, j] = d u_i / d x_j).
@@ -77,7 +79,8 @@ def stress_and_tangent(model: FluidModel, G: np.ndarray, P: dict | None = None):
     e = np.eye(2)
     sym4 = np.einsum("ik,jl->ijkl", e, e) + np.einsum("jk,il->ijkl", e, e)
     dtau = (eta[..., None, None, None, None] * sym4
-            + 8.0 * deta[..., None, None, None, None] * np.einsum("...ij,...kl->...ijkl", D, D))
+            + 8.0 * theta * deta[..., None, None, None, None]
+            * np.einsum("...ij,...kl->...ijkl", D, D))
     return tau, dtau, eta
 
 

@@ -257,13 +257,27 @@ class CutStokes:
         else:  # residual F(w; v, q) of the current state
             u, p = ufl.split(self.w)
         self._u_form = u
+        # a nonlinear model's viscosity in the forms: eta(s_theta), s_theta = s(u_lin) +
+        # theta (s(u) - s(u_lin)), s = gamma_dot^2, with u_lin a copy of the state made before
+        # every assembly. The residual is exact for any theta (s_theta = s(u) there); the
+        # Jacobian is Newton's for theta = 1 and the Picard (frozen-viscosity, Kacanov)
+        # linearisation for theta = 0 (see :attr:`theta`)
+        self.theta = fem.Constant(msh, 1.0)
+        eta_nl = None
+        if not model.linear:
+            self._w_lin = fem.Function(W, name="w_lin")
+            u_lin = ufl.split(self._w_lin)[0]
+            s_lin = shear_rate_squared(rate_of_deformation(ufl.grad(u_lin)))
+            s_u = shear_rate_squared(rate_of_deformation(ufl.grad(u)))
+            eta_nl = model.viscosity(s_lin + self.theta * (s_u - s_lin), self.P)
+        self._eta_nl = eta_nl
         eta_s = self._stabilization_viscosity(u)
-        sigma = cauchy_stress(model, u, p, self.P)
+        sigma = cauchy_stress(model, u, p, self.P, viscosity=eta_nl)
         if body_force is None or isinstance(body_force, ufl.core.expr.Expr):
             f = body_force
         else:
             f = fem.Constant(msh, np.asarray(body_force, float))
-        a = fluid_volume_residual(model, u, p, v, q, self.P, ci.dx)
+        a = fluid_volume_residual(model, u, p, v, q, self.P, ci.dx, viscosity=eta_nl)
         L = None
         if method == "gw_modified":
             a = a + consistency_traction(v, sigma, n, ci.dGamma)
@@ -347,6 +361,8 @@ class CutStokes:
         a shear-rate-dependent one (UFL expression; Newton differentiates it)."""
         if self.model.linear:
             return self.P["viscosity"]
+        if u is self._u_form and self._eta_nl is not None:
+            return self._eta_nl
         D = rate_of_deformation(ufl.grad(u))
         return self.model.viscosity(shear_rate_squared(D), self.P)
 
@@ -498,7 +514,8 @@ class CutStokes:
             return np.full(nc, self.kappa), np.zeros((nc, 12))
         if u_loc is None:
             u_loc = self.w.x.array[velocity_cell_dofs(self.W, gw.cells).reshape(nc, 12)]
-        return interface_kappa(self.model, gw, u_loc, self.parameter_values())
+        kap, dkap = interface_kappa(self.model, gw, u_loc, self.parameter_values())
+        return kap, float(self.theta.value) * dkap
 
     def _apply_bc_values(self):
         """Put the constrained values into the state (then Newton residuals need no lifting)."""
@@ -533,6 +550,7 @@ class CutStokes:
         """Newton Jacobian of a nonlinear model at the current state (constrained rows and
         columns identity)."""
         t0 = time.perf_counter()
+        self._w_lin.x.array[:] = self.w.x.array
         J = self.J.assemble_matrix(bcs=self.bcs, A=self._reusable_matrix() if reuse else None)
         if self.method == "gw_modified":
             vd, _, K = self.gw_residual_terms()
@@ -545,6 +563,7 @@ class CutStokes:
         state is first given its constrained values)."""
         t0 = time.perf_counter()
         self._apply_bc_values()
+        self._w_lin.x.array[:] = self.w.x.array
         r = self.F.assemble_vector(bcs=self.bcs, x0=self.w.x.petsc_vec, alpha=-1.0)
         if self.method == "gw_modified":
             vd, res, _ = self.gw_residual_terms(jacobian=False)

@@ -123,14 +123,22 @@ class FluidModel:
         return f"{self.name} ({ps})"
 
     # ------------------------------------------------------------------ stress
-    def viscous_stress(self, L, P: Mapping, fields=None):
-        """Extra (viscous + polymeric) stress tau of the model for the velocity gradient L."""
-        D = rate_of_deformation(L)
-        return 2.0 * self.viscosity(shear_rate_squared(D), P) * D
+    def viscous_stress(self, L, P: Mapping, fields=None, viscosity=None):
+        """Extra (viscous + polymeric) stress tau of the model for the velocity gradient L.
 
-    def stress(self, L, p, P: Mapping, fields=None):
+        Args:
+            viscosity: the viscosity to use instead of eta(gamma_dot(L)) (a UFL expression):
+                the solvers pass one that equals eta(gamma_dot(L)) at the linearisation
+                point but whose derivative is scaled (the Newton-Picard tangent of
+                :mod:`fsi_cutfem.fluid.stokes`).
+        """
+        D = rate_of_deformation(L)
+        eta = self.viscosity(shear_rate_squared(D), P) if viscosity is None else viscosity
+        return 2.0 * eta * D
+
+    def stress(self, L, p, P: Mapping, fields=None, viscosity=None):
         """Cauchy stress sigma = tau - p I [Pa]."""
-        return self.viscous_stress(L, P, fields) - p * ufl.Identity(L.ufl_shape[0])
+        return self.viscous_stress(L, P, fields, viscosity) - p * ufl.Identity(L.ufl_shape[0])
 
     def extra_residual(self, u, fields, tests, P, dx):
         """Weak forms of the model's extra equations (None: no extra fields)."""
@@ -273,16 +281,17 @@ def viscous_stress(model: FluidModel, u, P: Mapping, fields=None):
     return model.viscous_stress(ufl.grad(u), P, fields)
 
 
-def cauchy_stress(model: FluidModel, u, p, P: Mapping, fields=None):
+def cauchy_stress(model: FluidModel, u, p, P: Mapping, fields=None, viscosity=None):
     """sigma(u, p) of ``model`` for the Eulerian velocity u [Pa] (eq. 2.5 / 2.6 / 6.3)."""
-    return model.stress(ufl.grad(u), p, P, fields)
+    return model.stress(ufl.grad(u), p, P, fields, viscosity)
 
 
-def fluid_volume_residual(model: FluidModel, u, p, v, q, P: Mapping, dx, f=None, fields=None):
+def fluid_volume_residual(model: FluidModel, u, p, v, q, P: Mapping, dx, f=None, fields=None,
+                          viscosity=None):
     """Volume terms of the fluid residual, eq. (4.19) / (6.1): (D(v), sigma(u, p)) - (q, div u)
     [- (v, f)] over ``dx``, with the model's stress. Linear in (u, p) for linear models: then
     trial functions may be passed for (u, p) to get the bilinear form."""
-    a = (ufl.inner(ufl.sym(ufl.grad(v)), cauchy_stress(model, u, p, P, fields)) * dx
+    a = (ufl.inner(ufl.sym(ufl.grad(v)), cauchy_stress(model, u, p, P, fields, viscosity)) * dx
          - q * ufl.div(u) * dx)
     if f is not None:
         a = a - ufl.inner(f, v) * dx
