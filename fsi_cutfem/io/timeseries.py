@@ -1,7 +1,9 @@
 """Crash-safe CSV time series of scalar quantities (tip position, flow rate, step size ...).
 
-One header line with the column names, then one line per :meth:`TimeSeriesWriter.append`.
-Every line is flushed and ``os.fsync``-ed when written, so a crash loses at most the line
+Optional comment lines ``# key=value`` first (the run id of a scene run: pandas reads the
+file with ``read_csv(path, comment="#")``, numpy with ``genfromtxt(path, delimiter=",",
+names=True, skip_header=K)``), then one header line with the column names, then one line per
+:meth:`TimeSeriesWriter.append`. Every line is flushed and ``os.fsync``-ed when written, so a crash loses at most the line
 being written (a torn last line is ignored by :func:`read_timeseries` and dropped on
 resume). Floats are written with ``repr`` (the shortest decimal string that round-trips,
 at most 17 significant digits), so :func:`read_timeseries` returns bit-identical values;
@@ -11,6 +13,7 @@ Example:
     >>> with TimeSeriesWriter("out/series.csv", ["t", "dt", "Q", "tip_x", "tip_y"]) as w:
     ...     w.append({"t": 0.0, "dt": 1e-3, "Q": 0.0, "tip_x": 0.5, "tip_y": 1.0})
     >>> data = read_timeseries("out/series.csv")   # {"t": array([...]), ...}
+    >>> read_timeseries_meta("out/series.csv")     # {} (or {"run_id": "..."} if written)
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["TimeSeriesWriter", "read_timeseries"]
+__all__ = ["TimeSeriesWriter", "read_timeseries", "read_timeseries_meta"]
 
 _INT = re.compile(r"[+-]?\d+\Z")
 _RESUME_RTOL = 1e-14
@@ -48,6 +51,28 @@ def _split_lines(data: bytes):
         pos = end + 1
 
 
+def _split_meta(lines):
+    """``(meta dict, remaining lines)``: the leading ``# key=value`` lines taken off."""
+    meta, k = {}, 0
+    while k < len(lines) and lines[k][0].startswith("#"):
+        key, _, value = lines[k][0][1:].partition("=")
+        meta[key.strip()] = value.strip()
+        k += 1
+    return meta, lines[k:]
+
+
+def _meta_text(meta: dict | None) -> str:
+    out = ""
+    for k, v in (meta or {}).items():
+        k, v = str(k), str(v)
+        if (not k or k != k.strip() or "=" in k or any(c in k + v for c in "\r\n")
+                or not (k + v).isascii()):
+            raise ValueError(f"invalid time series meta entry {k!r}: {v!r} (ASCII, one line, "
+                             "a key without '=')")
+        out += f"# {k}={v}\n"
+    return out
+
+
 class TimeSeriesWriter:
     """Append rows of numbers to a CSV file, durably.
 
@@ -65,14 +90,17 @@ class TimeSeriesWriter:
             everything after it (rows written after the checkpoint by the crashed run,
             and any torn last line), then appends after the kept rows.
         time_column: name of the time column used by ``resume_from``.
+        meta: ``{key: value}`` written as ``# key=value`` lines before the header of a new
+            file (ASCII; no line breaks, no ``=`` in keys); a resumed file keeps its own.
     """
 
     def __init__(self, path: str | Path, columns, comm=None, resume_from: float | None = None,
-                 time_column: str = "t"):
+                 time_column: str = "t", meta: dict | None = None):
         self.path = Path(path)
         self.columns = [str(c) for c in columns]
         self.comm = comm
         self.time_column = time_column
+        self._meta = _meta_text(meta)
         self._file = None
         self.rows_kept = 0  # rows kept from an existing file by resume_from
         if not self.columns:
@@ -103,12 +131,12 @@ class TimeSeriesWriter:
         if resume_from is None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(self.path, "w", encoding="ascii", newline="")
-            self._write(header)
+            self._write(self._meta + header)
             return
         if not self.path.exists():
             raise FileNotFoundError(f"cannot resume: {self.path} does not exist")
         data = self.path.read_bytes()
-        lines = _split_lines(data)
+        lines = _split_meta(_split_lines(data))[1]
         if not lines or lines[0][0].split(",") != self.columns:
             found = lines[0][0] if lines else "(no header)"
             raise ValueError(f"cannot resume {self.path}: header {found!r} does not match "
@@ -176,10 +204,11 @@ def read_timeseries(path: str | Path) -> dict[str, np.ndarray]:
     """Columns of a CSV written by :class:`TimeSeriesWriter`, as ``{name: array}``.
 
     Floats come back bit-exact (``float64``); a column whose every entry is an integer
-    literal comes back as ``int64``. A torn last line (crash while writing) is ignored.
+    literal comes back as ``int64``. A torn last line (crash while writing) is ignored, and
+    so are the leading ``# key=value`` lines (:func:`read_timeseries_meta`).
     Serial: call it on one rank (or on every rank of a shared file system).
     """
-    lines = _split_lines(Path(path).read_bytes())
+    lines = _split_meta(_split_lines(Path(path).read_bytes()))[1]
     if not lines:
         raise ValueError(f"{path}: no header line")
     columns = lines[0][0].split(",")
@@ -196,3 +225,15 @@ def read_timeseries(path: str | Path) -> dict[str, np.ndarray]:
         else:
             out[name] = np.array([float(v) for v in col], dtype=float)
     return out
+
+
+def read_timeseries_meta(path: str | Path) -> dict[str, str]:
+    """The ``# key=value`` lines before the header of a CSV written by
+    :class:`TimeSeriesWriter` (``{}`` if it has none, e.g. one written before they existed)."""
+    with open(path, "rb") as fh:
+        head = []
+        for raw in fh:
+            if not raw.startswith(b"#"):
+                break
+            head.append(raw)
+    return _split_meta(_split_lines(b"".join(head)))[0]
