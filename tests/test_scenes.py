@@ -210,9 +210,112 @@ def test_file_errors(tmp_path):
     assert "broken.toml" in str(info.value) and "line 3" in str(info.value)
 
 
+def test_non_utf8_file(tmp_path):
+    """A scene file in another encoding is a SceneError naming the file and the byte (it was
+    a UnicodeDecodeError: a traceback and exit code 3)."""
+    bad = tmp_path / "latin1.toml"
+    bad.write_bytes('[scene]\nname = "caf\xe9"\n'.encode("latin-1"))
+    with pytest.raises(SceneError) as info:
+        load_scene(bad)
+    assert info.value.key == "<file>"
+    assert "latin1.toml" in str(info.value) and "not UTF-8" in str(info.value)
+    assert "0xe9" in str(info.value)
+
+
+def test_size_guard(monkeypatch):
+    """The validator estimates cells, dofs and memory and refuses a scene that does not fit
+    in the memory available (both examples used to pass: the first died in mesh creation
+    with MemoryError, the second meshed for minutes), naming the estimate, the key to change
+    and the override; scene.allow_large = true lets it through."""
+    from fsi_cutfem.scenes import schema
+    monkeypatch.setattr(schema, "available_memory_mb", lambda: 16 * 1024.0)
+    with pytest.raises(SceneError) as info:
+        load_scene(BASE, ["mesh.n=[1000000, 1000000]"])
+    msg = str(info.value)
+    assert info.value.key == "mesh.n" and len(info.value.problems) == 1
+    assert "2e+12 fluid cells" in msg and "GB of memory" in msg and "16 GB are available" in msg
+    assert "scene.allow_large = true" in msg and "--allow-large" in msg
+    with pytest.raises(SceneError) as info:
+        load_scene(BASE, ["cilium.0.cells_across=2000"])
+    assert info.value.key == "cilium[0].cells_across"
+    assert "2.5e+08 solid cells" in str(info.value)
+    s = load_scene(BASE, ["mesh.n=[1000000, 1000000]", "scene.allow_large=true"])
+    assert s["scene"]["allow_large"] and load_scene(s) == s
+    # the threshold is the estimate itself; no refusal when the memory is unknown
+    est = schema.size_estimate(load_scene(BASE))
+    assert est["fluid_cells"] == 2 * 76 * 58 and est["dofs"] == est["fluid_dofs"] + est[
+        "solid_dofs"]
+    monkeypatch.setattr(schema, "available_memory_mb", lambda: est["memory_mb"] * 0.999)
+    with pytest.raises(SceneError, match="too large for this machine"):
+        load_scene(BASE)
+    monkeypatch.setattr(schema, "available_memory_mb", lambda: est["memory_mb"] * 1.001)
+    load_scene(BASE)
+    monkeypatch.setattr(schema, "available_memory_mb", lambda: None)
+    load_scene(BASE, ["mesh.n=[1000000, 1000000]"])
+    # tracer particles count too: 1e10 of them
+    monkeypatch.setattr(schema, "available_memory_mb", lambda: 16 * 1024.0)
+    with pytest.raises(SceneError) as info:
+        load_scene({**BASE, "tracking": {"particles": [0.05, 0.15, 0.7, 0.9],
+                                          "particles_n": [100000, 100000]}})
+    assert info.value.key == "tracking.particles_n"
+
+
+def test_size_estimate_of_the_default_scene_fits_the_measured_memory():
+    """The estimate is an upper fit of benchmarks/memory_model.py's measurements (its JSON
+    holds each case's peak / estimate); the fluid dof count is exact (checked against a
+    built simulation in test_runner.py)."""
+    from fsi_cutfem.scenes.schema import size_estimate
+    res = json.loads((ROOT / "results" / "memory_model.json").read_text())
+    for c in res["cases"]:
+        sc = load_scene(ROOT / "scenes" / "default.toml", c["sets"])
+        est = size_estimate(sc, ranks=c["ranks"])
+        assert est["fluid_dofs"] == c["fluid_dofs"], c["sets"]
+        assert c["solid_dofs"] <= est["solid_dofs"] <= 2 * c["solid_dofs"], c["sets"]
+        # peak of all ranks (ranks x the larger rank's peak) below the estimate
+        assert c["ranks"] * c["rss_peak_mb"] <= est["memory_mb"], c["sets"]
+
+
+def _scene_numbers():
+    """(key path, field) of every numeric key of the schema."""
+    for t in SCHEMA:
+        for f in t.fields:
+            if f.type in ("float", "int", "float_list", "int_list"):
+                yield t, f
+
+
+@pytest.mark.parametrize("value", [1e308, -1e308, 10 ** 400, 10 ** 19, 1e-308, 5e-324],
+                         ids=["1e308", "-1e308", "10^400", "10^19", "1e-308", "denormal"])
+def test_gigantic_values_do_not_crash_the_validator(value):
+    """Every numeric key set to an extreme value (JSON allows integers beyond the float
+    range): the validator answers with a SceneError or a valid scene whose every number is
+    finite, quickly; before, some of these raised OverflowError, MemoryError (a 7 PiB array
+    for the resolution check) or ValueError, and derived values (omega, period) became inf."""
+    import time
+    base = copy.deepcopy(BASE)
+    base["tracking"] = {"blob": [0.2, 0.8, 0.05], "particles": [0.05, 0.15, 0.7, 0.9]}
+    cases = []
+    for t, f in _scene_numbers():
+        d = copy.deepcopy(base)
+        node = d[t.name][0] if t.array else d.setdefault(t.name, {})
+        node[f.name] = [value] * (f.length or 1) if f.type.endswith("list") else value
+        cases.append((f"{t.name}.{f.name}", d))
+    d = copy.deepcopy(base)
+    d["actuation"]["f0"] = value  # a free-form force-program key
+    cases.append(("actuation.f0", d))
+    for key, d in cases:
+        t0 = time.perf_counter()
+        try:
+            s = load_scene(d)
+        except SceneError:
+            pass
+        else:
+            assert all(math.isfinite(v) for v in _numbers(s)), key
+        assert time.perf_counter() - t0 < 5.0, key  # measured < 0.05 s each
+
+
 def test_defaults_filled():
     s = load_scene(BASE)
-    assert s["scene"] == {"name": "scene", "description": ""}
+    assert s["scene"] == {"name": "scene", "description": "", "allow_large": False}
     assert s["mesh"]["quadrature_degree"] == 4
     assert s["fluid"] == {"model": "newtonian", "viscosity": 1.0, "kappa": 1.0, "inertia": False,
                            "interface_scheme": "conservative"}
@@ -230,6 +333,7 @@ def test_defaults_filled():
     assert o["fields"] == ["u", "p", "vorticity", "shear_rate"]
     assert o["field_interval"] == pytest.approx(period / 20, rel=1e-15)
     assert o["checkpoint_interval"] == pytest.approx(5 * period / 20, rel=1e-15)
+    assert o["checkpoint_wall_interval"] == 300.0
     assert s["metrics"] == {"sections": [0.25], "periodicity_tolerance": 1e-2}
     ungraded = copy.deepcopy(BASE)
     ungraded["mesh"] = {"n": [130, 80]}

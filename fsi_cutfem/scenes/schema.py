@@ -20,7 +20,9 @@ from __future__ import annotations
 import copy
 import json
 import math
+import os
 import re
+import sys
 import textwrap
 import tomllib
 from collections.abc import Callable, Iterable, Mapping
@@ -34,12 +36,16 @@ from fsi_cutfem.actuation import PROGRAM_TYPES, force_program
 from fsi_cutfem.geometry.background import band_map, graded_map
 
 __all__ = ["SceneError", "Field", "Table", "SCHEMA", "SCHEMA_DOC", "CROSS_CHECKS",
-           "load_scene", "validate_scene", "apply_overrides", "RESOLUTION_FACTOR"]
+           "load_scene", "validate_scene", "apply_overrides", "RESOLUTION_FACTOR",
+           "size_estimate", "available_memory_mb"]
 
 #: a fluid cell must be smaller than thickness / RESOLUTION_FACTOR along the cilium
 RESOLUTION_FACTOR = 1.5
 #: relative tolerance for derived keys given on input (round trip)
 _REL = 1e-12
+#: largest mesh.n entry and cilium.cells_across (keeps the validator's own arrays small; the
+#: size guard refuses far smaller meshes on any real machine)
+_N_MAX = 1_000_000
 
 
 # ---------------------------------------------------------------------------------------------
@@ -196,6 +202,10 @@ SCHEMA: tuple[Table, ...] = (
         Field("name", "str", doc="run name (used in the default output folder)",
               default=Derived("the file stem, or \"scene\" for a dict", lambda s, _: None, 0)),
         Field("description", "str", doc="free text", default=""),
+        Field("allow_large", "bool", doc="run even when the size estimate (memory of the "
+              "monolithic factorisation, see fsi_cutfem.scenes.schema.size_estimate) exceeds "
+              "the memory available on this machine; 'fsi-cutfem run --allow-large' sets it",
+              default=False),
     )),
     Table("domain", "the fluid box [0, width] x [0, height]; the cilia stand on the floor y = 0",
           fields=(
@@ -208,7 +218,7 @@ SCHEMA: tuple[Table, ...] = (
     Table("mesh", "background (fluid) mesh: nx x ny squares, each split into two triangles",
           fields=(
         Field("n", "int_list", doc="[nx, ny] cells per direction before grading",
-              range="[2, inf)", length=2),
+              range=f"[2, {_N_MAX}]", length=2, note="memory: see the size guard"),
         Field("grading_x", "float_list", "m, -", "[focus_x, ratio]: cells near focus_x are "
               "ratio times smaller (fsi_cutfem.geometry.background.graded_map)",
               default=_OPTIONAL, range=("(-inf, inf)", "[1, inf)"), length=2,
@@ -263,7 +273,7 @@ SCHEMA: tuple[Table, ...] = (
         Field("modulus_II", "float", "Pa", "second Mooney-Rivlin modulus G_sII", default=0.0,
               range="[0, inf)", note="= 0 for neo_hookean, > 0 for mooney_rivlin"),
         Field("cells_across", "int", doc="solid mesh size h = thickness / cells_across",
-              default=3, range="[2, inf)"),
+              default=3, range=f"[2, {_N_MAX}]", note="memory: see the size guard"),
         Field("rigid", "bool", doc="rigid body instead of an elastic solid", default=False,
               unsupported={True: "rigid cilia are not implemented yet"}),
     )),
@@ -321,6 +331,11 @@ SCHEMA: tuple[Table, ...] = (
               choices=("vtk", "xdmf", "vtx")),
         Field("checkpoint_interval", "float", "s", "checkpoint interval",
               default=Derived("field_interval * 5", _default_checkpoint, 3), range="(0, inf)"),
+        Field("checkpoint_wall_interval", "float", "s", "wall-clock checkpoint interval: a "
+              "checkpoint is also written after the first step that ends this much wall time "
+              "after the last checkpoint (and after the first field output), so that a run "
+              "killed by the machine loses minutes, not the run", default=300.0,
+              range="(0, inf)"),
         Field("plots", "bool", doc="write matplotlib plots", default=True),
     )),
     Table("metrics", "measurements", required=False, fields=(
@@ -393,6 +408,10 @@ CROSS_CHECKS: tuple[tuple[str, str], ...] = (
     ("tracking", "tracking.blob circle strictly inside the box and at least its radius / 10 "
      "away from every (straight) cilium; tracking.particles block inside the box and off the "
      "cilia"),
+    ("size guard", "the estimated memory of the run (fluid and solid dofs, MUMPS factor fill, "
+     "tracking points; fsi_cutfem.scenes.schema.size_estimate) must fit in the memory "
+     "available on this machine, unless scene.allow_large = true"),
+    ("finite values", "every derived value (omega, period, end, intervals, ...) is finite"),
 )
 
 
@@ -452,7 +471,11 @@ def _check_number(v, key: str, f: Field, kind: str, rng: str | None, probs: _Pro
             what = "a string" if isinstance(v, str) else type(v).__name__
             probs.add(key, f"must be a number{unit}, got {v!r} ({what})")
             raise _Bad
-        v = float(v)
+        try:
+            v = float(v)
+        except OverflowError:  # an integer beyond the float range (JSON allows them)
+            probs.add(key, f"must be finite{unit}, got an integer of {len(str(abs(v)))} digits")
+            raise _Bad from None
         if not math.isfinite(v):
             probs.add(key, f"must be finite{unit}, got {v}")
             raise _Bad
@@ -693,6 +716,8 @@ def _validate(d, source, probs: _Problems) -> dict:
     _cross_time(scene, probs, d.get("time", {}) if isinstance(d.get("time"), dict) else {})
     _cross_sections(scene, probs)
     _cross_blob(scene, probs)
+    _cross_finite(scene, probs)
+    _cross_size(scene, probs)
     return {t.name: _ordered(t, scene[t.name]) for t in SCHEMA if t.name in scene}
 
 
@@ -802,10 +827,12 @@ def _needed_n(length, n, grading, intervals) -> int | None:
         return n
     nodes = _nodes(length, n, grading)
     worst = max(_max_cell(nodes, lo, hi) / tgt for lo, hi, tgt in intervals)
+    if not n * worst < _N_MAX:
+        return None  # no n within the schema's range is enough
     m = max(n + 1, int(math.floor(n * worst)))
     while not _resolution_ok(length, m, grading, intervals):
         m += 1
-        if m > 100 * n + 10000:
+        if m > min(100 * n + 10000, _N_MAX):
             return None
     while m - 1 > n and _resolution_ok(length, m - 1, grading, intervals):
         m -= 1
@@ -913,7 +940,7 @@ def _program_error(exc: ValueError, prefix: str, kind, probs: _Problems) -> None
 def _cross_actuation(scene: dict, probs: _Problems, table_bad: bool) -> None:
     """Validate the force program; on success replace scene["actuation"] by its filled spec
     (plus R4/period), on failure remove it (so nothing is derived from unchecked input)."""
-    spec = dict(scene.pop("actuation", None) or {"type": "none"})
+    spec = _finite_ints(dict(scene.pop("actuation", None) or {"type": "none"}))
     if table_bad:
         return
     spec.setdefault("type", "none")
@@ -1133,6 +1160,182 @@ def _cross_blob(scene: dict, probs: _Problems) -> None:
 
 
 # ---------------------------------------------------------------------------------------------
+# size guard
+
+#: memory model of a run, an upper fit of the measurements of ``benchmarks/memory_model.py``
+#: (``results/memory_model.json``, key ``fit``; the constants are its values rounded up):
+#: resident memory per rank after set-up (MB) ...
+MEMORY_BASE_MB = 210.0
+#: ... plus this many MB per N log2(N) for the monolithic MUMPS factorisation of N dofs
+#: (nested-dissection-like fill of a 2D P2/P1 system grows like N log N) ...
+MEMORY_FILL_MB = 4.7e-4
+#: ... times (1 + this x (ranks - 1)): distributed factors hold more in total
+MEMORY_RANK_FACTOR = 0.5
+#: MB per tracked point (material-line point or tracer particle, with its work arrays)
+MEMORY_POINT_MB = 2.0e-4
+#: cost of one Newton iteration (cut, assembly, factorisation, solve; serial) in s for
+#: N dofs: ITERATION_T0_S * (N / 1e5) ** ITERATION_ALPHA (the same command, measured on a
+#: loaded 2-core machine: an order of magnitude, on the slow side, for the long-run warning)
+ITERATION_T0_S = 14.0
+ITERATION_ALPHA = 1.27
+#: Newton iterations per step assumed by the run-time estimate (the default scene: ~2.5)
+NEWTON_PER_STEP = 2.5
+#: solid triangles per cilium: (length / thickness) * (a c^2 + b c) for c = cells_across
+#: (gmsh, h = thickness / c; above the meshes of c = 2..12, 1.1-1.4x) ...
+_SOLID_CELLS = (2.5, 6.0)
+#: ... and P2/P1 dofs per solid triangle (4.7-5.2 for c = 2..12; tests/test_scenes.py checks
+#: the estimate against the solid dofs of benchmarks/memory_model.py's runs)
+_SOLID_DOFS_PER_CELL = 5.3
+
+
+def _fluid_counts(nx: int, ny: int) -> tuple[int, int]:
+    """Triangles and P2/P1 Taylor-Hood dofs of the nx x ny background mesh (2 triangles per
+    square): vertices (nx+1)(ny+1), edges 3 nx ny + nx + ny; velocity on vertices and edges
+    (2 components), pressure on vertices (periodic sides, which share dofs, not subtracted)."""
+    v = (nx + 1) * (ny + 1)
+    e = 3 * nx * ny + nx + ny
+    return 2 * nx * ny, 2 * (v + e) + v
+
+
+def size_estimate(scene: Mapping, ranks: int = 1) -> dict:
+    """Sizes, memory and minimum run time of a validated scene, before anything is built.
+
+    Args:
+        scene: a validated scene (:func:`load_scene`).
+        ranks: MPI ranks of the run (each holds the set-up memory ``MEMORY_BASE_MB``).
+
+    Returns:
+        ``fluid_cells`` (2 nx ny), ``solid_cells`` (estimate, all cilia), ``fluid_dofs``,
+        ``solid_dofs``, ``dofs``, ``tracking_points``, ``memory_mb`` (peak resident memory
+        of all ranks together, an upper fit: ``ranks * MEMORY_BASE_MB + MEMORY_FILL_MB * (1
+        + MEMORY_RANK_FACTOR (ranks - 1)) * N log2 N + MEMORY_POINT_MB * points``), ``steps_min`` (end / dt_max, adaptive; end /
+        dt, fixed), ``wall_s_min`` (steps_min x NEWTON_PER_STEP x the fitted serial cost
+        of one Newton iteration: an order of magnitude on this kind of machine, for the
+        long-run warning) and ``largest`` (the key that dominates the memory).
+    """
+    nx, ny = (int(v) for v in scene["mesh"]["n"])
+    fluid_cells, fluid_dofs = _fluid_counts(nx, ny)
+    solid_cells, big = 0, (0, None)
+    a, b = _SOLID_CELLS
+    for i, c in enumerate(scene["cilium"]):
+        ca = int(c["cells_across"])
+        k = int(math.ceil(float(c["length"]) / float(c["thickness"]) * (a * ca * ca + b * ca)))
+        solid_cells += k
+        big = max(big, (k, i))
+    solid_dofs = int(math.ceil(_SOLID_DOFS_PER_CELL * solid_cells))
+    n = fluid_dofs + solid_dofs
+    trk = scene.get("tracking") or {}
+    points = 0
+    if trk.get("blob") is not None:
+        points += int(trk.get("max_points", 0))
+    if trk.get("particles") is not None:
+        px, py = trk.get("particles_n", [0, 0])
+        points += int(px) * int(py)
+    fill = (MEMORY_FILL_MB * (1 + MEMORY_RANK_FACTOR * (ranks - 1))
+            * n * math.log2(max(n, 2)))
+    mem = ranks * MEMORY_BASE_MB + fill + MEMORY_POINT_MB * points
+    if MEMORY_POINT_MB * points > fill:
+        largest = "tracking.particles_n" if trk.get("particles") is not None else \
+            "tracking.max_points"
+    else:
+        largest = "mesh.n" if fluid_dofs >= solid_dofs else f"cilium[{big[1]}].cells_across"
+    tm = scene["time"]
+    end = float(tm["end"])
+    step = float(tm["dt_max"] if tm["adaptive"] else tm["dt"])
+    steps = end / step
+    wall = steps * NEWTON_PER_STEP * ITERATION_T0_S * (n / 1e5) ** ITERATION_ALPHA
+    return {"fluid_cells": fluid_cells, "solid_cells": solid_cells, "fluid_dofs": fluid_dofs,
+            "solid_dofs": solid_dofs, "dofs": n, "tracking_points": points, "memory_mb": mem,
+            "ranks": ranks, "steps_min": steps, "wall_s_min": wall, "largest": largest}
+
+
+def available_memory_mb() -> float | None:
+    """Memory available to a new run on this machine, MB: ``MemAvailable`` of
+    ``/proc/meminfo``, or less under a cgroup (v2) limit; the free physical pages where there
+    is no ``/proc``; None if unknown."""
+    avail = None
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                avail = float(line.split()[1]) / 1024.0
+                break
+    except (OSError, ValueError, IndexError):
+        pass
+    if avail is None:
+        try:
+            avail = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") / 2.0 ** 20
+        except (OSError, ValueError, AttributeError):
+            return None
+    try:  # a container's own limit (cgroup v2)
+        cg = Path("/sys/fs/cgroup")
+        lim = (cg / "memory.max").read_text().strip()
+        if lim != "max":
+            used = float((cg / "memory.current").read_text().strip())
+            avail = min(avail, (float(lim) - used) / 2.0 ** 20)
+    except (OSError, ValueError):
+        pass
+    return avail
+
+
+def _world_size() -> int:
+    """Ranks of the run: the size of MPI.COMM_WORLD when mpi4py is in use, else 1."""
+    mpi = sys.modules.get("mpi4py.MPI")
+    try:
+        return int(mpi.COMM_WORLD.size) if mpi is not None and mpi.Is_initialized() else 1
+    except Exception:  # noqa: BLE001  (no MPI: a serial run)
+        return 1
+
+
+def _cross_size(scene: dict, probs: _Problems) -> None:
+    """Refuse a scene whose estimated memory exceeds what this machine has available."""
+    if probs.items or _get(scene, "scene", "allow_large"):
+        return  # (the estimate needs valid values)
+    avail = available_memory_mb()
+    if avail is None:
+        return
+    est = size_estimate(scene, _world_size())
+    if est["memory_mb"] <= avail:
+        return
+    probs.add(est["largest"], (
+        f"the scene is too large for this machine: estimated {est['fluid_cells']:.3g} fluid "
+        f"cells (2 nx ny), {est['solid_cells']:.3g} solid cells, {est['dofs']:.3g} dofs and "
+        f"{est['memory_mb'] / 1024:.3g} GB of memory on {est['ranks']} rank(s) (MUMPS factor "
+        f"fill ~ N log2 N, fitted by benchmarks/memory_model.py), but {avail / 1024:.3g} GB "
+        f"are available; reduce {est['largest']}, or set scene.allow_large = true "
+        "('fsi-cutfem run --allow-large') to run it anyway"))
+
+
+def _cross_finite(scene: dict, probs: _Problems) -> None:
+    """Derived values overflow for extreme (but finite) inputs: report them by key."""
+    def walk(v, key):
+        if isinstance(v, dict):
+            for k, x in v.items():
+                walk(x, f"{key}.{k}" if key else k)
+        elif isinstance(v, list):
+            for i, x in enumerate(v):
+                walk(x, f"{key}[{i}]")
+        elif isinstance(v, float) and not math.isfinite(v):
+            probs.add(key, f"derived value is not finite ({v}): the values it is derived from "
+                      "are out of any usable range")
+    walk(scene, "")
+
+
+def _finite_ints(v):
+    """A copy of a free-form table (force programs) with integers too large for a float
+    replaced by +-inf, which the program's own check reports as not finite."""
+    if isinstance(v, dict):
+        return {k: _finite_ints(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_finite_ints(x) for x in v]
+    if _is_int(v):
+        try:
+            float(v)
+        except OverflowError:
+            return math.inf if v > 0 else -math.inf
+    return v
+
+
+# ---------------------------------------------------------------------------------------------
 # overrides and loading
 
 def _key_text(parts: list[str]) -> str:
@@ -1273,6 +1476,11 @@ def load_scene(source: str | Path | Mapping, overrides: Iterable[str] = ()) -> d
             text = path.read_text(encoding="utf-8")
         except FileNotFoundError:
             raise SceneError([("<file>", f"scene file {str(path)!r} not found")], str(path)) \
+                from None
+        except UnicodeDecodeError as exc:
+            raise SceneError([("<file>", f"scene file {str(path)!r} is not UTF-8 text (byte "
+                               f"0x{exc.object[exc.start]:02x} at offset {exc.start}): TOML "
+                               "files are UTF-8; save it in that encoding")], str(path)) \
                 from None
         except OSError as exc:
             raise SceneError([("<file>", f"cannot read scene file {str(path)!r}: {exc}")],
