@@ -78,7 +78,7 @@ def main(argv=None):
     comm = MPI.COMM_WORLD
     run = Path(a.out) / "run"
     t0 = time.perf_counter()
-    s = Simulation(load_scene(SCENE), out=run, comm=comm, progress=False).run()
+    s = Simulation(load_scene(SCENE), out=run, comm=comm, progress=False).run(overwrite=True)
     solve_wall = time.perf_counter() - t0
     ts = read_timeseries(run / "timeseries.csv") if comm.rank == 0 else None
     # non-periodicity of the flow: relative change of the fluid state over one cycle

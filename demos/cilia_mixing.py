@@ -80,7 +80,7 @@ def run_case(case: str, out: Path, quick: bool, comm) -> dict:
             print(f"[cilia_mixing] {'resuming' if resume else 'running'} {case} -> {folder}",
                   flush=True)
         summ = Simulation(scene, out=folder, comm=comm, progress=comm.rank == 0).run(
-            resume=resume)
+            resume=resume, overwrite=not resume)
     elif comm.rank == 0:
         print(f"[cilia_mixing] {case}: reusing the finished run in {folder}", flush=True)
     return summ

@@ -90,7 +90,8 @@ def main(argv=None):
         if done is None and (name, tol) not in want:
             continue  # another call runs it
         try:
-            s = done if done else Simulation(sc, out=Path(a.out) / case, progress=False).run()
+            s = done if done else Simulation(sc, out=Path(a.out) / case,
+                                             progress=False).run(overwrite=True)
         except Exception as e:  # noqa: BLE001  (report and go on)
             summ = Path(a.out) / case / "summary.json"
             s = json.loads(summ.read_text()) if summ.exists() else {"status": str(e)}

@@ -75,7 +75,7 @@ def run_case(name, G, eta, f0, L, out, ncyc_ref=10.0, geometry=()):
     s = _finished(out / name, sc)  # reuse a finished run of the same scene
     if s is None:
         try:
-            s = Simulation(sc, out=out / name, progress=False).run()
+            s = Simulation(sc, out=out / name, progress=False).run(overwrite=True)
         except Exception as e:  # noqa: BLE001  (a failed case is reported, the study goes on)
             return {"name": name, "G": G, "eta": eta, "f0": f0, "L": L, "t3": t3,
                     "t_visc": t_visc, "t_ref": t_ref, "status": f"failed: {e}",

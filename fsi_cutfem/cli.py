@@ -1,15 +1,18 @@
 """``fsi-cutfem``: run, sweep, resume and inspect cilia scenes.
 
-    fsi-cutfem run SCENE.toml [--set key=value ...] [--out DIR]
+    fsi-cutfem run SCENE.toml [--set key=value ...] [--out DIR] [--overwrite] [--allow-large]
     fsi-cutfem sweep SCENE.toml --param key=v1,v2,... [--set ...] [--out DIR] [--fresh]
-    fsi-cutfem resume DIR [--cycles N | --end T]
+    fsi-cutfem resume DIR [--cycles N | --end T] [--allow-large]
     fsi-cutfem replay DIR --cycles N [--cycle-start A] [--start-time T0] [--out OUT]
-    fsi-cutfem info SCENE.toml [--set ...]
+    fsi-cutfem info SCENE.toml [--set ...] [--allow-large]
+    fsi-cutfem --version
 
 Parallel: ``.venv/bin/mpiexec -n 2 .venv/bin/fsi-cutfem run SCENE.toml``. Scenes are
-validated before anything is built (see ``scenes/README.md`` for the keys). Exit codes: 0 done,
-2 bad scene / arguments, 3 numerical failure (results up to the failure are kept),
-130 interrupted (a checkpoint is written; continue with ``fsi-cutfem resume DIR``).
+validated before anything is built (see ``scenes/README.md`` for the keys), including a size
+guard: a scene whose estimated memory exceeds what the machine has available is refused
+(``--allow-large`` runs it anyway). ``run`` refuses an ``--out`` folder that already holds a
+run (``--overwrite`` empties it first); ``resume`` refuses a checkpoint of another run and
+leaves a finished run unchanged.
 
 A sweep started again with the same arguments reuses its finished cases and resumes the
 interrupted ones from their checkpoints, so a sweep of many hours can be stopped and continued;
@@ -28,7 +31,65 @@ from pathlib import Path
 
 from mpi4py import MPI
 
-__all__ = ["main"]
+__all__ = ["main", "exit_code", "EXIT_CODES"]
+
+#: the exit codes, one per class of failure (also shown by ``fsi-cutfem --help``)
+EXIT_CODES = (
+    (0, "done (also: resume of a finished run, which changes nothing)"),
+    (1, "internal error: a bug (the traceback is printed; please report it)"),
+    (2, "bad scene or arguments: scene file missing, unreadable, not UTF-8 or invalid TOML; "
+        "a key missing or out of range; a scene too large for this machine's memory "
+        "(--allow-large); bad command-line values"),
+    (3, "numerical failure of the time stepping (Newton, step size below time.dt_min, "
+        "singular or non-finite system); the results up to it are kept"),
+    (4, "run folder unusable: --out already holds a run (resume it, or --overwrite), is not "
+        "empty, is not a run folder; no checkpoint, or one of another run or rank count"),
+    (5, "out of memory (MemoryError): reduce the mesh or use a machine with more memory"),
+    (6, "input/output error (disk full, permission denied, ...)"),
+    (130, "interrupted (Ctrl-C / SIGTERM): a checkpoint is written; continue with "
+          "'fsi-cutfem resume DIR'"),
+)
+#: a run estimated to take longer than this (s) is warned about
+LONG_RUN_S = 24 * 3600.0
+
+
+#: PETSc's error code for a failed allocation (PETSC_ERR_MEM)
+_PETSC_ERR_MEM = 55
+
+
+class UsageError(ValueError):
+    """A bad command-line value (exit code 2)."""
+
+
+def _exit_table() -> str:
+    import textwrap
+    lines = []
+    for code, text in EXIT_CODES:
+        lines += textwrap.wrap(text, 88, initial_indent=f"  {code:<5d}",
+                               subsequent_indent=" " * 7, break_on_hyphens=False)
+    return "exit codes:\n" + "\n".join(lines)
+
+
+__doc__ += "\n" + _exit_table() + "\n"
+
+
+def exit_code(exc: BaseException) -> int:
+    """The exit code (:data:`EXIT_CODES`) of the class of failure ``exc`` belongs to."""
+    from fsi_cutfem.scenes.runner import NumericalFailure, RunFolderError
+    from fsi_cutfem.scenes.schema import SceneError
+    if isinstance(exc, KeyboardInterrupt):
+        return 130
+    if isinstance(exc, (SceneError, UsageError, NotImplementedError)):
+        return 2
+    if isinstance(exc, (RunFolderError, FileNotFoundError, NotADirectoryError)):
+        return 4
+    if isinstance(exc, NumericalFailure):
+        return 3
+    if isinstance(exc, MemoryError) or getattr(exc, "ierr", None) == _PETSC_ERR_MEM:
+        return 5
+    if isinstance(exc, OSError):
+        return 6
+    return 1
 
 
 def _print(*a, **k):
@@ -36,21 +97,75 @@ def _print(*a, **k):
         print(*a, **k, flush=True)
 
 
-def _load(path, sets):
-    from fsi_cutfem.scenes.schema import load_scene
-    return load_scene(path, overrides=list(sets or []))
+def _load(path, sets, allow_large=False):
+    """Load and validate a scene on every rank; a problem found on any rank is raised on all
+    (the size guard reads the memory each rank sees)."""
+    from fsi_cutfem.scenes.schema import SceneError, load_scene
+    sets = list(sets or []) + (["scene.allow_large=true"] if allow_large else [])
+    scene, err = None, None
+    try:
+        scene = load_scene(path, overrides=sets)
+    except SceneError as e:
+        err = e
+    probs = MPI.COMM_WORLD.allgather(None if err is None else (err.problems, err.source))
+    first = next((p for p in probs if p is not None), None)
+    if first is not None:
+        raise err if err is not None else SceneError(*first)
+    return scene
+
+
+def _estimate(scene) -> None:
+    """Print the size estimate of the scene, and a warning for a very long run."""
+    from fsi_cutfem.scenes.schema import ITERATION_T0_S, available_memory_mb, size_estimate
+    est = size_estimate(scene, MPI.COMM_WORLD.size)
+    avail = available_memory_mb()
+    _print(f"  estimate: {est['dofs']:.3g} dofs, {est['memory_mb'] / 1024:.2g} GB of memory"
+           + (f" ({avail / 1024:.3g} GB available)" if avail is not None else "")
+           + f", >= {est['steps_min']:.3g} steps")
+    if est["wall_s_min"] > LONG_RUN_S:
+        _print(f"  warning: this run will take at least ~{est['wall_s_min'] / 3600:.3g} h "
+               f"(>= {est['steps_min']:.3g} steps x ~2.5 Newton iterations at the cost fitted "
+               f"by benchmarks/memory_model.py, {ITERATION_T0_S:.2g} s per iteration at 1e5 "
+               "dofs); check time.end, time.dt_max and mesh.n (fsi-cutfem info measures it)",
+               file=sys.stderr)
+
+
+def _build(scene, out, **kw):
+    """The simulation of a validated scene; a scene the validator passed but the solvers
+    cannot set up (e.g. a cilium that reaches a periodic side) is a bad scene (exit 2)."""
+    from fsi_cutfem.scenes.runner import Simulation
+    from fsi_cutfem.scenes.schema import SceneError
+    try:
+        return Simulation(scene, out=out, **kw)
+    except SceneError:
+        raise
+    except ValueError as e:  # (also ThinSolidError: a solid mesh too coarse to cut)
+        raise SceneError([("<build>", f"the scene cannot be set up: {type(e).__name__}: "
+                                      f"{e}")]) from e
 
 
 def _cmd_run(a) -> int:
-    from fsi_cutfem.scenes.runner import Simulation
-    scene = _load(a.scene, a.set)
+    scene = _load(a.scene, a.set, a.allow_large)
     out = Path(a.out) if a.out else Path(scene["output"]["dir"])
     _print(f"fsi-cutfem: scene '{scene['scene']['name']}' -> {out}")
-    sim = Simulation(scene, out=out, stop_after=a.stop_after)
+    _estimate(scene)
+    _check_fresh(out, a.overwrite)
+    sim = _build(scene, out, stop_after=a.stop_after)
     _print(f"  dofs {sim.dofs['total']} (fluid {sim.dofs['fluid']}, solid {sim.dofs['solid']}),"
            f" setup {sim.setup_time:.1f} s, {MPI.COMM_WORLD.size} rank(s)")
-    s = sim.run()
+    s = sim.run(overwrite=a.overwrite)
     return _report(s, out)
+
+
+def _check_fresh(out: Path, overwrite: bool) -> None:
+    """Refuse an --out folder the run cannot use before anything is built (the run checks
+    again when it starts)."""
+    from fsi_cutfem.scenes.runner import RunFolderError, fresh_folder_problem
+    comm = MPI.COMM_WORLD
+    problem = comm.bcast(fresh_folder_problem(out, overwrite) if comm.rank == 0 else None,
+                         root=0)
+    if problem:
+        raise RunFolderError(problem)
 
 
 def _report(s, out) -> int:
@@ -70,23 +185,50 @@ def _report(s, out) -> int:
 
 
 def _cmd_resume(a) -> int:
-    from fsi_cutfem.scenes.runner import Simulation, extended_scene
-    from fsi_cutfem.scenes.schema import load_scene
+    from fsi_cutfem.scenes.runner import RunFolderError, extended_scene, finished_summary, \
+        resume_check
+    from fsi_cutfem.scenes.schema import SceneError
+    comm = MPI.COMM_WORLD
     out = Path(a.dir)
     extend = a.cycles is not None or a.end is not None
     if extend:
+        err = None
         try:
-            scene = extended_scene(out, cycles=a.cycles, end=a.end)
+            scene = extended_scene(out, cycles=a.cycles, end=a.end, allow_large=a.allow_large)
+        except SceneError:
+            raise
         except ValueError as e:
-            _print(f"fsi-cutfem resume: {e}", file=sys.stderr)
+            err = e
+        if comm.allreduce(err is not None, MPI.LOR):
+            _print(f"fsi-cutfem resume: {err}", file=sys.stderr)
             return 2
         _print(f"fsi-cutfem: continuing {out} to t = {scene['time']['end']:.6g} s")
     else:
         sj = out / "scene.json"
         if not sj.exists():
-            raise FileNotFoundError(f"{sj} not found: '{out}' is not a run folder")
-        scene = load_scene(json.loads(sj.read_text()))
-    sim = Simulation(scene, out=out, stop_after=a.stop_after)
+            raise RunFolderError(f"{sj} not found: '{out}' is not a run folder")
+        done = comm.bcast(finished_summary(out) if comm.rank == 0 else None, root=0)
+        if done is not None:  # nothing to do: say so, change nothing
+            _print(f"fsi-cutfem: the run in {out} is finished (t = "
+                   f"{done.get('t_end_reached', float('nan')):.6g} s, {done.get('steps')} "
+                   f"steps); nothing was changed. Continue it past its end with 'fsi-cutfem "
+                   f"resume {out} --cycles N' (actuation periods from t = 0) or '--end T' (s).")
+            return 0
+        try:
+            stored = json.loads(sj.read_text())
+        except (ValueError, UnicodeDecodeError) as e:
+            raise RunFolderError(f"{sj} is not a readable scene ({e})") from e
+        scene = _load(stored, [], a.allow_large)
+    problem = None  # the folder's checkpoint, before anything is built (run() checks again)
+    if comm.rank == 0:
+        try:
+            resume_check(out, comm.size, warn=False)
+        except RunFolderError as e:
+            problem = str(e)
+    problem = comm.bcast(problem, root=0)
+    if problem:
+        raise RunFolderError(problem)
+    sim = _build(scene, out, stop_after=a.stop_after)
     s = sim.run(resume=True, extended=extend)
     return _report(s, out)
 
@@ -121,17 +263,17 @@ def _parse_values(text: str):
 
 def _cmd_sweep(a) -> int:
     from fsi_cutfem.io import plot_sweep, write_json
-    from fsi_cutfem.scenes.runner import Simulation, stored_run
+    from fsi_cutfem.scenes.runner import stored_run
     key, _, vals = a.param.partition("=")
     if not vals:
-        raise ValueError(f"--param must be key=v1,v2,..., got {a.param!r}")
+        raise UsageError(f"--param must be key=v1,v2,..., got {a.param!r}")
     values = _parse_values(vals)
-    base = _load(a.scene, a.set)
+    base = _load(a.scene, a.set, a.allow_large)
     out = Path(a.out) if a.out else Path(base["output"]["dir"]) / f"sweep_{key.replace('.', '_')}"
     scenes = [_load(a.scene, list(a.set or []) + [f"{key}={v!r}" if isinstance(v, str) else
-                                                 f"{key}={v}"]) for v in values]
+                                                 f"{key}={v}"], a.allow_large) for v in values]
     _print(f"fsi-cutfem sweep: {key} in {values} ({len(values)} cases) -> {out}")
-    entries = []
+    entries, codes = [], []
     for v, sc in zip(values, scenes):
         name = f"{key.replace('.', '_')}={v}"
         sc = copy.deepcopy(sc)
@@ -146,11 +288,13 @@ def _cmd_sweep(a) -> int:
         _print(f"--- case {name}" + {"fresh": "", "finished": " (finished before: reused)",
                                       "resume": " (resumed from its checkpoint)"}[state])
         try:
-            if state != "finished":
-                s = Simulation(sc, out=case_out, stop_after=a.stop_after).run(
-                    resume=state == "resume")
+            if state != "finished":  # a fresh case replaces what its folder holds
+                s = _build(sc, case_out, stop_after=a.stop_after).run(
+                    resume=state == "resume", overwrite=state == "fresh")
         except Exception as e:  # a failed case is reported, the sweep goes on
-            s = {"status": f"failed: {type(e).__name__}: {e}"}
+            codes.append(exit_code(e))
+            cause = e.__cause__ if e.__cause__ is not None else e
+            s = {"status": f"failed: {type(cause).__name__}: {cause}"}
             summ = case_out / "summary.json"
             if summ.exists():
                 s = json.loads(summ.read_text())
@@ -183,13 +327,15 @@ def _cmd_sweep(a) -> int:
             for i, v in enumerate(values):
                 fh.write(",".join([str(v)] + [repr(metrics[m][i]) for m in metrics]) + "\n")
     _print(f"sweep table: {out}/sweep.json, {out}/sweep.csv, plot {out}/sweep.png")
+    if codes:  # the class of the first failed case
+        return codes[0]
     return 0 if all(e["summary"].get("status") == "finished" for e in entries) else 3
 
 
 def _cmd_info(a) -> int:
-    from fsi_cutfem.scenes.runner import Simulation
-    scene = _load(a.scene, a.set)
-    sim = Simulation(scene, out=a.out or "/tmp/fsi-cutfem-info", progress=False)
+    from fsi_cutfem.scenes.schema import available_memory_mb, size_estimate
+    scene = _load(a.scene, a.set, a.allow_large)
+    sim = _build(scene, a.out or "/tmp/fsi-cutfem-info", progress=False)
     cut = sim.fsi.fluid.ci.cut
     comm = MPI.COMM_WORLD
     ncut = comm.allreduce(int(cut.volume.cells.size), MPI.SUM)
@@ -214,21 +360,47 @@ def _cmd_info(a) -> int:
             "steps_estimate_min": est_steps,
             "cost_estimate_s": est_steps * 4 * it_cost,
             "note": "cost estimate = steps x 4 Newton iterations x measured iteration cost; "
-                    "adaptive runs take more steps in the fast start-up phase"}
+                    "adaptive runs take more steps in the fast start-up phase",
+            "size_estimate": size_estimate(scene, comm.size),
+            "memory_available_mb": available_memory_mb()}
+    if info["cost_estimate_s"] > LONG_RUN_S:
+        info["warning"] = (f"this run will take at least ~{info['cost_estimate_s'] / 3600:.3g} "
+                           "h: check time.end, time.dt_max and mesh.n")
     _print(json.dumps(info, indent=2))
+    if "warning" in info:
+        _print(f"warning: {info['warning']}", file=sys.stderr)
     return 0
+
+
+def _version() -> str:
+    from importlib import metadata
+    import fsi_cutfem
+    try:
+        dolfinx = f", dolfinx-solver-real {metadata.version('dolfinx-solver-real')}"
+    except metadata.PackageNotFoundError:
+        dolfinx = ""
+    return (f"fsi-cutfem {fsi_cutfem.__version__}{dolfinx}, Python "
+            f"{'.'.join(map(str, sys.version_info[:3]))}")
 
 
 def main(argv: list[str] | None = None) -> int:
     import fsi_cutfem  # noqa: F401  (dolfinx_solver first)
-    from fsi_cutfem.scenes.schema import SceneError
-    ap = argparse.ArgumentParser(prog="fsi-cutfem", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="fsi-cutfem", description=__doc__.splitlines()[0],
+                                 epilog=_exit_table(),
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--version", action="version", version=_version())
     sub = ap.add_subparsers(dest="cmd", required=True)
+    large = dict(action="store_true", help="run even if the scene's estimated memory exceeds "
+                 "what this machine has available (sets scene.allow_large)")
     p = sub.add_parser("run", help="run a scene")
     p.add_argument("scene")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a scene key (dotted, e.g. actuation.R4=1e-3); repeatable")
     p.add_argument("--out", help="output folder (default: output.dir of the scene)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="if the output folder holds a run, delete its contents and start "
+                        "again (default: refuse; 'fsi-cutfem resume DIR' continues it)")
+    p.add_argument("--allow-large", **large)
     p.add_argument("--stop-after", type=int, default=None, help=argparse.SUPPRESS)
     p.set_defaults(fn=_cmd_run)
     p = sub.add_parser("sweep", help="run a scene for several values of one key")
@@ -237,8 +409,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--set", action="append", metavar="KEY=VALUE")
     p.add_argument("--out")
     p.add_argument("--fresh", action="store_true",
-                   help="run every case from t = 0 (default: reuse finished cases of the same "
-                        "scene in OUT and resume interrupted ones from their checkpoint)")
+                   help="run every case from t = 0, replacing its folder (default: reuse "
+                        "finished cases of the same scene in OUT and resume interrupted ones "
+                        "from their checkpoint)")
+    p.add_argument("--allow-large", **large)
     p.add_argument("--stop-after", type=int, default=None, help=argparse.SUPPRESS)
     p.set_defaults(fn=_cmd_sweep)
     p = sub.add_parser("resume", help="continue a run from its last checkpoint (also past "
@@ -248,6 +422,7 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument("--cycles", type=float, default=None,
                    help="continue to this many actuation periods from t = 0 (a later end)")
     g.add_argument("--end", type=float, default=None, help="continue to this end time [s]")
+    p.add_argument("--allow-large", **large)
     p.add_argument("--stop-after", type=int, default=None, help=argparse.SUPPRESS)
     p.set_defaults(fn=_cmd_resume)
     p = sub.add_parser("replay", help="track a run's line/particles for more cycles in a "
@@ -260,25 +435,38 @@ def main(argv: list[str] | None = None) -> int:
                    help="tracking frame to start from (default: the last one)")
     p.add_argument("--out", default=None, help="output folder (default DIR/replay)")
     p.set_defaults(fn=_cmd_replay)
-    p = sub.add_parser("info", help="dofs, cut cells, cost estimate of a scene")
+    p = sub.add_parser("info", help="dofs, cut cells, size and cost estimate of a scene")
     p.add_argument("scene")
     p.add_argument("--set", action="append", metavar="KEY=VALUE")
+    p.add_argument("--allow-large", **large)
     p.add_argument("--out", help=argparse.SUPPRESS)
     p.set_defaults(fn=_cmd_info)
     a = ap.parse_args(argv)
     try:
         return a.fn(a)
-    except SceneError as e:
-        _print(f"fsi-cutfem: invalid scene:\n{e}", file=sys.stderr)
-        return 2
-    except (FileNotFoundError, NotImplementedError) as e:  # also a bad replay folder
-        _print(f"fsi-cutfem: {e}", file=sys.stderr)
-        return 2
-    except Exception as e:  # numerical or internal failure: full traceback for the report
-        import traceback
-        traceback.print_exc()
-        _print(f"fsi-cutfem: failed: {type(e).__name__}: {e}", file=sys.stderr)
-        return 3
+    except BaseException as e:  # noqa: BLE001  (classified: one exit code per class)
+        if isinstance(e, SystemExit):
+            raise
+        code = exit_code(e)
+        cause = e.__cause__ if code == 3 and e.__cause__ is not None else e
+        what = {1: "internal error (a bug; please report it with the traceback above)",
+                2: "invalid scene", 3: "numerical failure", 4: "run folder",
+                5: "out of memory", 6: "input/output error",
+                130: "interrupted"}[code]
+        if code == 1:
+            import traceback
+            traceback.print_exc()
+        if code == 2:
+            _print(f"fsi-cutfem: {what}:\n{e}", file=sys.stderr)
+        else:
+            _print(f"fsi-cutfem: {what}: {type(cause).__name__}: {cause}", file=sys.stderr)
+        if code == 3:
+            _print("  (the results up to the failure are kept: summary.json, timeseries.csv, "
+                   "frames; run.log)", file=sys.stderr)
+        if code == 5:
+            _print("  (the scene's size estimate: 'fsi-cutfem info SCENE'; reduce mesh.n or "
+                   "cilium.cells_across)", file=sys.stderr)
+        return code
 
 
 if __name__ == "__main__":

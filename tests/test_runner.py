@@ -158,15 +158,15 @@ def test_cli_bad_scene_exit_code(tmp_path):
 
 
 def test_cli_resume_past_the_end_needs_a_checkpoint(tmp_path):
-    """``fsi-cutfem resume DIR --cycles N`` on a folder without a checkpoint: exit code 2 and
-    a message naming what is missing, nothing written."""
+    """``fsi-cutfem resume DIR --cycles N`` on a folder without a checkpoint: exit code 4 (an
+    unusable run folder) and a message naming what is missing, nothing written."""
     folder = tmp_path / "run"
     folder.mkdir()
     (folder / "scene.json").write_text(json.dumps(SMALL))
     exe = Path(sys.executable).parent / "fsi-cutfem"
     r = subprocess.run([str(exe), "resume", str(folder), "--cycles", "3"], capture_output=True,
                        text=True, env=_clean_env(), timeout=300)
-    assert r.returncode == 2, r.stderr
+    assert r.returncode == 4, r.stderr
     assert "checkpoint" in r.stderr and "meta.json" in r.stderr, r.stderr
     assert sorted(p.name for p in folder.iterdir()) == ["scene.json"]
 
@@ -329,10 +329,10 @@ def test_replay_reproduces_the_solved_cycle(comm, tmp_path_shared):
         replay(out, 1, start_time=0.0123, out=out / "rep3", comm=comm)
     with pytest.raises(ValueError, match="less than one stored step"):
         replay(out, 1e-3, out=out / "rep4", comm=comm)
-    # the command line: bad arguments and a folder that is not a run exit with code 2
+    # the command line: bad arguments exit with code 2, a folder that is not a run with 4
     from fsi_cutfem.cli import main
     assert main(["replay", str(out), "--cycles", "-1"]) == 2
-    assert main(["replay", str(out / "frames"), "--cycles", "1"]) == 2
+    assert main(["replay", str(out / "frames"), "--cycles", "1"]) == 4
 
 
 def test_interface_scheme_option(tmp_path):
@@ -410,6 +410,13 @@ def test_stored_run_states(tmp_path):
     assert "output" not in RESULT_KEYS
     assert stored_run(folder, other, comm=MPI.COMM_SELF)[0] == "finished"
     assert stored_run(folder, other, keys=tuple(other), comm=MPI.COMM_SELF)[0] == "fresh"
+    # ... nor do the keys that only say how a run is carried out: a folder written before
+    # scene.allow_large and output.checkpoint_wall_interval existed is still this scene's run
+    # (a sweep reuses it instead of running it again)
+    old = json.loads(json.dumps(sc))
+    del old["scene"]["allow_large"], old["output"]["checkpoint_wall_interval"]
+    (folder / "scene.json").write_text(json.dumps(old))
+    assert stored_run(folder, sc, keys=tuple(sc), comm=MPI.COMM_SELF)[0] == "finished"
     # a stored scene lacking a key that today's schema fills in is not this scene
     old = json.loads(json.dumps(sc))
     del old["fluid"]["interface_scheme"]

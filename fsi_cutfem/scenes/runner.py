@@ -2,6 +2,10 @@
 
 One run writes everything into one folder ``DIR``:
 
+* ``run.json``        the run id (time + random, made when the run starts from t = 0), start
+                      time, code version, ranks; the id is also in ``checkpoint/meta.json``,
+                      ``summary.json`` and the ``# run_id=...`` first line of
+                      ``timeseries.csv``, and ``resume`` refuses a checkpoint of another run
 * ``scene.json``      the fully validated scene (defaults filled in; ``resume`` rebuilds from it)
 * ``timeseries.csv``  one row per accepted step (t, dt, Newton iterations, tip position and
                       velocity, forcing, flow rates Q through the left/right boundaries and
@@ -16,8 +20,15 @@ One run writes everything into one folder ``DIR``:
                       cell fluid fraction: threshold ``fluid_fraction > 0`` hides the solid)
 * ``solid.pvd``       ParaView index of the solid frames (displacement d on the reference
                       mesh: *Warp By Vector* shows the deformed cilium; solid pressure)
-* ``frames/``         the VTK pieces; ``checkpoint/`` the last checkpoint; ``run.log``;
+* ``frames/``         the VTK pieces; ``checkpoint/`` the last checkpoint (written every
+                      ``output.checkpoint_interval`` of simulated time, every
+                      ``output.checkpoint_wall_interval`` of wall time, after the first field
+                      output, at the end and when stopped); ``run.log``;
 * ``tip_path.png``, ``flow_rate.png``, ``field.png`` (if ``output.plots``).
+
+A run from t = 0 refuses a folder that already holds a run (:class:`RunFolderError`) unless
+asked to overwrite it, which empties the folder first; a non-empty folder that holds no run is
+always refused.
 
 Physics built (only what the scene asks for): inertialess Stokes on the cut background mesh,
 incompressible neo-Hookean / Mooney-Rivlin cilium, monolithic coupling
@@ -33,9 +44,11 @@ import json
 import logging
 import os
 import resource
+import shutil
 import signal
 import sys
 import time
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +57,7 @@ from mpi4py import MPI
 
 import dolfinx.fem as fem
 import dolfinx.io
+from fsi_cutfem import __version__
 from fsi_cutfem.coupling.monolithic import FSINewtonError, MonolithicFSI, ThinSolidError
 from fsi_cutfem.geometry import BOTTOM, LEFT, RIGHT, SOLID, TOP, box_mesh, cilia
 from fsi_cutfem.io.fields import write_json, write_pvd
@@ -57,7 +71,9 @@ from fsi_cutfem.tracking.mixing import max_mixing_entropy
 
 _log = get_logger(__name__)
 
-__all__ = ["Simulation", "RunInterrupted", "stored_run", "extended_scene", "RESULT_KEYS"]
+__all__ = ["Simulation", "RunInterrupted", "RunFolderError", "NumericalFailure", "stored_run",
+           "extended_scene", "finished_summary", "fresh_folder_problem", "resume_check",
+           "RESULT_KEYS", "RUN_FILES"]
 
 COLUMNS_BASE = ["step", "t", "dt", "newton", "tip_x", "tip_y", "tip_u", "tip_v", "fx", "fy",
                 "max_move", "split_cells", "Q_left", "Q_right", "Q_right_line"]
@@ -67,6 +83,118 @@ PHASES = ["cut", "assemble", "factor", "solve"]
 #: the scene sections that decide a run's numbers (``scene`` names it, ``output`` says what is
 #: written and when)
 RESULT_KEYS = ("domain", "mesh", "fluid", "cilium", "actuation", "time", "tracking", "metrics")
+#: keys that say how a run is carried out, not what it computes: left out when run folders
+#: are compared (a folder written before they existed is still the same run)
+_HOW_KEYS = {"scene": ("allow_large",), "output": ("checkpoint_wall_interval",)}
+#: the files and folders that make a folder a run folder
+RUN_FILES = ("run.json", "scene.json", "timeseries.csv", "summary.json", "checkpoint")
+
+
+class RunFolderError(Exception):
+    """A run folder cannot be used as asked: it already holds a run (a fresh run needs
+    ``overwrite``), is not empty and holds no run, has no checkpoint to resume from, or holds
+    a checkpoint of another run (run id) or of another rank count."""
+
+
+class NumericalFailure(RuntimeError):
+    """The time stepping failed numerically (Newton, step size, singular or non-finite
+    system); raised from the original error (``__cause__``) after the summary is written."""
+
+
+def _comparable(name: str, section):
+    drop = _HOW_KEYS.get(name, ())
+    if isinstance(section, dict) and drop:
+        return {k: v for k, v in section.items() if k not in drop}
+    return section
+
+
+def _read_json(path: Path):
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def finished_summary(folder: str | Path, t_end: float | None = None) -> dict | None:
+    """The summary of the finished run in ``folder`` (status ``finished``, and its end
+    reached ``t_end`` if given), else None. Serial: call it on one rank."""
+    s = _read_json(Path(folder) / "summary.json")
+    if not isinstance(s, dict) or s.get("status") != "finished":
+        return None
+    if t_end is not None and not float(s.get("t_end_reached", -1.0)) >= t_end * (1 - 1e-12):
+        return None
+    return s
+
+
+def fresh_folder_problem(folder: str | Path, overwrite: bool = False) -> str | None:
+    """Why a run from t = 0 cannot write into ``folder`` (None if it can): it is a file, it
+    holds a run (one of :data:`RUN_FILES`) and ``overwrite`` is not given, or it is not empty
+    and holds no run (never emptied: it may hold anything). Serial: call it on one rank."""
+    out = Path(folder)
+    if out.exists() and not out.is_dir():
+        return f"'{out}' is a file, not a folder"
+    if not out.exists() or not any(out.iterdir()):
+        return None
+    if not any((out / f).exists() for f in RUN_FILES):
+        return (f"'{out}' is not empty and holds no run (none of {', '.join(RUN_FILES)}): give "
+                "a new or empty folder (--out)")
+    if overwrite:
+        return None
+    s = _read_json(out / "summary.json")
+    what = (f" (status {s.get('status')!r}, t = {s.get('t_end_reached')} s)"
+            if isinstance(s, dict) else "")
+    return (f"'{out}' already holds a run{what}: continue it with 'fsi-cutfem resume {out}', "
+            "or start again from t = 0 with --overwrite (which deletes the folder's contents "
+            "first)")
+
+
+def resume_check(folder: str | Path, ranks: int, warn: bool = True) -> str | None:
+    """Check that ``folder`` holds a checkpoint of its own run, written by ``ranks`` ranks;
+    returns the run id (None for a folder written before run ids existed: a warning if
+    ``warn``). Serial: call it on one rank.
+
+    Raises:
+        RunFolderError: no ``scene.json`` or no checkpoint; a checkpoint of another rank
+            count; run ids of the checkpoint, ``timeseries.csv`` and ``run.json`` that differ.
+    """
+    from fsi_cutfem.io.timeseries import read_timeseries_meta
+    out = Path(folder)
+    if not (out / "scene.json").exists():
+        raise RunFolderError(f"{out / 'scene.json'} not found: '{out}' is not a run folder")
+    meta = _read_json(out / "checkpoint" / "meta.json")
+    if not isinstance(meta, dict):
+        raise RunFolderError(f"no checkpoint in {out / 'checkpoint'}: the run stopped before "
+                             f"its first checkpoint; start it again with 'fsi-cutfem run "
+                             f"SCENE --out {out} --overwrite'")
+    if meta.get("ranks") != ranks:
+        raise RunFolderError(f"the checkpoint in {out / 'checkpoint'} was written by "
+                             f"{meta.get('ranks')} MPI ranks; resume with 'mpiexec -n "
+                             f"{meta.get('ranks')}' (got {ranks})")
+    try:
+        series = read_timeseries_meta(out / "timeseries.csv").get("run_id")
+    except (OSError, UnicodeDecodeError) as e:
+        raise RunFolderError(f"cannot resume {out}: its time series is unreadable ({e})") \
+            from e
+    own = (_read_json(out / "run.json") or {}).get("run_id")
+    ids = {"checkpoint/meta.json": meta.get("run_id"), "timeseries.csv": series,
+           "run.json": own}
+    if all(v is None for v in ids.values()):
+        if warn:
+            _log.warning("%s was written before run ids existed: its checkpoint cannot be "
+                         "checked against its time series; resuming", out)
+        return None
+    if len(set(ids.values())) != 1:
+        got = ", ".join(f"{k}: {v}" for k, v in ids.items())
+        raise RunFolderError(
+            f"the checkpoint in {out} belongs to another run than the folder's time series "
+            f"(run ids {got}): resuming would continue one run into another's records; "
+            f"start again with 'fsi-cutfem run SCENE --out {out} --overwrite'")
+    return meta["run_id"]
+
+
+def _new_run_id() -> str:
+    """Start time (UTC) and 12 random hex digits, e.g. ``20270101T120000Z-1f2e3d4c5b6a``."""
+    return time.strftime("%Y%m%dT%H%M%SZ", time.gmtime()) + "-" + uuid.uuid4().hex[:12]
 
 
 def stored_run(folder: str | Path, scene: dict, keys: tuple[str, ...] = RESULT_KEYS,
@@ -76,8 +204,9 @@ def stored_run(folder: str | Path, scene: dict, keys: tuple[str, ...] = RESULT_K
     ``state`` is ``"finished"``, ``"failed"`` (a run of this scene that ended so; its summary),
     ``"stopped"`` (interrupted, or killed before it wrote a summary) or ``"fresh"`` (no run of
     this scene there). ``resumable``: a checkpoint written by ``comm.size`` ranks is present.
-    The folder's ``scene.json`` must equal ``scene`` in the sections ``keys``, compared as
-    written: re-validating a stored scene would fill keys added to the schema since with today's
+    The folder's ``scene.json`` must equal ``scene`` in the sections ``keys`` (but for the
+    keys that only say how a run is carried out, ``scene.allow_large`` and
+    ``output.checkpoint_wall_interval``), compared as written: re-validating a stored scene would fill keys added to the schema since with today's
     defaults (e.g. ``fluid.interface_scheme``) and let a run of an older method pass for one of
     today's. Collective; rank 0 reads.
     """
@@ -91,7 +220,8 @@ def stored_run(folder: str | Path, scene: dict, keys: tuple[str, ...] = RESULT_K
                 return None
         old = read(folder / "scene.json")
         ref = json.loads(json.dumps(scene))  # as it would be written
-        if old is not None and all(old.get(k) == ref.get(k) for k in keys):
+        if isinstance(old, dict) and all(_comparable(k, old.get(k)) == _comparable(k, ref.get(k))
+                                         for k in keys):
             summ, meta = read(folder / "summary.json"), read(folder / "checkpoint" / "meta.json")
             status = str((summ or {}).get("status"))
             state = ("finished" if status == "finished" else
@@ -101,12 +231,13 @@ def stored_run(folder: str | Path, scene: dict, keys: tuple[str, ...] = RESULT_K
 
 
 def extended_scene(folder: str | Path, cycles: float | None = None,
-                   end: float | None = None) -> dict:
+                   end: float | None = None, allow_large: bool = False) -> dict:
     """The scene of run folder ``folder`` with a later end time, to continue the run past the
     end it was started with (``fsi-cutfem resume DIR --cycles N`` / ``--end T``).
 
     Give exactly one of ``cycles`` (actuation periods from t = 0; needs a periodic actuation)
-    and ``end`` (s). Only the end time changes: every other value, including those derived
+    and ``end`` (s); ``allow_large`` sets ``scene.allow_large`` (the size guard is checked
+    again: the machine may have less memory now). Only the end time changes: every other value, including those derived
     when the run started (``time.dt_max``, ``output.field_interval`` of a scene without a
     period), keeps its stored value, so the continued run steps exactly as one started with
     the new end when the first end is a multiple of ``output.field_interval`` (whole cycles
@@ -130,7 +261,8 @@ def extended_scene(folder: str | Path, cycles: float | None = None,
                                     "checkpoint")
     stored = json.loads(sj.read_text())
     key = f"time.cycles={cycles!r}" if cycles is not None else f"time.end={end!r}"
-    scene = load_scene(stored, overrides=[key])
+    scene = load_scene(stored, overrides=[key] + (["scene.allow_large=true"] if allow_large
+                                                  else []))
     t_ck = float(json.loads(mj.read_text())["t"])
     new_end = float(scene["time"]["end"])
     if new_end <= t_ck * (1 + 1e-12):
@@ -147,6 +279,11 @@ class RunInterrupted(KeyboardInterrupt):
 
 def _zero(x):
     return np.zeros((2, x.shape[1]))
+
+
+#: errors of a run that are not numerical failures (resources, files, programming errors)
+_NOT_NUMERICAL = (MemoryError, OSError, TypeError, AttributeError, NameError, LookupError,
+                  AssertionError, NotImplementedError, ImportError, RunFolderError)
 
 
 class _Frames:
@@ -216,6 +353,7 @@ class Simulation:
         self.out = Path(out if out is not None else scene["output"]["dir"])
         self.stop_after = stop_after
         self.progress = progress
+        self.run_id = None  # set by run()
         t0 = time.perf_counter()
         self._build()
         self.setup_time = time.perf_counter() - t0
@@ -464,8 +602,8 @@ class Simulation:
             os.fsync(fh.fileno())
         os.replace(tmp, ck / f"state_r{self.comm.rank}.npz")
         self.comm.barrier()
-        meta = {"t": st["t"], "dt": st["dt"], "run_ref": st["run_ref"], "step": step,
-                "ranks": self.comm.size,
+        meta = {"run_id": self.run_id, "t": st["t"], "dt": st["dt"], "run_ref": st["run_ref"],
+                "step": step, "ranks": self.comm.size,
                 "has_rate": st["rate_fluid"] is not None,
                 "has_rate_prev": st["rate_prev_fluid"] is not None,
                 "h": st["h"], "h_prev": st["h_prev"], "controller": self.ctrl.state(),
@@ -481,17 +619,13 @@ class Simulation:
             tmp.write_text(json.dumps(meta, indent=1))
             os.replace(tmp, ck / "meta.json")
         self.comm.barrier()
+        self._last_ckpt_wall = time.perf_counter()
+        self._have_ckpt = True
 
     def _load_checkpoint(self):
+        """Load the checkpoint that :func:`resume_check` checked (every rank)."""
         ck = self.out / "checkpoint"
-        meta_p = ck / "meta.json"
-        if not meta_p.exists():
-            raise FileNotFoundError(f"no checkpoint in {ck}: the run stopped before its first "
-                                    "checkpoint; start it again with 'fsi-cutfem run'")
-        meta = json.loads(meta_p.read_text())
-        if meta["ranks"] != self.comm.size:
-            raise ValueError(f"the checkpoint was written by {meta['ranks']} MPI ranks; resume "
-                             f"with 'mpiexec -n {meta['ranks']}' (got {self.comm.size})")
+        meta = json.loads((ck / "meta.json").read_text())
         data = np.load(ck / f"state_r{self.comm.rank}.npz")
         st = {"t": meta["t"], "dt": meta["dt"], "run_ref": meta["run_ref"],
               "fluid": data["fluid"], "solid": data["solid"],
@@ -508,6 +642,33 @@ class Simulation:
         self._stored = list(meta.get("stored_velocity", []))
         return meta
 
+    # ------------------------------------------------------------------------------ folder
+    def _fresh_folder(self, overwrite: bool) -> str:
+        """Rank 0: make ``self.out`` an empty run folder (emptied if ``overwrite`` and it holds
+        a run) and write its ``run.json``; returns the new run id."""
+        out = self.out
+        problem = fresh_folder_problem(out, overwrite)
+        if problem:
+            raise RunFolderError(problem)
+        entries = sorted(out.iterdir()) if out.exists() else []
+        if entries:
+            _log.warning("--overwrite: deleting the contents of %s", out)
+            for e in entries:
+                if e.is_dir() and not e.is_symlink():
+                    shutil.rmtree(e)
+                else:
+                    e.unlink()
+        out.mkdir(parents=True, exist_ok=True)
+        run_id = _new_run_id()
+        info = {"run_id": run_id, "scene": self.scene["scene"]["name"],
+                "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                "fsi_cutfem": __version__, "ranks": self.comm.size,
+                "overwrote": bool(entries)}
+        tmp = out / ".run.json.tmp"
+        tmp.write_text(json.dumps(info, indent=1) + "\n")
+        os.replace(tmp, out / "run.json")
+        return run_id
+
     # ------------------------------------------------------------------------------ run
     def _setup_logfile(self):
         if self.comm.rank != 0:
@@ -517,16 +678,46 @@ class Simulation:
         logging.getLogger("fsi_cutfem").addHandler(h)
         self._log_handler = h
 
-    def run(self, resume: bool = False, extended: bool = False) -> dict:
+    def run(self, resume: bool = False, extended: bool = False,
+            overwrite: bool = False) -> dict:
         """Run (or resume) to the end time; returns the summary dict (also on failure).
 
-        ``extended``: the scene is the folder's with a later end (:func:`extended_scene`);
-        it replaces the folder's ``scene.json`` once the checkpoint is loaded.
+        Args:
+            resume: continue from the folder's checkpoint; refused (:class:`RunFolderError`,
+                :func:`resume_check`) without one, with one of another rank count, or with
+                one whose run id differs from the folder's (``run.json``,
+                ``timeseries.csv``); a folder written before run ids existed resumes with a
+                warning. A finished run (its summary reached
+                the scene's end) is left unchanged: its summary is returned.
+            extended: the scene is the folder's with a later end (:func:`extended_scene`);
+                it replaces the folder's ``scene.json`` once the checkpoint is loaded.
+            overwrite: a run from t = 0 into a folder that holds a run empties the folder
+                first (without it: :class:`RunFolderError`).
+
+        Raises:
+            RunFolderError: see above; also a non-empty folder that holds no run.
+            NumericalFailure: the time stepping failed (from the original error); the
+                summary (status ``failed: ...``) and everything up to the failure are kept.
         """
         from fsi_cutfem.io.timeseries import TimeSeriesWriter
         comm = self.comm
+        if resume:
+            done = comm.bcast(finished_summary(self.out, self.t_end) if comm.rank == 0 else None,
+                              root=0)
+            if done is not None:
+                _log.info("%s: the run is finished (t = %.6g s, %s steps); nothing to do",
+                          self.out, done.get("t_end_reached", float("nan")), done.get("steps"))
+                return done
+        err = None
         if comm.rank == 0:
-            self.out.mkdir(parents=True, exist_ok=True)
+            try:
+                self.run_id = (resume_check(self.out, self.comm.size) if resume
+                               else self._fresh_folder(overwrite))
+            except Exception as e:  # noqa: BLE001  (raised on every rank below)
+                err = e
+        err, self.run_id = comm.bcast((err, self.run_id), root=0)
+        if err is not None:
+            raise err
         comm.barrier()
         self._setup_logfile()
         if comm.rank == 0 and not resume:
@@ -535,6 +726,8 @@ class Simulation:
         self._wall_before = 0.0
         out_cfg = self.scene["output"]
         dt_out, dt_ck = float(out_cfg["field_interval"]), float(out_cfg["checkpoint_interval"])
+        wall_ck = float(out_cfg.get("checkpoint_wall_interval", 300.0))
+        self._have_ckpt = resume
         if resume:
             meta = self._load_checkpoint()
             step, tip_prev = meta["step"], (None if meta["tip_prev"] is None
@@ -545,8 +738,11 @@ class Simulation:
             self._fframes = _Frames(comm, self.out, "fluid", self._fluid_fields, ffr)
             self._sframes = _Frames(MPI.COMM_SELF, self.out, "solid", self._solid_fields,
                                     meta["solid_frames"])
-            self.ts = TimeSeriesWriter(self.out / "timeseries.csv", self.columns, comm=comm,
-                                       resume_from=self.fsi.t)
+            try:
+                self.ts = TimeSeriesWriter(self.out / "timeseries.csv", self.columns, comm=comm,
+                                           resume_from=self.fsi.t)
+            except (ValueError, FileNotFoundError) as e:  # (raised on every rank)
+                raise RunFolderError(f"cannot resume {self.out}: {e}") from e
             if extended and comm.rank == 0:
                 (self.out / "scene.json").write_text(json.dumps(self.scene, indent=2) + "\n")
             _log.info("resumed %s at t = %.6g s (step %d)%s", self.out, self.fsi.t, step,
@@ -555,11 +751,13 @@ class Simulation:
             step, tip_prev = 0, None
             self._fframes = _Frames(comm, self.out, "fluid", self._fluid_fields)
             self._sframes = _Frames(MPI.COMM_SELF, self.out, "solid", self._solid_fields)
-            self.ts = TimeSeriesWriter(self.out / "timeseries.csv", self.columns, comm=comm)
+            self.ts = TimeSeriesWriter(self.out / "timeseries.csv", self.columns, comm=comm,
+                                       meta={"run_id": self.run_id})
             row, tip_prev = self._row(0, 0.0, None, 0.0, None)
             self.ts.append(row)
             self._write_frame()
             next_out, next_ckpt = dt_out, dt_ck
+        self._last_ckpt_wall = time.perf_counter()
         status = "finished"
         self._stop_requested = False
         old = {}
@@ -609,11 +807,18 @@ class Simulation:
                                              f"{self.fsi.t}: reduce time.dt / time.tolerance")
                 self.ts.append(row)
                 self._progress(step, row)
-                if self.fsi.t >= next_out * (1 - 1e-12) or self.fsi.t >= self.t_end * (1 - 1e-12):
+                at_end = self.fsi.t >= self.t_end * (1 - 1e-12)
+                frame = self.fsi.t >= next_out * (1 - 1e-12) or at_end
+                if frame:
                     self._write_frame()
                     next_out += dt_out
-                if self.fsi.t >= next_ckpt * (1 - 1e-12):
+                due = self.fsi.t >= next_ckpt * (1 - 1e-12)
+                if due:
                     next_ckpt += dt_ck
+                # also by wall time, after the first frame and at the end: a run killed
+                # (SIGKILL, out of time) loses at most checkpoint_wall_interval of work
+                if (due or at_end or (frame and not self._have_ckpt)
+                        or time.perf_counter() - self._last_ckpt_wall >= wall_ck):
                     self._checkpoint(step, tip_prev, next_out, next_ckpt)
                 if self._stop_requested or (self.stop_after is not None
                                             and steps_here >= self.stop_after):
@@ -630,7 +835,9 @@ class Simulation:
                        self.out)
             summary = self.summarize(status)
             self._finish(old)
-            raise
+            if isinstance(e, _NOT_NUMERICAL) or getattr(e, "ierr", None) == 55:
+                raise  # (55: PETSC_ERR_MEM, an allocation failed)
+            raise NumericalFailure(f"{type(e).__name__}: {e}") from e
         finally:
             if self.progress and comm.rank == 0:
                 sys.stderr.write("\n")
@@ -731,7 +938,7 @@ class Simulation:
                          for i in range(len(self.sections))}
             phases = {p: float(np.sum(ts[f"t_{p}"])) for p in PHASES}
             summary = {
-                "scene": self.scene["scene"]["name"], "status": status,
+                "scene": self.scene["scene"]["name"], "run_id": self.run_id, "status": status,
                 "t_end_reached": float(t[-1]), "steps": int(ts["step"][-1]),
                 "rejected_steps": self.ctrl.rejected,
                 **cs,
@@ -754,7 +961,8 @@ class Simulation:
                    for i in range(1, len(self.cilia))],
                 "sections": self.sections,
                 "files": {"timeseries": "timeseries.csv", "fluid": "fluid.pvd",
-                          "solid": "solid.pvd", "scene": "scene.json", "log": "run.log"},
+                          "solid": "solid.pvd", "scene": "scene.json", "log": "run.log",
+                          "run": "run.json"},
             }
             if self.scene["output"]["plots"]:
                 summary["files"].update(self._plots(ts))
