@@ -25,7 +25,8 @@ Usage: .venv/bin/python benchmarks/memory_model.py [--steps 2] [--quick] [--case
            [--json PATH]
 
 ``--quick``: the two smallest cases (about a minute). ``--cases``: run only these entries of
-``CASES`` and merge them into the existing JSON (replacing the same cases), then fit again.
+``CASES`` and merge them into the existing JSON (replacing the same cases), then fit again;
+``--refit``: run nothing, fit the JSON's cases again.
 The tracking case (1e6 particles on the default mesh) gives the memory per tracked point:
 its peak minus the default case's, over the points (``fit.point_mb``).
 
@@ -131,11 +132,16 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=2)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--cases", default=None, help="indices into CASES, e.g. 0,6 (merged)")
+    ap.add_argument("--refit", action="store_true",
+                    help="run nothing: fit the stored cases again and compare them with "
+                         "today's estimate (after the schema's constants changed)")
     ap.add_argument("--json", default=str(ROOT / "results" / "memory_model.json"))
     a = ap.parse_args(argv)
     cases = CASES[:2] if a.quick else CASES
     old = []
-    if a.cases:
+    if a.refit:
+        cases, old = [], json.loads(Path(a.json).read_text())["cases"]
+    elif a.cases:
         cases = [CASES[int(i)] for i in a.cases.split(",")]
         if Path(a.json).exists():
             old = json.loads(Path(a.json).read_text())["cases"]

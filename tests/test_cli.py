@@ -328,3 +328,27 @@ def test_cli_size_guard(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
     sc = load_scene(scene, ["scene.allow_large=true"])
     assert sc["scene"]["allow_large"] is True
+
+
+@pytest.mark.mpi
+def test_folder_checks_on_every_rank(comm, tmp_path_shared):
+    """Rank 0 checks the folder, every rank raises the same RunFolderError (no rank goes on
+    into a collective while another stops): a folder holding a run, a resume without a
+    checkpoint, a checkpoint of another run; the run id is the same on every rank."""
+    folder = Path(tmp_path_shared) / "run"
+    sim = Simulation(load_scene(TINY), out=folder, comm=comm, progress=False, stop_after=1)
+    with pytest.raises(RunFolderError, match="is not a run folder"):
+        sim.run(resume=True)
+    assert sim.run()["status"] == "interrupted"
+    ids = comm.allgather(sim.run_id)
+    assert ids[0] is not None and ids == [ids[0]] * comm.size
+    with pytest.raises(RunFolderError, match="already holds a run"):
+        sim.run()
+    comm.barrier()
+    if comm.rank == 0:
+        meta = json.loads((folder / "checkpoint" / "meta.json").read_text())
+        meta["run_id"] = "another"
+        (folder / "checkpoint" / "meta.json").write_text(json.dumps(meta))
+    comm.barrier()
+    with pytest.raises(RunFolderError, match="belongs to another run"):
+        Simulation(load_scene(TINY), out=folder, comm=comm, progress=False).run(resume=True)

@@ -1172,7 +1172,7 @@ MEMORY_FILL_MB = 4.7e-4
 #: ... times (1 + this x (ranks - 1)): distributed factors hold more in total
 MEMORY_RANK_FACTOR = 0.5
 #: MB per tracked point (material-line point or tracer particle, with its work arrays)
-MEMORY_POINT_MB = 2.0e-4
+MEMORY_POINT_MB = 4.0e-4
 #: cost of one Newton iteration (cut, assembly, factorisation, solve; serial) in s for
 #: N dofs: ITERATION_T0_S * (N / 1e5) ** ITERATION_ALPHA (the same command, measured on a
 #: loaded 2-core machine: an order of magnitude, on the slow side, for the long-run warning)
