@@ -116,7 +116,8 @@ def _load(path, sets, allow_large=False):
 
 def _estimate(scene) -> None:
     """Print the size estimate of the scene, and a warning for a very long run."""
-    from fsi_cutfem.scenes.schema import ITERATION_T0_S, available_memory_mb, size_estimate
+    from fsi_cutfem.scenes.schema import (ITERATION_T0_S, NEWTON_PER_STEP, available_memory_mb,
+                                          size_estimate)
     est = size_estimate(scene, MPI.COMM_WORLD.size)
     avail = available_memory_mb()
     _print(f"  estimate: {est['dofs']:.3g} dofs, {est['memory_mb'] / 1024:.2g} GB of memory"
@@ -124,9 +125,9 @@ def _estimate(scene) -> None:
            + f", >= {est['steps_min']:.3g} steps")
     if est["wall_s_min"] > LONG_RUN_S:
         _print(f"  warning: this run will take at least ~{est['wall_s_min'] / 3600:.3g} h "
-               f"(>= {est['steps_min']:.3g} steps x ~2.5 Newton iterations at the cost fitted "
-               f"by benchmarks/memory_model.py, {ITERATION_T0_S:.2g} s per iteration at 1e5 "
-               "dofs); check time.end, time.dt_max and mesh.n (fsi-cutfem info measures it)",
+               f"(>= {est['steps_min']:.3g} steps x ~{NEWTON_PER_STEP:g} Newton iterations at "
+               f"the cost fitted by benchmarks/memory_model.py, {ITERATION_T0_S:.2g} s per "
+               "iteration at 1e5 dofs); check time.end, time.dt_max and mesh.n (fsi-cutfem info measures it)",
                file=sys.stderr)
 
 
@@ -442,6 +443,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", help=argparse.SUPPRESS)
     p.set_defaults(fn=_cmd_info)
     a = ap.parse_args(argv)
+    from fsi_cutfem.scenes.schema import SceneError
     try:
         return a.fn(a)
     except BaseException as e:  # noqa: BLE001  (classified: one exit code per class)
@@ -456,16 +458,18 @@ def main(argv: list[str] | None = None) -> int:
         if code == 1:
             import traceback
             traceback.print_exc()
-        if code == 2:
+        if code == 2 and isinstance(e, SceneError):
             _print(f"fsi-cutfem: {what}:\n{e}", file=sys.stderr)
+        elif code == 2:
+            _print(f"fsi-cutfem: bad argument: {e}", file=sys.stderr)
         else:
             _print(f"fsi-cutfem: {what}: {type(cause).__name__}: {cause}", file=sys.stderr)
         if code == 3:
             _print("  (the results up to the failure are kept: summary.json, timeseries.csv, "
                    "frames; run.log)", file=sys.stderr)
         if code == 5:
-            _print("  (the scene's size estimate: 'fsi-cutfem info SCENE'; reduce mesh.n or "
-                   "cilium.cells_across)", file=sys.stderr)
+            _print("  (the 'estimate' line of 'fsi-cutfem run' gives the memory the scene "
+                   "needs; reduce mesh.n or cilium.cells_across)", file=sys.stderr)
         return code
 
 

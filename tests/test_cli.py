@@ -317,9 +317,17 @@ def test_cli_failure_paths(finished, tmp_path, capsys, monkeypatch):
     assert main(["resume", str(tmp_path / "nowhere")]) == 4
 
 
-def test_cli_size_guard(tmp_path, capsys):
+def test_cli_size_guard(finished, tmp_path, capsys):
     """A mesh that would need terabytes is refused before anything is built (exit 2, the
-    estimate named); --allow-large lets it through validation (info is not run here)."""
+    estimate named); --allow-large lets it through validation (info is not run here). A run
+    of a million steps is not refused but warned about (here into a folder that holds a run,
+    so that nothing runs after the warning)."""
+    long = _write(tmp_path / "long.json", _tiny(time__end=1000.0, time__adaptive=False,
+                                                output__field_interval=1.0))
+    assert main(["run", str(long), "--out", str(finished)]) == 4
+    cap = capsys.readouterr()
+    assert ">= 1e+06 steps" in cap.out
+    assert "warning: this run will take at least" in cap.err and "time.dt_max" in cap.err
     scene = _write(tmp_path / "huge.json", _tiny(mesh__n=[1000000, 1000000]))
     assert main(["run", str(scene), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
