@@ -98,25 +98,37 @@ class SolidBoundary:
 
     def _evaluate(self, seg, t, derivative: bool) -> np.ndarray:
         seg, t = np.broadcast_arrays(np.asarray(seg), np.asarray(t, dtype=float))
-        out = np.empty(seg.shape + (2,))
+        shape = seg.shape + (2,)
+        seg, t = seg.reshape(-1), t.reshape(-1)
+        if seg.size == 0:
+            return np.empty(shape)
         p2 = self.kind[seg] == P2
-        if p2.any():
-            tt = t[p2][:, None]
-            n = self.nodes[seg[p2]]
+        n_p2 = int(np.count_nonzero(p2))
+        out = None if n_p2 in (0, seg.size) else np.empty((seg.size, 2))
+        if n_p2:
+            tt = (t if out is None else t[p2])[:, None]
+            n = self.nodes[seg if out is None else seg[p2]]
             if derivative:  # Lagrange P2 shape functions at t = 0, 1/2, 1 and their slopes
                 w = (4 * tt - 3, 4 - 8 * tt, 4 * tt - 1)
             else:
                 w = ((1 - tt) * (1 - 2 * tt), 4 * tt * (1 - tt), tt * (2 * tt - 1))
-            out[p2] = n[:, 0] * w[0] + n[:, 1] * w[1] + n[:, 2] * w[2]
-        if (~p2).any():
-            a = self.arc[seg[~p2]]
+            val = n[:, 0] * w[0] + n[:, 1] * w[1] + n[:, 2] * w[2]
+            if out is None:
+                return val.reshape(shape)
+            out[p2] = val
+        if n_p2 < seg.size:
+            arc = ~p2
+            a = self.arc[seg if out is None else seg[arc]]
             dth = a[:, 4] - a[:, 3]
-            th = a[:, 3] + t[~p2] * dth
+            th = a[:, 3] + (t if out is None else t[arc]) * dth
             if derivative:
-                out[~p2] = (a[:, 2] * dth)[:, None] * np.stack([-np.sin(th), np.cos(th)], -1)
+                val = (a[:, 2] * dth)[:, None] * np.stack([-np.sin(th), np.cos(th)], -1)
             else:
-                out[~p2] = a[:, :2] + a[:, 2:3] * np.stack([np.cos(th), np.sin(th)], -1)
-        return out
+                val = a[:, :2] + a[:, 2:3] * np.stack([np.cos(th), np.sin(th)], -1)
+            if out is None:
+                return val.reshape(shape)
+            out[arc] = val
+        return out.reshape(shape)
 
     def bbox(self) -> tuple[np.ndarray, np.ndarray]:
         """Conservative bounding boxes (lo, hi) of each segment, float[ns, 2] each."""

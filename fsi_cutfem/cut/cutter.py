@@ -23,6 +23,15 @@ Interface rules are Gauss-Legendre rules on the wet curve pieces with ds weights
 normals pointing out of the fluid (into the solid). A piece lying on a cell edge (a solid
 facet aligned with the mesh) belongs to the cell on its fluid side only.
 
+Near-degenerate placements (the boundary tangent to a mesh line, through or near a vertex,
+along an edge, 1e-16 ... 1e-11 h off any of these) are decided by one predicate,
+:func:`_assign_pieces`: geometry within TOL_ON (relative to the edge length) of an edge counts
+as lying on it, both cells sharing the edge see bitwise opposite distances, and chains
+shorter than TOL_TINY h only touch a cell. So every part of the curve belongs to exactly one
+cell, a cell's class never contradicts its pieces, and cells the curve only touches take their
+class from their neighbours. Every cut is then checked against the curves
+(:func:`fsi_cutfem.cut.checks.verify_cut`: fluid area, interface length and normals).
+
 All work is vectorised over (cell, segment) pairs; the only Python loops run over a fixed
 handful of edges/roots. Each rank cuts its own local cells (owned and ghost); rules are
 returned for owned cut cells. The boundary is replicated and the arithmetic per cell is the
@@ -31,6 +40,7 @@ same on every rank, so the rules do not depend on the partition.
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 
@@ -40,21 +50,35 @@ import scipy.sparse
 import scipy.sparse.csgraph
 
 import dolfinx.mesh
-from fsi_cutfem.cut.boundary import SolidBoundary
+from fsi_cutfem.cut.boundary import P2, SolidBoundary
 
 __all__ = ["FLUID", "CUT", "SOLID", "CellRule", "InterfaceRule", "CutMesh", "DegenerateCutError",
-           "Cutter", "cut_mesh"]
+           "CutConsistencyError", "Cutter", "cut_mesh"]
 
 FLUID, CUT, SOLID = 0, 1, 2
 
-#: relative tolerances (cell size units): a point within TOL_ON of an edge is on it
+#: band of the cell boundary: a point whose distance from edge k's line is at most TOL_ON
+#: times the edge's length lies on edge k; geometry inside the band is treated as lying on
+#: the edge (see _assign_pieces). Also the tolerance of crossings at edge ends (barycentric).
 TOL_ON = 1e-11
+#: a curve piece or chain shorter than TOL_TINY h inside the band only touches the cell
+TOL_TINY = 10 * TOL_ON
 #: a cell whose fluid part is below this fraction of |K| is solid (slivers of 1e-12 stay cut)
 TOL_EMPTY = 1e-14
+#: fluid fractions outside [-TOL_FRAC, 1 + TOL_FRAC] contradict the cut pieces (an error)
+TOL_FRAC = 1e-9
 
 
 class DegenerateCutError(RuntimeError):
     """The solid boundary meets a cell in a configuration the cutter cannot resolve."""
+
+
+class CutConsistencyError(DegenerateCutError):
+    """A cut failed its consistency checks (fluid area, interface length or closure).
+
+    Raised collectively by :meth:`Cutter.cut`; the message names the mismatch, its tolerance
+    and the likely cause (see :func:`fsi_cutfem.cut.checks.verify_cut`).
+    """
 
 
 @dataclass
@@ -110,7 +134,10 @@ class CutMesh:
         components: int[nc] number of connected fluid parts in each cell of ``volume``
             (boundary loops of K_f: arcs of the cell boundary joined by the chains).
         timings: seconds spent in the phases (``pairs``, ``clip``, ``close``, ``rules``,
-            ``classify``).
+            ``classify``, ``pad``, ``checks``).
+        checks: the consistency checks of the cut (global fluid area, interface length and
+            normal integral, their expected values, errors and tolerances; see
+            :func:`fsi_cutfem.cut.checks.verify_cut`); empty when checks are off.
     """
 
     cell_class: np.ndarray
@@ -120,6 +147,7 @@ class CutMesh:
     chains: np.ndarray = None
     components: np.ndarray = None
     timings: dict = field(default_factory=dict)
+    checks: dict = field(default_factory=dict)
 
     def cells_of(self, cls: int, owned_only: bool = True, num_owned: int | None = None):
         """Local indices of cells of class ``cls`` (FLUID, CUT or SOLID)."""
@@ -215,6 +243,168 @@ def _barycentric(W: np.ndarray, x: np.ndarray) -> np.ndarray:
     return np.stack([1 - l1 - l2, l1, l2], axis=1)
 
 
+def _edge_frames(W: np.ndarray):
+    """Canonical frames of the cell edges, identical in the two cells sharing an edge.
+
+    Edge e of the ccw cell W runs W[e] -> W[e+1]. With p the lexicographically smaller end and
+    d = q - p, the signed distance of x from the edge's line, in units of the edge length and
+    positive inside the cell, is scale * cross(d, x - p), scale = +-1 / |d|^2. The neighbour
+    across the edge evaluates the same p, d and |d|^2 with the opposite sign, so both cells
+    take bitwise opposite values for the same point.
+
+    Returns:
+        (p, d, scale): float[nc, 3, 2], float[nc, 3, 2], float[nc, 3].
+    """
+    a, b = W, np.roll(W, -1, axis=1)
+    swap = (a[..., 0] > b[..., 0]) | ((a[..., 0] == b[..., 0]) & (a[..., 1] > b[..., 1]))
+    p = np.where(swap[..., None], b, a)
+    d = np.where(swap[..., None], a, b) - p
+    return p, d, np.where(swap, -1.0, 1.0) / np.einsum("cei,cei->ce", d, d)
+
+
+def _edge_distance(p: np.ndarray, d: np.ndarray, scale: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Signed distances (edge-length units, positive inside) of x[n, ..., 2] from the 3 edges."""
+    x = x[..., None, :]  # (n, ..., 1, 2) against edges (n, 1.., 3, 2)
+    ex = (slice(None),) + (None,) * (x.ndim - 3)
+    return scale[ex] * (d[ex][..., 0] * (x[..., 1] - p[ex][..., 1])
+                        - d[ex][..., 1] * (x[..., 0] - p[ex][..., 0]))
+
+
+def _segment_distance_range(boundary: SolidBoundary, p: np.ndarray, d: np.ndarray,
+                            scale: np.ndarray, segp: np.ndarray):
+    """Bounds of the edge distances s_k (see :func:`_edge_frames`) over whole segments.
+
+    P2 segments: the extreme Bezier control values (s is affine, so s o gamma is a quadratic
+    with these control values). Arcs c + R u(theta): s(theta) = s(c) + R scale |d| sin(theta -
+    phi_d), exact: its values at the ends and, where theta - phi_d = +-pi/2 lies on the arc,
+    s(c) +- R scale |d|. Both cells sharing an edge get bitwise opposite bounds.
+
+    Returns:
+        (lo, hi): float[np, 3] each.
+    """
+    sn = _edge_distance(p, d, scale, boundary.nodes[segp])  # (np, 3 nodes, 3 edges)
+    ctrl = np.stack([sn[:, 0], 2.0 * sn[:, 1] - 0.5 * (sn[:, 0] + sn[:, 2]), sn[:, 2]], axis=1)
+    lo, hi = ctrl.min(axis=1), ctrl.max(axis=1)
+    arc = np.flatnonzero(boundary.kind[segp] != P2)
+    if arc.size:
+        a = boundary.arc[segp[arc]]
+        pa, da, sca = p[arc], d[arc], scale[arc]
+        ends = sn[arc][:, [0, 2]]
+        lo_a, hi_a = ends.min(axis=1), ends.max(axis=1)
+        s_c = _edge_distance(pa, da, sca, a[:, None, :2])[:, 0]
+        amp = sca * a[:, 2:3] * np.linalg.norm(da, axis=-1)
+        phi = np.arctan2(da[..., 1], da[..., 0])
+        th0, span = np.minimum(a[:, 3:4], a[:, 4:5]), np.abs(a[:, 4:5] - a[:, 3:4])
+        for sgn in (1.0, -1.0):  # theta - phi = sgn pi/2: s = s_c + sgn amp
+            on_arc = np.mod(phi + sgn * 0.5 * np.pi - th0, 2 * np.pi) <= span
+            v = s_c + sgn * amp
+            lo_a = np.where(on_arc, np.minimum(lo_a, v), lo_a)
+            hi_a = np.where(on_arc, np.maximum(hi_a, v), hi_a)
+        lo[arc], hi[arc] = lo_a, hi_a
+    return lo, hi
+
+
+def _assign_pieces(boundary: SolidBoundary, frames, segp: np.ndarray, t0: np.ndarray,
+                   t1: np.ndarray, hp: np.ndarray):
+    """Which curve pieces belong to their cell: one predicate, consistent between neighbours.
+
+    A piece is a parameter interval [t0, t1] of segment ``segp`` between consecutive crossings
+    of the cell's edges, so inside the cell it stays in the closed triangle. With s_k the
+    signed distance from edge k's line in units of the edge's length (:func:`_edge_frames`:
+    the cell across the edge computes exactly -s_k) at t = 1/4, 1/2, 3/4 of the interval:
+
+    * where the whole segment lies beyond the band on one side of edge k's line, or inside
+      the band (a straight facet along a mesh line), s_k is decided for all its points from
+      exact bounds over the segment (:func:`_segment_distance_range`): both cells get them
+      alike, where the rounding of points evaluated on the curve could put a point at
+      +TOL_ON in one cell and at -TOL_ON in the other;
+    * the piece is *out* when some s_k < -TOL_ON (for some sample and edge);
+    * otherwise it is *in* with respect to edge k when some s_k > TOL_ON (the neighbour across
+      k then sees that point out), and *on* edge k when all s_k <= TOL_ON: geometry inside
+      this band counts as lying on the edge. Longer than TOL_TINY h (a solid facet along a
+      mesh edge, a tangency shallower than the band) the piece goes with the cell into which
+      its fluid side, the right of the curve, points: an interface on an edge belongs to the
+      fluid next to it, and exactly one of the two cells takes it. Shorter (a touch at a
+      vertex or a tangency point, whose crossings round to one place) it goes with both, so
+      the chains passing there stay connected; a chain made of nothing else is dropped by
+      the caller (the curve only touches that cell).
+
+    The piece belongs to the cell when it is not out and it is in, or goes with the cell,
+    for all three edges. As the two cells sharing an edge classify the same points with
+    opposite signs, every part of the curve longer than TOL_TINY h belongs to exactly one
+    cell, and the perimeter positions of the two ends of a chain are never closer than its
+    length.
+
+    Args:
+        boundary: the solid boundary.
+        frames: (p, d, scale) of :func:`_edge_frames` per piece.
+        segp: int[np] segment per piece.
+        t0, t1: float[np] parameter interval per piece.
+        hp: float[np] cell size per piece (longest edge).
+
+    Returns:
+        (inside, tiny, chord): bool[np], bool[np] (inside pieces shorter than TOL_TINY h lying
+        on an edge; they carry no interface integral) and float[np], the distance between
+        the piece's end points.
+    """
+    p, d, scale = frames
+    f = np.array([0.25, 0.5, 0.75])
+    x = boundary.eval(np.repeat(segp[:, None], 3, axis=1), t0[:, None] + f * (t1 - t0)[:, None])
+    sd = _edge_distance(p, d, scale, x)  # (np, 3 samples, 3 edges)
+    # where the whole segment lies on one side of an edge's line, or in its band, decide from
+    # exact bounds of s_k over the segment: both cells compute them alike from the segment's
+    # data, while the rounding of points evaluated on the curve differs between them
+    lo_s, hi_s = _segment_distance_range(boundary, p, d, scale, segp)
+    sd = np.where((lo_s > TOL_ON)[:, None, :], 1.0, sd)
+    sd = np.where((hi_s < -TOL_ON)[:, None, :], -1.0, sd)
+    sd = np.where(((lo_s >= -TOL_ON) & (hi_s <= TOL_ON))[:, None, :], 0.0, sd)
+    out = (sd < -TOL_ON).any(axis=(1, 2))
+    is_in = sd.max(axis=1) > TOL_ON
+    on = ~is_in
+    chord = np.linalg.norm(boundary.eval(segp, t1) - boundary.eval(segp, t0), axis=1)
+    tiny = on.any(axis=1) & (chord <= TOL_TINY * hp)
+    fluid_in = np.zeros_like(on)
+    j = np.flatnonzero(on.any(axis=1) & ~tiny)
+    if j.size:
+        tan = boundary.deriv(segp[j], 0.5 * (t0[j] + t1[j]))
+        nf = np.stack([tan[:, 1], -tan[:, 0]], axis=1)  # right of the curve: the fluid side
+        # d s_k / d nf = scale_k cross(d_k, nf), with the same sign rule as s_k
+        fluid_in[j] = scale[j] * (d[j][..., 0] * nf[:, None, 1] - d[j][..., 1] * nf[:, None, 0]) > 0
+    ok = is_in | tiny[:, None] | fluid_in
+    return ~out & ok.all(axis=1), tiny & ~out, chord
+
+
+def _chain_ids(cell: np.ndarray, seg: np.ndarray, k: np.ndarray, entry: np.ndarray,
+               loop_id: np.ndarray, loop_pos: np.ndarray) -> np.ndarray:
+    """Chain index of each inside piece (a chain: consecutive pieces of one curve in one cell).
+
+    Args:
+        cell, seg, k: int[n] cell, segment and interval index of each inside piece.
+        entry: bool[n], the piece starts a chain (its predecessor along the curve is not in
+            the cell).
+        loop_id, loop_pos: per segment, from :meth:`SolidBoundary.curve_positions`.
+
+    Returns:
+        int[n] chain ids 0 ... nchains - 1; a chain passing the start of its closed curve
+        gets one id, and so does a closed curve lying inside one cell.
+    """
+    n = cell.size
+    order = np.lexsort((k, loop_pos[seg], loop_id[seg], cell))
+    c, lp, en = cell[order], loop_id[seg][order], entry[order]
+    start = np.ones(n, bool)
+    start[1:] = (c[1:] != c[:-1]) | (lp[1:] != lp[:-1])
+    cid = np.cumsum(start | en) - 1
+    gs = np.flatnonzero(start)
+    ge = np.append(gs[1:], n) - 1
+    has_entry = np.add.reduceat(en.astype(np.int64), gs) > 0
+    wrap = has_entry & ~en[gs]  # the group's first pieces continue its last chain
+    remap = np.arange(cid[-1] + 1)
+    remap[cid[gs[wrap]]] = cid[ge[wrap]]
+    out = np.empty(n, np.int64)
+    out[order] = remap[cid]
+    return out
+
+
 def _perimeter_coord(lam: np.ndarray) -> np.ndarray:
     """Position s in [0, 3) along the ccw boundary (edge e: vertex e -> e+1) from barycentrics."""
     e = np.argmin(np.stack([lam[:, 2], lam[:, 0], lam[:, 1]], axis=1), axis=1)  # edge e: lam_{e+2}=0
@@ -231,9 +421,14 @@ def _point_at(W: np.ndarray, s: np.ndarray) -> np.ndarray:
     return W[idx, e] + lam[:, None] * (W[idx, (e + 1) % 3] - W[idx, e])
 
 
+@functools.lru_cache(maxsize=64)
 def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre rule with n points on [0, 1] (cached, read-only arrays)."""
     x, w = np.polynomial.legendre.leggauss(n)
-    return 0.5 * (x + 1.0), 0.5 * w
+    x, w = 0.5 * (x + 1.0), 0.5 * w
+    x.setflags(write=False)
+    w.setflags(write=False)
+    return x, w
 
 
 def _group_pad(cell_of_pt: np.ndarray, arrays: list[np.ndarray], cells_all: np.ndarray,
@@ -261,11 +456,20 @@ class Cutter:
     The mesh-dependent data (cell vertices, sizes, bins, facet adjacency) are computed once;
     :meth:`cut` is called for every new solid position (each Newton iteration).
 
+    Every cut is checked (collectively, at a cost of a few per cent of the cut:
+    ``benchmarks/cut_degenerate.py`` measures it): the fluid area summed over the ranks must
+    equal |Omega| minus the exact area of the solid inside the box, and the interface rules
+    must integrate the length and the normal of the wet boundary inside the box; otherwise
+    :class:`CutConsistencyError` is raised. The area and interface checks need a rectangular
+    fluid domain (a :func:`~fsi_cutfem.geometry.box_mesh`); on other meshes only the per-cell
+    checks run.
+
     Args:
         msh: background fluid mesh (affine triangles).
+        check: run the consistency checks on every cut (default True).
     """
 
-    def __init__(self, msh: dolfinx.mesh.Mesh):
+    def __init__(self, msh: dolfinx.mesh.Mesh, check: bool = True):
         self.msh = msh
         V = _cell_vertices(msh)
         self.V = V
@@ -275,8 +479,11 @@ class Cutter:
                 - (V[:, 1, 1] - V[:, 0, 1]) * (V[:, 2, 0] - V[:, 0, 0]))
         self.W = np.where((det0 < 0)[:, None, None], V[:, [0, 2, 1]], V)  # ccw copy
         self.area = 0.5 * np.abs(det0)
+        # inverse Jacobians of the reference maps (reference coordinates of rule points)
+        self.Jinv = np.linalg.inv(np.stack([V[:, 1] - V[:, 0], V[:, 2] - V[:, 0]], axis=-1))
         e = self.W - np.roll(self.W, 1, axis=1)
         self.hK = np.sqrt((e * e).sum(axis=2).max(axis=1))
+        self.edge_p, self.edge_d, self.edge_scale = _edge_frames(self.W)
         self.bins = _CellBins(V, 1e-9 * self.hK)
         msh.topology.create_connectivity(1, 2)
         f2c = msh.topology.connectivity(1, 2)
@@ -284,6 +491,22 @@ class Cutter:
         interior = np.flatnonzero(np.diff(off) == 2)
         self.adj = (f2c.array[off[interior]], f2c.array[off[interior] + 1])
         self.comm = msh.comm
+        self.check = bool(check)
+        # the domain, for the checks: its area and, if it is a rectangle, the box
+        from mpi4py import MPI
+
+        comm, own = self.comm, slice(0, self.nowned)
+        self.domain_area = comm.allreduce(float(self.area[own].sum()), op=MPI.SUM)
+        Vo = V[own].reshape(-1, 2)
+        lo = [comm.allreduce(float(Vo[:, k].min()) if Vo.size else np.inf, op=MPI.MIN)
+              for k in range(2)]
+        hi = [comm.allreduce(float(Vo[:, k].max()) if Vo.size else -np.inf, op=MPI.MAX)
+              for k in range(2)]
+        self.h_min = comm.allreduce(float(self.hK[own].min()) if self.nowned else np.inf,
+                                    op=MPI.MIN)
+        box_area = (hi[0] - lo[0]) * (hi[1] - lo[1])
+        self.box = (lo[0], lo[1], hi[0], hi[1]) \
+            if abs(box_area - self.domain_area) <= 1e-12 * self.domain_area else None
 
     def cut(self, boundary: SolidBoundary, degree: int = 4, interface_degree: int | None = None,
             comm_max_points: bool = True) -> CutMesh:
@@ -300,8 +523,10 @@ class Cutter:
                 assembly with one compiled kernel).
 
         Raises:
-            DegenerateCutError: when chains of curve pieces cannot be closed in a cell (the
-                message names the cell and its coordinates).
+            DegenerateCutError: when chains of curve pieces cannot be closed in a cell, or
+                a cell's pieces bound no region (the message names the cell and its
+                coordinates).
+            CutConsistencyError: when the cut fails the checks (see the class docstring).
         """
         err = None
         try:
@@ -313,6 +538,14 @@ class Cutter:
             raise err
         if failed:
             raise DegenerateCutError("cutting failed on another rank (see its message)")
+        if self.check:
+            from fsi_cutfem.cut.checks import verify_cut  # checks imports this module
+
+            t0 = time.perf_counter()
+            cm.checks = verify_cut(self, boundary, cm)
+            cm.timings["checks"] += time.perf_counter() - t0
+        else:
+            cm.checks = {}
         if comm_max_points:
             nv = self.comm.allreduce(cm.volume.num_points, op=_max())
             ni = self.comm.allreduce(cm.interface.num_points, op=_max())
@@ -372,12 +605,15 @@ class Cutter:
         ts = np.sort(ts, axis=1)
         ta, tb = ts[:, :-1], ts[:, 1:]
         valid = np.isfinite(ta) & np.isfinite(tb)
-        # inside test at interval midpoints
+        # which pieces belong to the cell: one predicate for all near-degenerate placements
         pi, pk = np.nonzero(valid)
-        tm = 0.5 * (ta[pi, pk] + tb[pi, pk])
-        lam = _barycentric(Wc[pi], boundary.eval(segs[pi], tm))
         inside = np.zeros_like(valid)
-        inside[pi, pk] = lam.min(axis=1) >= -TOL_ON
+        tiny = np.zeros_like(valid)
+        chord = np.zeros(ta.shape)
+        cp = cells[pi]
+        inside[pi, pk], tiny[pi, pk], chord[pi, pk] = _assign_pieces(
+            boundary, (self.edge_p[cp], self.edge_d[cp], self.edge_scale[cp]), segs[pi],
+            ta[pi, pk], tb[pi, pk], h[pi])
         # intervals are contiguous and cover [0, 1]: index of the last valid one per pair
         nvalid = valid.sum(axis=1)
         last = nvalid - 1
@@ -406,6 +642,18 @@ class Cutter:
         next_in[ar, last] = succ_first_in
         entry = inside & ~prev_in
         exit_ = inside & ~next_in
+        # chains shorter than TOL_TINY h only touch the cell (at a vertex or a tangency point):
+        # the cell is not cut there, and its class comes from its neighbours (step 4)
+        loop_id, loop_pos = boundary.curve_positions()
+        ci, ck = np.nonzero(inside)
+        if ci.size:
+            cid = _chain_ids(cells[ci], segs[ci], ck, entry[ci, ck], loop_id, loop_pos)
+            chain_len = np.bincount(cid, chord[ci, ck])
+            chain_h = np.zeros(chain_len.size)
+            chain_h[cid] = h[ci]
+            drop = (chain_len <= TOL_TINY * chain_h)[cid]
+            for flags in (inside, entry, exit_):
+                flags[ci[drop], ck[drop]] = False
         ei, ek = np.nonzero(entry)
         xi, xk = np.nonzero(exit_)
         pe = boundary.eval(segs[ei], ta[ei, ek])
@@ -421,26 +669,12 @@ class Cutter:
         end_cell = np.concatenate([cells[ei], cells[xi]])
         end_s = np.concatenate([_perimeter_coord(lam_e), _perimeter_coord(lam_x)])
         end_type = np.concatenate([np.ones(ei.size, np.int8), np.zeros(xi.size, np.int8)])  # 1 entry
-        loop_id, loop_pos = boundary.curve_positions()
-
-        def degenerate(pi, pk):  # piece on a cell edge with the solid on the cell's side
-            tm_ = 0.5 * (ta[pi, pk] + tb[pi, pk])
-            lam_m = _barycentric(Wc[pi], boundary.eval(segs[pi], tm_))
-            k_ = np.argmin(np.abs(lam_m), axis=1)
-            on = np.abs(lam_m[np.arange(pi.size), k_]) <= TOL_ON
-            Wp = Wc[pi]
-            ii = np.arange(pi.size)
-            edir = Wp[ii, (k_ + 2) % 3] - Wp[ii, (k_ + 1) % 3]
-            tang = boundary.deriv(segs[pi], tm_)
-            return on & (np.einsum("ij,ij->i", tang, edir) > 0)
-
-        end_degen = np.concatenate([degenerate(ei, ek), degenerate(xi, xk)])
         end_seg = np.concatenate([segs[ei], segs[xi]])
         end_curve = np.concatenate([loop_pos[segs[ei]] + ta[ei, ek], loop_pos[segs[xi]] + tb[xi, xk]])
         end_loop = loop_id[end_seg]
         order = np.lexsort((end_s, end_cell))
         end_cell, end_s, end_type = end_cell[order], end_s[order], end_type[order]
-        end_curve, end_loop, end_degen = end_curve[order], end_loop[order], end_degen[order]
+        end_curve, end_loop = end_curve[order], end_loop[order]
         npts = end_cell.size
         if npts:
             start_of = np.searchsorted(end_cell, end_cell, "left")
@@ -487,6 +721,7 @@ class Cutter:
         # curve pieces (fluid orientation is the reverse of the stored one)
         ci, ck = np.nonzero(inside)
         cp_cell, cp_seg, cp_t0, cp_t1 = cells[ci], segs[ci], ta[ci, ck], tb[ci, ck]
+        cp_tiny = tiny[ci, ck]
         timings["close"] = time.perf_counter() - t0
 
         # ---- 3. cone point O per cell and quadrature ---------------------------------------------
@@ -530,22 +765,10 @@ class Cutter:
         fluid_area = np.bincount(pos_c(vol_c), vol_w, cut_cells.size).astype(np.float64)
         frac = fluid_area / area[cut_cells]
 
-        # interface pieces: wet, and not lying on an edge with the fluid outside the cell
-        gm = boundary.eval(cp_seg, 0.5 * (cp_t0 + cp_t1))
-        lam3 = np.stack([_barycentric(W[cp_cell], p) for p in (g0, gm, g1)], axis=1)  # (np, 3, 3)
-        on_edge = np.any(np.all(np.abs(lam3) <= TOL_ON, axis=1), axis=1)
-        if on_edge.any():
-            # edge with all three lam_k ~ 0 is opposite vertex k; ccw edge direction of it
-            kk = np.argmax(np.all(np.abs(lam3) <= TOL_ON, axis=1), axis=1)
-            Wp = W[cp_cell]
-            idx = np.arange(cp_cell.size)
-            edir = Wp[idx, (kk + 2) % 3] - Wp[idx, (kk + 1) % 3]
-            tang = boundary.deriv(cp_seg, 0.5 * (cp_t0 + cp_t1))
-            solid_inside = np.einsum("ij,ij->i", tang, edir) > 0  # solid on the cell's side
-            drop = on_edge & solid_inside
-        else:
-            drop = np.zeros(cp_cell.size, bool)
-        iface = boundary.wet[cp_seg] & ~drop
+        # interface pieces: the wet ones; a piece shorter than TOL_TINY h lying in the band of
+        # the cell boundary may be held by several cells (it only links their chains) and
+        # carries no interface integral
+        iface = boundary.wet[cp_seg] & ~cp_tiny
         gq, gwq = _gauss_legendre(max(1, (qdeg + 2) // 2))
         ip = np.flatnonzero(iface)
         tau_i = cp_t0[ip, None] + (cp_t1 - cp_t0)[ip, None] * gq[None, :]
@@ -561,6 +784,13 @@ class Cutter:
         # ---- 4. classification ------------------------------------------------------------------
         t0 = time.perf_counter()
         cell_class = np.full(ncell, -1, np.int8)
+        bad = (frac < -TOL_FRAC) | (frac > 1 + TOL_FRAC)
+        if bad.any():
+            c = cut_cells[np.argmax(bad)]
+            raise DegenerateCutError(
+                f"cell {c} (vertices {W[c].tolist()}) gets a fluid fraction "
+                f"{frac[np.argmax(bad)]:.6g} outside [0, 1]: its boundary pieces do not bound a "
+                "region, i.e. the solid boundary crosses itself or another solid there")
         has_iface = np.zeros(cut_cells.size, bool)
         has_iface[pos_c(ic)] = True
         cls_cut = np.where(frac <= TOL_EMPTY, SOLID,
@@ -593,13 +823,10 @@ class Cutter:
             np.add.at(nchain, np.searchsorted(rc, ent_cells), 1)
         ncomp = np.minimum(nchain, 1)
         for i in np.flatnonzero(nchain >= 2):  # rare: count the fluid parts of the cell
-            ncomp[i] = _fluid_components(rc[i], end_cell, end_type, end_curve, end_loop,
-                                         end_degen)
+            ncomp[i] = _fluid_components(rc[i], end_cell, end_type, end_curve, end_loop)
 
         def to_ref(c, x):
-            v0 = V[c, 0]
-            J = np.stack([V[c, 1] - v0, V[c, 2] - v0], axis=-1)  # columns
-            return np.einsum("nij,nj->ni", np.linalg.inv(J), x - v0)
+            return np.einsum("nij,nj->ni", self.Jinv[c], x - V[c, 0])
 
         sel = np.isin(vol_c, rc)
         vc, vx, vw = vol_c[sel], vol_x[sel], vol_w[sel]
@@ -619,7 +846,21 @@ class Cutter:
         volume = CellRule(rc.astype(np.int32), pv, wv)
         interface = InterfaceRule(rc.astype(np.int32), pi_, wi_, x=xg, normal=ng, segment=sg, t=tg)
         timings["pad"] = time.perf_counter() - t0
-        return CutMesh(cell_class, volume, interface, frac_rc, nchain, ncomp, timings)
+
+        # ---- 6. this rank's sums for the consistency checks (verify_cut) -------------------------
+        t0 = time.perf_counter()
+        checks = {}
+        if self.check:
+            fl = np.flatnonzero(cell_class[:nowned] == FLUID)
+            # interface pieces of owned cells taken as solid (fluid part <= TOL_EMPTY |K|)
+            gone = np.isin(ic, cut_cells[(cls_cut == SOLID) & (cut_cells < nowned)])
+            wg, ng_ = wi.ravel()[gone], ni.reshape(-1, 2)[gone]
+            checks["local"] = np.array([
+                float(area[fl].sum() + np.sum(frac_rc * area[rc])), float(wi_f.sum()),
+                float(wi_f @ ni_f[:, 0]), float(wi_f @ ni_f[:, 1]), float(wg.sum()),
+                float(wg @ ng_[:, 0]), float(wg @ ng_[:, 1])])
+        timings["checks"] = time.perf_counter() - t0
+        return CutMesh(cell_class, volume, interface, frac_rc, nchain, ncomp, timings, checks)
 
 
 def cut_mesh(msh: dolfinx.mesh.Mesh, boundary: SolidBoundary, degree: int = 4,
@@ -628,15 +869,14 @@ def cut_mesh(msh: dolfinx.mesh.Mesh, boundary: SolidBoundary, degree: int = 4,
     return Cutter(msh).cut(boundary, degree, interface_degree, comm_max_points)
 
 
-def _fluid_components(cell, end_cell, end_type, end_curve, end_loop, end_degen) -> int:
+def _fluid_components(cell, end_cell, end_type, end_curve, end_loop) -> int:
     """Number of boundary loops of K_f in one cell (= connected fluid parts).
 
     The fluid boundary alternates between cell-boundary arcs (entry -> next exit, ccw) and
     reversed chains (that exit -> its chain's entry); each cycle of the map
-    entry -> entry of the chain whose exit ends the arc is one loop. Chains lying on a cell
-    edge with the solid on the cell's side bound no fluid and are left out.
+    entry -> entry of the chain whose exit ends the arc is one loop.
     """
-    sel = np.flatnonzero((end_cell == cell) & ~end_degen)  # sorted by perimeter position
+    sel = np.flatnonzero(end_cell == cell)  # sorted by perimeter position
     if sel.size == 0:
         return 0
     typ, cur, lp = end_type[sel], end_curve[sel], end_loop[sel]
