@@ -48,6 +48,14 @@ def band_map(a: float, b: float, lo: float, hi: float, ratio: float,
     The density is ``ratio`` on the band and 1 outside, with linear ramps of width
     ``transition`` (default (b - a)/10) outside the band so neighbouring cells differ by a few
     per cent only; ``ratio = 1`` is the identity.
+
+    The band edges are exact: a parameter within ``1e-9 (b - a)`` of the one that maps to
+    ``lo`` (``hi``) maps to ``lo`` (``hi``) itself, not to a tabulated neighbour of it, so a
+    uniform grid whose vertex falls on a band edge (the band holds a whole number of cells)
+    puts that vertex exactly on it. (Before, such vertices landed ~1e-14 off the requested
+    line, where a solid placed against the band edge touches it.) Other parameters map as
+    before; a band edge that falls inside a cell (e.g. y = 0.6 on the default scene's
+    58-cell axis: 45.39 cells in the band) stays inside it.
     """
     if ratio < 1:
         raise ValueError(f"band ratio must be >= 1, got {ratio}")
@@ -59,9 +67,16 @@ def band_map(a: float, b: float, lo: float, hi: float, ratio: float,
     dens = 1.0 + (ratio - 1.0) * np.clip(1.0 - dist / max(w, 1e-300), 0.0, 1.0)
     cum = np.concatenate([[0.0], np.cumsum(0.5 * (dens[1:] + dens[:-1]) * np.diff(s))])
     cum = a + (b - a) * cum / cum[-1]
+    edges = np.array([lo, hi], float)
+    t_edges = np.interp(edges, s, cum)  # the parameters that map to lo and hi
+    snap = 1e-9 * (b - a)
 
     def f(t: np.ndarray) -> np.ndarray:
-        return np.interp(t, cum, s)
+        t = np.asarray(t, float)
+        x = np.interp(t, cum, s)
+        for te, e in zip(t_edges, edges):
+            x = np.where(np.abs(t - te) <= snap, e, x)
+        return x
 
     return f
 
