@@ -27,6 +27,10 @@ band_y = [0, 0.6, 3]) with the default cilium, straight and bent.
 
 Usage:
     .venv/bin/python benchmarks/cut_degenerate.py [--n 100000] [--quick] [--seed 0] [--json PATH]
+    # the same in two processes (two seeds), then merged, with the cost measurement:
+    .venv/bin/python benchmarks/cut_degenerate.py --n 50000 --seed 1 --no-cost --json A.json &
+    .venv/bin/python benchmarks/cut_degenerate.py --n 50000 --seed 2 --no-cost --json B.json
+    .venv/bin/python benchmarks/cut_degenerate.py --merge A.json B.json
 
 ``--quick`` runs 1000 placements (what tests/test_cut_degenerate.py runs in the fast suite).
 JSON keys (default results/cut_degenerate.json): ``placements``, ``seed``, ``families``
@@ -339,18 +343,45 @@ def check_cost(repeats: int = 30, comm=MPI.COMM_SELF) -> dict:
     return out
 
 
+def merge(parts: list[dict]) -> dict:
+    """Statistics of several runs (other seeds) as one."""
+    out = json.loads(json.dumps(parts[0]))
+    out["seed"] = [p["seed"] for p in parts]
+    for p in parts[1:]:
+        for m, fams in p["families"].items():
+            for f, st in fams.items():
+                o = out["families"][m][f]
+                o["count"] += st["count"]
+                o["failures"] += st["failures"]
+                o["worst_rel_area_error"] = max(o["worst_rel_area_error"],
+                                                st["worst_rel_area_error"])
+        for k, v in p["offsets"].items():
+            out["offsets"][k] += v
+        for key in ("placements", "failures", "wall_s"):
+            out[key] += p[key]
+        out["worst_rel_area_error"] = max(out["worst_rel_area_error"], p["worst_rel_area_error"])
+        out["failure_messages"] = (out["failure_messages"] + p["failure_messages"])[:20]
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=100_000, help="number of placements")
     ap.add_argument("--quick", action="store_true", help="1000 placements")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-cost", action="store_true", help="skip the check cost measurement")
+    ap.add_argument("--merge", nargs="+", default=None, help="merge these result files")
     ap.add_argument("--json", default=str(ROOT / "results" / "cut_degenerate.json"))
     a = ap.parse_args(argv)
     n = 1000 if a.quick else a.n
-    t0 = time.perf_counter()
-    res = run(n, a.seed, log=lambda m: print(m, flush=True))
-    res["wall_s"] = time.perf_counter() - t0
-    res["check_cost"] = check_cost()
+    if a.merge:
+        res = merge([json.loads(Path(f).read_text()) for f in a.merge])
+    else:
+        t0 = time.perf_counter()
+        res = run(n, a.seed, log=lambda m: print(m, flush=True))
+        res["wall_s"] = time.perf_counter() - t0
+    if not a.no_cost:
+        res["check_cost"] = check_cost()
     print(json.dumps({k: v for k, v in res.items() if k != "families"}, indent=1))
     Path(a.json).parent.mkdir(parents=True, exist_ok=True)
     Path(a.json).write_text(json.dumps(res, indent=1) + "\n")

@@ -140,6 +140,16 @@ def test_random_near_degenerate_placements(shapes):
     assert min(res["offsets"].values()) > 20
 
 
+@pytest.mark.slow
+def test_random_near_degenerate_placements_1e5(shapes):
+    """The study's 1e5 placements (about an hour on this machine; the same as
+    ``benchmarks/cut_degenerate.py --n 100000``, which also writes the statistics)."""
+    res = cut_degenerate.run(100_000, seed=0, shp=shapes)
+    assert res["placements"] >= 100_000
+    assert res["failures"] == 0, res["failure_messages"]
+    assert res["worst_rel_area_error"] < 1e-10
+
+
 def _old_assign(boundary, frames, segp, t0, t1, hp):
     """The predicate of main: a piece is in the cell when its midpoint is within 1e-11 of it."""
     p, d, scale = frames

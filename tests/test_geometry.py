@@ -161,3 +161,20 @@ def test_box_mesh_tags_and_grading(comm):
     assert dx.max() / dx.min() > 3.0
     with pytest.raises(ValueError, match="ratio"):
         box_mesh((0, 0), (1, 1), (4, 4), grading={"x": (0.5, 0.5)})
+
+
+def test_band_map_hits_band_edges_exactly():
+    """Issue 25: grid vertices that fall on a band edge lie exactly on it (main: 1.9e-14 off).
+
+    [-1, 1] with the band [-0.2, 0.2] (ratio 3, ramps 0.2) holds 10 + 12 + 10 cells of 32.
+    """
+    from fsi_cutfem.geometry.background import band_map
+
+    x = band_map(-1.0, 1.0, -0.2, 0.2, 3.0)(np.linspace(-1.0, 1.0, 33))
+    assert x[10] == -0.2 and x[22] == 0.2 and x[0] == -1.0 and x[-1] == 1.0
+    assert np.all(np.diff(x) > 0)
+    # band cells 0.4 / 12 (the density is constant there: exact up to round-off)
+    assert np.allclose(np.diff(x[10:23]), 0.4 / 12, rtol=1e-12)
+    # an edge inside a cell stays inside it: the default scene's y axis (45.39 band cells)
+    y = band_map(0.0, 1.0, 0.0, 0.6, 3.0)(np.linspace(0.0, 1.0, 59))
+    assert np.min(np.abs(y - 0.6)) > 0.3 * np.diff(y).min()
