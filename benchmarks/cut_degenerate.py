@@ -1,4 +1,4 @@
-"""Cut classification under near-degenerate placements: random circles and cilia touching mesh lines.
+"""Cut classification under near-degenerate placements: circles and cilia touching mesh lines.
 
 Every placement puts a solid against the background mesh in a near-degenerate way and offsets it
 by 10^-k h (k = 0 ... 16, or exactly), h the local cell size, in a random direction:
@@ -17,10 +17,11 @@ by 10^-k h (k = 0 ... 16, or exactly), h the local cell size, in a random direct
   stretched so its top touches a mesh line, its base corner at a vertex.
 
 on a uniform mesh and on a band-graded ``box_mesh`` whose band edges are mesh lines. For each, the
-fluid area of the cut (``fsi_cutfem.cut.checks.fluid_integral``: standard rule on fluid cells, cut
-rules on cut cells) is compared with the exact one (pi R^2 and circular segments for circles, Green's
-theorem on the curves for cilia). Every cut also runs the cutter's own consistency checks (fluid
-area, interface length and normal integral); a failure there counts as a failed placement.
+fluid area of the cut (``fsi_cutfem.cut.checks.fluid_integral``: standard rule on fluid cells,
+cut rules on cut cells) is compared with the exact one (pi R^2 and circular segments for circles,
+Green's theorem on the curves for cilia). Every cut also runs the cutter's own consistency
+checks (fluid area, interface length and normal integral); a failure there counts as a failed
+placement.
 
 The cost of those checks relative to the cut is measured on the default scene's mesh (76 x 58,
 band_y = [0, 0.6, 3]) with the default cilium, straight and bent.
@@ -35,8 +36,10 @@ Usage:
 ``--quick`` runs 1000 placements (what tests/test_cut_degenerate.py runs in the fast suite).
 JSON keys (default results/cut_degenerate.json): ``placements``, ``seed``, ``families``
 ({family: {"count", "worst_rel_area_error", "failures"}} per mesh), ``worst_rel_area_error``,
-``failures`` (the first few messages), ``offsets`` (count per k), ``check_cost`` ({"cut_s",
-"checks_s", "ratio"} median over repeats, per state), ``wall_s``.
+``failures`` (count), ``failure_messages`` (the first 20), ``offsets`` (count per k),
+``check_cost`` ({"cut_s", "checks_s", "ratio"} median over repeats, per state), ``wall_s``,
+``partial`` (True while a study is still running or was stopped: the statistics so far, written
+every minute).
 """
 
 from __future__ import annotations
@@ -271,8 +274,18 @@ def placement(rng: np.random.Generator, family: str, xs: np.ndarray, ys: np.ndar
 
 
 def run(count: int, seed: int = 0, comm=MPI.COMM_SELF, meshes=None, families=FAMILIES,
-        shp=None, log=None) -> dict:
-    """Cut ``count`` random placements (split evenly over meshes and families); statistics.
+        shp=None, log=None, flush=None) -> dict:
+    """Cut ``count`` random placements, round-robin over meshes and families; statistics.
+
+    Args:
+        count: number of placements (rounded up to a multiple of meshes x families).
+        seed: random seed.
+        comm: communicator of the background meshes.
+        meshes, families: subsets of MESHES and FAMILIES.
+        shp: the cilium boundaries (:func:`shapes`).
+        log: callable for progress lines.
+        flush: (seconds, callable(result)) to hand over the statistics so far every so often
+            (a long study stopped early keeps balanced partial results).
 
     Returns:
         dict with per mesh and family: count, worst relative fluid-area error, failures; overall
@@ -284,41 +297,50 @@ def run(count: int, seed: int = 0, comm=MPI.COMM_SELF, meshes=None, families=FAM
     stats = {m: {f: dict(count=0, worst_rel_area_error=0.0, failures=0) for f in families}
              for m in meshes}
     messages, offsets = [], {int(k): 0 for k in KS}
-    worst = 0.0
-    per = int(math.ceil(count / (len(meshes) * len(families))))
+    setup = {}
     for mname in meshes:
         spec = MESHES[mname]
         msh, _ = box_mesh((0.0, 0.0), (1.0, 1.0), spec["n"], comm=comm, grading=spec["grading"])
-        xs, ys = mesh_lines(msh)
-        cutter = Cutter(msh)
-        for fam in families:
-            done = 0
-            while done < per:
+        setup[mname] = (msh, *mesh_lines(msh), Cutter(msh))
+    combos = [(m, f) for m in meshes for f in families]
+    rounds = int(math.ceil(count / len(combos)))
+    t_last = time.perf_counter()
+
+    def result():
+        flat = [s for m in stats.values() for s in m.values()]
+        return dict(placements=sum(s["count"] for s in flat), seed=seed, families=stats,
+                    worst_rel_area_error=max(s["worst_rel_area_error"] for s in flat),
+                    failures=sum(s["failures"] for s in flat), failure_messages=messages,
+                    offsets=offsets)
+
+    for r in range(rounds):
+        for mname, fam in combos:
+            msh, xs, ys, cutter = setup[mname]
+            p = None
+            while p is None:
                 p = placement(rng, fam, xs, ys, shp)
-                if p is None:
-                    continue
-                done += 1
-                st = stats[mname][fam]
-                st["count"] += 1
-                offsets[p.k] += 1
-                try:
-                    cm = cutter.cut(p.boundary)
-                except DegenerateCutError as e:  # includes CutConsistencyError
-                    st["failures"] += 1
-                    if len(messages) < 20:
-                        messages.append(f"{mname}/{fam}/k={p.k}: {e}")
-                    continue
-                area = fluid_integral(msh, cm, lambda x: np.ones(x.shape[:-1]), degree=1)
-                exact = 1.0 - p.solid_area
-                err = abs(area - exact) / exact
-                st["worst_rel_area_error"] = max(st["worst_rel_area_error"], err)
-                worst = max(worst, err)
-            if log:
-                log(f"{mname:8s} {fam:16s} {stats[mname][fam]}")
-    return dict(placements=sum(s["count"] for m in stats.values() for s in m.values()),
-                seed=seed, families=stats, worst_rel_area_error=worst,
-                failures=sum(s["failures"] for m in stats.values() for s in m.values()),
-                failure_messages=messages, offsets=offsets)
+            st = stats[mname][fam]
+            st["count"] += 1
+            offsets[p.k] += 1
+            try:
+                cm = cutter.cut(p.boundary)
+            except DegenerateCutError as e:  # includes CutConsistencyError
+                st["failures"] += 1
+                if len(messages) < 20:
+                    messages.append(f"{mname}/{fam}/k={p.k}: {e}")
+                continue
+            area = fluid_integral(msh, cm, lambda x: np.ones(x.shape[:-1]), degree=1)
+            exact = 1.0 - p.solid_area
+            st["worst_rel_area_error"] = max(st["worst_rel_area_error"],
+                                             float(abs(area - exact) / exact))
+        if flush and time.perf_counter() - t_last > flush[0]:
+            flush[1](result())
+            t_last = time.perf_counter()
+        if log and (r + 1) % max(1, rounds // 10) == 0:
+            res = result()
+            log(f"{res['placements']} placements, worst {res['worst_rel_area_error']:.3e}, "
+                f"failures {res['failures']}")
+    return result()
 
 
 def check_cost(repeats: int = 30, comm=MPI.COMM_SELF) -> dict:
@@ -359,6 +381,7 @@ def merge(parts: list[dict]) -> dict:
             out["offsets"][k] += v
         for key in ("placements", "failures", "wall_s"):
             out[key] += p[key]
+        out["partial"] = bool(out.get("partial")) or bool(p.get("partial"))
         out["worst_rel_area_error"] = max(out["worst_rel_area_error"], p["worst_rel_area_error"])
         out["failure_messages"] = (out["failure_messages"] + p["failure_messages"])[:20]
     return out
@@ -374,17 +397,24 @@ def main(argv=None):
     ap.add_argument("--json", default=str(ROOT / "results" / "cut_degenerate.json"))
     a = ap.parse_args(argv)
     n = 1000 if a.quick else a.n
+    out = Path(a.json)
+    out.parent.mkdir(parents=True, exist_ok=True)
     if a.merge:
         res = merge([json.loads(Path(f).read_text()) for f in a.merge])
     else:
         t0 = time.perf_counter()
-        res = run(n, a.seed, log=lambda m: print(m, flush=True))
+
+        def save(r):  # partial statistics, so a study stopped early leaves its numbers
+            out.write_text(json.dumps(dict(r, wall_s=time.perf_counter() - t0, partial=True),
+                                      indent=1) + "\n")
+
+        res = run(n, a.seed, log=lambda m: print(m, flush=True), flush=(60.0, save))
         res["wall_s"] = time.perf_counter() - t0
     if not a.no_cost:
         res["check_cost"] = check_cost()
+    res["partial"] = False
     print(json.dumps({k: v for k, v in res.items() if k != "families"}, indent=1))
-    Path(a.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.json).write_text(json.dumps(res, indent=1) + "\n")
+    out.write_text(json.dumps(res, indent=1) + "\n")
     return 0 if res["failures"] == 0 and res["worst_rel_area_error"] < 1e-10 else 1
 
 

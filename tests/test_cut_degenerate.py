@@ -74,7 +74,7 @@ def test_band_edges_are_mesh_lines(cylinder_mesh):
         v = np.unique(msh.geometry.x[:, ax])
         assert -0.2 in v and 0.2 in v
         assert v[0] == -1.0 and v[-1] == 1.0
-        # the cells in the band are 3x smaller (0.4 / 12) than the outer ones ((2 - 0.4 - ramps) ...)
+        # 12 equal cells of 0.4 / 12 in the band (the density is constant there)
         d = np.diff(v)
         band = (v[:-1] >= -0.2) & (v[1:] <= 0.2)
         assert band.sum() == 12 and np.allclose(d[band], 0.4 / 12, rtol=1e-3)
@@ -141,9 +141,10 @@ def test_random_near_degenerate_placements(shapes):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(6 * 3600)
 def test_random_near_degenerate_placements_1e5(shapes):
-    """The study's 1e5 placements (about an hour on this machine; the same as
-    ``benchmarks/cut_degenerate.py --n 100000``, which also writes the statistics)."""
+    """The study's 1e5 placements (1-3 hours on this machine, depending on its load; the same
+    as ``benchmarks/cut_degenerate.py --n 100000``, which also writes the statistics)."""
     res = cut_degenerate.run(100_000, seed=0, shp=shapes)
     assert res["placements"] >= 100_000
     assert res["failures"] == 0, res["failure_messages"]
