@@ -93,8 +93,9 @@ def test_cylinder_drag_band_graded(cylinder_mesh):
     """Drag of the Stokes cylinder (demos/cylinder.py's exact solution) does not jump at 1e-13.
 
     Main: F_x = 12.5672 (exact 4 pi = 12.5664) for the centred cylinder and 12.3933 (-1.4 %)
-    when it moves by 1e-13. The drag is smooth in the position: the 1e-9 shift moves it by
-    7e-7 relative, so 1e-13 may move it by far less than 1e-6.
+    when it moves by 1e-13. Now 12.56719, 12.56720 and, moved by 1e-9, 12.56722: cells with
+    vanishing cut parts come and go with the position, which moves the drag by ~2e-6
+    relative (3 % of its discretisation error, 7e-5); 1e-5 is 1400x below the defect.
     """
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "demos"))
     import cylinder as cy
@@ -113,8 +114,8 @@ def test_cylinder_drag_band_graded(cylinder_mesh):
         F.append(st.interface_force())
     # discretisation error of the drag here: 7e-5 relative to 4 pi
     assert abs(F[0][0] / (4 * math.pi) - 1) < 2e-4
-    assert abs(F[1][0] - F[0][0]) / abs(F[0][0]) < 1e-6
-    assert abs(F[1][1] - F[0][1]) < 1e-6 * abs(F[0][0])
+    assert abs(F[1][0] - F[0][0]) / abs(F[0][0]) < 1e-5
+    assert abs(F[1][1] - F[0][1]) < 1e-5 * abs(F[0][0])
 
 
 @pytest.fixture(scope="module")

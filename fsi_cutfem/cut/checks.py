@@ -1,4 +1,4 @@
-"""Independent accuracy checks of cut rules (used by the tests and benchmarks/cut_quadrature.py).
+"""Independent checks of cut rules: on every cut (verify_cut), in the tests and the benchmarks.
 
 * :func:`solid_moments` integrates x^a y^b over the region bounded by the solid curves with
   Green's theorem on the curves themselves (high-order Gauss on each segment) - it does not
@@ -31,8 +31,8 @@ __all__ = ["solid_moments", "fluid_moments", "interface_integral", "fluid_integr
 AREA_TOL = 1e-9
 #: wet length and normal integral: mismatch <= LENGTH_TOL * (length + 1e4 h_min). The
 #: interface rule integrates |gamma'| with Gauss-Legendre on each piece (~1e-10 relative for
-#: P2 pieces); pieces within 1e-11 h of a box wall count as lying on it in the cut and
-#: within 1e-12 of the box size here, which can differ by sqrt(8 R 1e-11 h) at a tangency.
+#: P2 pieces); pieces within 1e-11 edge lengths of a box wall count as lying on it in the
+#: cut and within 1e-12 box sizes here, which can differ by sqrt(8 R 1e-11 h) at a tangency.
 LENGTH_TOL = 1e-7
 
 
@@ -298,6 +298,6 @@ def verify_cut(cutter, boundary: SolidBoundary, cm: CutMesh) -> dict:
             ". Likely causes: solids that overlap or a boundary that crosses itself (two cilia "
             "in contact, a folded cilium, an overshooting Newton iterate: a smaller time step "
             "helps). Otherwise this is a cutter defect for "
-            "this placement: moving the solid by 1e-9 of a cell avoids it; please report the "
-            "boundary (SolidBoundary.nodes/arc) and the mesh.")
+            "this placement (moving the solid by 1e-9 of a cell may avoid it): please report "
+            "the boundary (SolidBoundary.nodes/arc) and the mesh.")
     return res
