@@ -216,6 +216,11 @@ def test_solid_in_box_exact():
                         ((0.5, -0.2), 0.3, 0.09 * math.acos(2 / 3) - 0.2 * math.sqrt(0.05))]:
         r = solid_in_box(SolidBoundary.circle(c, R), (0.0, 0.0, 1.0, 1.0))
         assert abs(r["area"] - exact) < 1e-14
+    # tangent to the right wall from inside where two arcs join (the study's one false alarm:
+    # the tangency's crossings, 1e-8 apart, left a wall interval between the two arcs' pieces)
+    R = 0.17889215699863817
+    r = solid_in_box(SolidBoundary.circle((1.0 - R, 0.2), R), (0.0, 0.0, 1.0, 1.0))
+    assert abs(r["area"] - math.pi * R * R) < 1e-15
     # circle crossing the right wall: wet length of the arc inside, normals sum to its chord
     r = solid_in_box(SolidBoundary.circle((1.0, 0.5), 0.25), (0.0, 0.0, 1.0, 1.0))
     assert abs(r["wet_length"] - math.pi * 0.25) < 1e-14

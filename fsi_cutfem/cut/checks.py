@@ -213,9 +213,9 @@ def solid_in_box(b: SolidBoundary, box: tuple[float, float, float, float],
         ya, yb = ys[:-1], ys[1:]
         ym = 0.5 * (ya + yb)
         covered = np.zeros(ym.size, bool)
-        for j in np.flatnonzero(on_wall & (wall == w_id)):
+        for j in np.flatnonzero(on_wall & (wall == w_id)):  # (eps: joints of such pieces)
             yy = b.eval(np.array([s[j], s[j]]), np.array([t0[j], t1[j]]))[:, 1]
-            covered |= (ym >= yy.min()) & (ym <= yy.max())
+            covered |= (ym >= yy.min() - eps) & (ym <= yy.max() + eps)
         cand = ~covered & (yb - ya > 0)
         if cand.any():
             inn = b.contains(np.stack([np.full(int(cand.sum()), c), ym[cand]], 1))
