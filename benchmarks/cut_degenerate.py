@@ -37,7 +37,9 @@ Usage:
 JSON keys (default results/cut_degenerate.json): ``placements``, ``seed``, ``families``
 ({family: {"count", "worst_rel_area_error", "failures"}} per mesh), ``worst_rel_area_error``,
 ``failures`` (count), ``failure_messages`` (the first 20), ``offsets`` (count per k),
-``check_cost`` ({"cut_s", "checks_s", "ratio"} median over repeats, per state), ``wall_s``,
+``check_cost`` ({"cut_s", "checks_s", "ratio"} median over repeats, the same of the fastest
+repeats ``cut_min_s``, ``checks_min_s``, ``ratio_of_min``, and the machine's load average, per
+state), ``wall_s``,
 ``partial`` (True while a study is still running or was stopped: the statistics so far, written
 every minute).
 """
@@ -48,6 +50,7 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -360,8 +363,10 @@ def check_cost(repeats: int = 30, comm=MPI.COMM_SELF) -> dict:
             tc.append(total - cm.timings["checks"])
         tc, tk = np.array(tc[2:]), np.array(tk[2:])
         out[name] = dict(cut_s=float(np.median(tc)), checks_s=float(np.median(tk)),
-                         ratio=float(np.median(tk / tc)), cut_cells=int(cm.volume.cells.size),
-                         segments=b.num_segments)
+                         ratio=float(np.median(tk / tc)), cut_min_s=float(tc.min()),
+                         checks_min_s=float(tk.min()), ratio_of_min=float(tk.min() / tc.min()),
+                         cut_cells=int(cm.volume.cells.size), segments=b.num_segments,
+                         load_average=os.getloadavg()[0])
     return out
 
 
@@ -412,7 +417,8 @@ def main(argv=None):
         res["wall_s"] = time.perf_counter() - t0
     if not a.no_cost:
         res["check_cost"] = check_cost()
-    res["partial"] = False
+    if not a.merge:
+        res["partial"] = False
     print(json.dumps({k: v for k, v in res.items() if k != "families"}, indent=1))
     out.write_text(json.dumps(res, indent=1) + "\n")
     return 0 if res["failures"] == 0 and res["worst_rel_area_error"] < 1e-10 else 1
