@@ -5,7 +5,7 @@ The fluid model is :class:`fsi_cutfem.forms.rheology.Carreau`, eta(gamma_dot) = 
 (eta_0 - eta_inf) (1 + (lambda gamma_dot)^2)^((n - 1) / 2) (the usual form; the module doc of
 ``fsi_cutfem.forms.rheology`` says why not eq. 2.6 as printed).
 
-Studies (positional ``STUDY``; default ``all`` = channel, newton, kappa, cost):
+Studies (positional ``STUDY``; default ``all`` = channel, newton, kappa, cost, scaling):
 
 * ``channel``: pressure-driven plane channel flow (the pressure gradient G as a body force,
   walls no-slip, inflow/outflow the exact profile) against the semi-analytic profile of
@@ -31,6 +31,12 @@ Studies (positional ``STUDY``; default ``all`` = channel, newton, kappa, cost):
   ``COST_MODEL`` (a Carreau fluid with the same zero-shear viscosity, thinned ~3x at the
   cilium), run one after the other in this process: time per step and Newton iterations.
 
+* ``scaling``: the step-force start-up (``demos/step_force.py``'s scene and cases) of a
+  Carreau cilium (``SCALING_MODEL``) at f0 = 1e3, 4e3, 1.6e4 N m^-3, scaled with the viscosity
+  eta_* at the characteristic shear stress f0 L (thesis 7.1), against the Newtonian base case
+  (eta = 1 Pa s, f0 = 4e3): the largest difference of the scaled curves over t f0 L / eta_* <=
+  1, relative to the base's largest scaled velocity (the step-force study's collapse measure).
+
 Usage:
     .venv/bin/python demos/shear_thinning.py [STUDY] [--quick] [--json PATH]
 
@@ -48,8 +54,11 @@ keeps the others):
   max] of kappa_K over the cut cells}}}``, ``accurate_factor_range`` ({ratio: {choice: [lo,
   hi] of the factors whose error is within 2x of the best of all choices at the finest h}}),
   ``h``.
-* ``cost_ratio`` (Carreau / Newtonian time per step), ``cost`` ({model: {"steps",
-  "newton_per_step", "seconds_per_step"}}).
+* ``cost_ratio`` (Carreau / Newtonian time per step), ``newton_ratio``, ``cost`` ({model:
+  {"steps", "newton_per_step", "seconds_per_step", "ranks"}}).
+* ``scaling``: ``cases`` (name, eta (the scale eta_*), f0, ``gamma_dot_star``, steps,
+  status, ``u0_scaled``), ``curves`` ({name: {t, tip_u}}), ``collapse_vs_newtonian`` ({name:
+  max relative difference}), ``collapse_spread`` (its largest value), ``u0_scaled_spread``.
 """
 
 from __future__ import annotations
@@ -356,8 +365,56 @@ def study_cost(quick: bool) -> dict:
             / out["newtonian"]["newton_per_step"]}
 
 
+# ---------------------------------------------------------------------------- scaling
+#: Carreau fluid of the scaling study: eta_0 = 1 Pa s (the step-force study's Newtonian
+#: viscosity), thinning from gamma_dot ~ 1 / lambda = 100 s^-1; the characteristic shear rates
+#: f0 L / eta_* of the cases are ~ 1e3 ... 1e5 s^-1
+SCALING_MODEL = Carreau(eta_0=1.0, eta_inf=1e-3, lam=1e-2, n=0.5)
+SCALING_F0 = (1e3, 4e3, 1.6e4)
+
+
+def study_scaling(quick: bool) -> dict:
+    """Thesis 7.1's scaling: with eta_* = eta(gamma_dot_*) at the characteristic shear stress
+    eta_* gamma_dot_* = f0 L, the step-force start-up of a Carreau cilium (scaled velocity
+    u eta_* / (f0 L^2) against t f0 L / eta_*) collapses onto the Newtonian one, as the
+    Newtonian curves do for changed eta and f0 (demos/step_force.py, whose run_case is used:
+    the same scene, G_s = 1e4 Pa, L = 0.5 m)."""
+    from fsi_cutfem.fluid.analytic import shear_rate_at_stress
+    spec = importlib.util.spec_from_file_location("step_force", ROOT / "demos" / "step_force.py")
+    sf = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sf)
+    out_dir = ROOT / "output" / "shear_thinning_scaling"
+    G, L = 1e4, 0.5
+    base = sf.run_case("newtonian", G, 1.0, 4e3, L, out_dir)
+    cases = [base]
+    fl = {"model": "carreau", "eta_0": SCALING_MODEL.eta_0, "eta_inf": SCALING_MODEL.eta_inf,
+          "lambda": SCALING_MODEL.lam, "n": SCALING_MODEL.n}
+    for f0 in (SCALING_F0[1:2] if quick else SCALING_F0):
+        gd = float(shear_rate_at_stress(SCALING_MODEL, np.array([f0 * L]))[0])
+        eta_star = f0 * L / gd
+        c = sf.run_case(f"carreau_f0={f0:g}", G, eta_star, f0, L, out_dir, fluid=fl)
+        c["eta_star"], c["gamma_dot_star"] = eta_star, gd
+        cases.append(c)
+        _log(f"scaling f0 = {f0:g}: eta_* = {eta_star:.4g} Pa s, {c['status']}")
+
+    def scaled(c):
+        return (np.array(c["t"]) / c["t_visc"],
+                np.array(c["tip_u"]) / (c["f0"] * c["L"] ** 2 / c["eta"]))
+    ok = [c for c in cases[1:] if c["status"] == "finished"]
+    collapse = {c["name"]: sf._interp_rel(c, base, scaled, 0.0, 1.0) for c in ok}
+    u0 = [c["u0_scaled"] for c in ok]
+    return {"model": SCALING_MODEL.parameters, "G": G, "L": L,
+            "cases": [{k: v for k, v in c.items() if k not in ("t", "tip_u")} for c in cases],
+            "curves": {c["name"]: {"t": c["t"], "tip_u": c["tip_u"]} for c in cases},
+            "collapse_vs_newtonian": collapse,
+            "collapse_spread": max(collapse.values()) if collapse else None,
+            "u0_scaled": {c["name"]: c["u0_scaled"] for c in cases},
+            "u0_scaled_spread": (max(u0 + [base["u0_scaled"]]) / min(u0 + [base["u0_scaled"]])
+                                 - 1.0) if u0 else None}
+
+
 STUDIES = {"channel": study_channel, "newton": study_newton, "kappa": study_kappa,
-           "cost": study_cost}
+           "cost": study_cost, "scaling": study_scaling}
 
 
 def main(argv=None):

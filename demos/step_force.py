@@ -60,17 +60,27 @@ def _finished(folder: Path, scene: dict):
     return summ if ok else None
 
 
-def run_case(name, G, eta, f0, L, out, ncyc_ref=10.0, geometry=()):
+def run_case(name, G, eta, f0, L, out, ncyc_ref=10.0, geometry=(), fluid=None):
+    """One step-force run (reused when finished). ``eta`` is the viscosity of the time and
+    velocity scales; ``fluid`` (a validated-scene [fluid] table) replaces the Newtonian fluid
+    of viscosity ``eta`` (demos/shear_thinning.py scaling: a Carreau fluid with ``eta`` its
+    viscosity at the characteristic stress f0 L)."""
     t3 = eta / G
     t_visc = eta / (f0 * L)
     t_ref = min(t3, t_visc)
     end = ncyc_ref * t_ref
-    sets = [f"cilium.0.modulus={G}", f"fluid.viscosity={eta}", f"actuation.f0={f0}",
+    sets = [f"cilium.0.modulus={G}", f"actuation.f0={f0}",
             f"cilium.0.length={L}", f"time.end={end}", f"time.dt={t_ref / 100}",
             f"time.dt_min={t_ref / 1e5}", f"time.dt_max={end / 40}",
             f"output.field_interval={end / 4}", f"output.checkpoint_interval={end / 2}",
             "output.plots=false", "output.fields=['u']", *geometry]
+    if fluid is None:
+        sets.append(f"fluid.viscosity={eta}")
     sc = load_scene(ROOT / "scenes" / "step_force.toml", sets)
+    if fluid is not None:
+        from fsi_cutfem.scenes.schema import validate_scene
+        sc["fluid"] = dict(fluid)
+        sc = validate_scene({k: v for k, v in sc.items()})
     t0 = time.perf_counter()
     s = _finished(out / name, sc)  # reuse a finished run of the same scene
     if s is None:
