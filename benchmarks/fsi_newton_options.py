@@ -3,7 +3,7 @@
 A cilium (L = 0.3, T_c = 0.05, G = 1e4) in a periodic 32 x 32 unit channel under a rotating force
 (f0 = 4e3, omega = 3 Hz), 15 steps of 2e-3 s, for each of (predictor, chord) in
 {(off, off), (on, off), (on, on)}. These are the measurements behind the defaults of
-:class:`fsi_cutfem.coupling.monolithic.MonolithicFSI` (predictor on, chord off).
+:class:`fsi_cutfem.solvers.monolithic.MonolithicFSI` (predictor on, chord off).
 
 Usage: .venv/bin/python benchmarks/fsi_newton_options.py [--json PATH]
 
@@ -21,7 +21,7 @@ import fsi_cutfem  # noqa: F401  (dolfinx_solver first)
 import numpy as np
 from mpi4py import MPI
 
-from fsi_cutfem.coupling.monolithic import MonolithicFSI
+from fsi_cutfem.solvers.monolithic import MonolithicFSI
 from fsi_cutfem.geometry import BOTTOM, TOP, box_mesh, rounded_cilium
 from fsi_cutfem.io import write_json
 from fsi_cutfem.solid import SolidProblem

@@ -23,7 +23,7 @@ from mpi4py import MPI
 
 from _default_scene import default_scene_after
 from fsi_cutfem.io import write_json
-from fsi_cutfem.solvers.linear import DirectSolver
+from fsi_cutfem.linalg import DirectSolver
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -2,7 +2,7 @@
 
 Runs ``scenes/default.toml`` for ``--steps`` steps (adaptive, as the main job) twice: with
 the linear predictor (``predictor_order`` 1, the earlier default) and with the quadratic one
-(2, the default of :class:`fsi_cutfem.coupling.monolithic.MonolithicFSI`), and records the
+(2, the default of :class:`fsi_cutfem.solvers.monolithic.MonolithicFSI`), and records the
 Newton iterations, factorisations, phase times and wall time of each, and how far the two
 runs' tips and step sequences are apart (both stop at the same Newton tolerance, so they
 should agree to about that tolerance).

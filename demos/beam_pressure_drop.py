@@ -48,7 +48,7 @@ import fsi_cutfem  # noqa: F401
 import numpy as np
 from mpi4py import MPI
 
-from fsi_cutfem.coupling.monolithic import MonolithicFSI
+from fsi_cutfem.solvers.monolithic import MonolithicFSI
 from fsi_cutfem.fluid.sampling import evaluate_taylor_hood
 from fsi_cutfem.geometry import BOTTOM, LEFT, RIGHT, TOP, box_mesh, rounded_cilium
 from fsi_cutfem.io import FieldWriter, write_json

@@ -349,7 +349,7 @@ def _cmd_info(a) -> int:
     t0 = time.perf_counter()
     J, r, store, extra = sim.fsi._system()
     t1 = time.perf_counter()
-    from fsi_cutfem.solvers.linear import solve_direct
+    from fsi_cutfem.linalg import solve_direct
     dx = J.createVecRight()
     tim = {}
     solve_direct(J, r, dx, "mumps", tim)

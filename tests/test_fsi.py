@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from fsi_cutfem.coupling.monolithic import MonolithicFSI, ThinSolidError
+from fsi_cutfem.solvers.monolithic import MonolithicFSI, ThinSolidError
 from fsi_cutfem.geometry import BOTTOM, LEFT, RIGHT, TOP, box_mesh, rounded_cilium
 from fsi_cutfem.metrics import SectionFlux, flow_rate_vertical
 from fsi_cutfem.solid import SolidProblem
@@ -206,7 +206,7 @@ def test_geometry_failure_of_an_iterate_is_a_failed_step(where, monkeypatch):
     cutter cannot resolve (DegenerateCutError, e.g. self-contact) ends the step with
     FSINewtonError, which the time stepper answers by halving the step, instead of
     ending the run. Seen in the mixing scene A1 (t = 0.15 s, buckled cilia)."""
-    from fsi_cutfem.coupling.monolithic import FSINewtonError
+    from fsi_cutfem.solvers.monolithic import FSINewtonError
     from fsi_cutfem.cut.cutter import DegenerateCutError
     fsi = make(N=16)
     fsi.step(fsi.dt)  # a first step, so the next starts from the predictor (re-cut at it = 0)

@@ -5,7 +5,7 @@ import pytest
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from fsi_cutfem.solvers.linear import DirectSolver
+from fsi_cutfem.linalg import DirectSolver
 
 
 def _saddle(comm, n=40, m=10, singular=False):

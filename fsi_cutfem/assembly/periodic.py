@@ -54,7 +54,7 @@ import dolfinx.cpp.mesh
 import dolfinx.fem as fem
 import dolfinx.mesh
 from fsi_cutfem.geometry.background import LEFT, RIGHT
-from fsi_cutfem.solvers.linear import solve_direct
+from fsi_cutfem.linalg import solve_direct
 
 __all__ = ["PeriodicConstraint", "PeriodicMismatchError"]
 
@@ -378,7 +378,7 @@ class PeriodicConstraint:
 
         Raises:
             RuntimeError: if the solver fails or the residual check fails; FloatingPointError
-                on a non-finite solution (see :func:`fsi_cutfem.solvers.linear.solve_direct`).
+                on a non-finite solution (see :func:`fsi_cutfem.linalg.solve_direct`).
         """
         t0 = time.perf_counter()
         Ar, br = self.reduce_system(A, b)

@@ -12,7 +12,7 @@ one condition:
   weak form: an open outflow);
 * :meth:`FluidBoundaryConditions.periodic_x`: the fluid is periodic between the ``LEFT`` and
   ``RIGHT`` sides (a channel that repeats; the whole-problem FSI solver
-  :class:`~fsi_cutfem.coupling.monolithic.MonolithicFSI` applies it).
+  :class:`~fsi_cutfem.solvers.monolithic.MonolithicFSI` applies it).
 
 The interface with a solid (cut by the mesh) is not an outer boundary: its no-slip condition
 is the interface method's (modified Gerstenberger-Wall by default).

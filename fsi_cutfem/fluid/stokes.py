@@ -53,7 +53,7 @@ from fsi_cutfem.forms.stabilization import ghost_penalty as ghost_penalty_form
 from fsi_cutfem.forms.stabilization import pressure_ghost_penalty
 from fsi_cutfem.forms.rheology import (FluidModel, cauchy_stress, fluid_volume_residual,
                                        rate_of_deformation, shear_rate_squared)
-from fsi_cutfem.solvers.linear import block_values, nest_to_aij, solve_direct
+from fsi_cutfem.linalg import block_values, nest_to_aij, solve_direct
 
 __all__ = ["METHODS", "DEFAULT_GHOST_PENALTY", "GW_MASS_FLOOR", "StokesResult", "CutStokes",
            "FluidNewtonError", "outer_bcs", "taylor_hood_space", "solve_direct"]

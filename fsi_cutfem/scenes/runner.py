@@ -34,7 +34,7 @@ always refused.
 
 Physics built (only what the scene asks for): inertialess Stokes on the cut background mesh,
 incompressible neo-Hookean / Mooney-Rivlin cilium, monolithic coupling
-(:class:`fsi_cutfem.coupling.monolithic.MonolithicFSI`); a ``channel`` is periodic in x with
+(:class:`fsi_cutfem.solvers.monolithic.MonolithicFSI`); a ``channel`` is periodic in x with
 no-slip top and bottom and the pressure pinned at the top-wall vertex nearest x = W/2; a
 ``box`` has no-slip walls and the same pressure pin. Several cilia are
 the components of one solid mesh with a modulus per cilium (one monolithic system).
@@ -59,7 +59,7 @@ from mpi4py import MPI
 
 import dolfinx.fem as fem
 from fsi_cutfem import __version__
-from fsi_cutfem.coupling.monolithic import FSINewtonError, MonolithicFSI, ThinSolidError
+from fsi_cutfem.solvers.monolithic import FSINewtonError, MonolithicFSI, ThinSolidError
 from fsi_cutfem.cut.cutter import SOLID as SOLID_CLASS
 from fsi_cutfem.geometry import BOTTOM, LEFT, RIGHT, SOLID, TOP, box_mesh, cilia
 from fsi_cutfem.io.fields import FieldWriter, write_json

@@ -59,7 +59,7 @@ from fsi_cutfem.cut import SolidBoundary
 from fsi_cutfem.cut.cutter import DegenerateCutError
 from fsi_cutfem.fluid.models import as_model, stress_and_tangent
 from fsi_cutfem.fluid.stokes import CutStokes
-from fsi_cutfem.solvers.linear import DirectSolver, block_values, nest_to_aij
+from fsi_cutfem.linalg import DirectSolver, block_values, nest_to_aij
 from fsi_cutfem.logging import get_logger
 
 _log = get_logger(__name__)
