@@ -343,7 +343,7 @@ def study_cost(quick: bool) -> dict:
     for name in ("newtonian", "carreau"):
         sc = load_scene(ROOT / "scenes" / "default.toml", ["output.plots=false"])
         if name == "carreau":
-            sc["fluid"] = {"model": "carreau", **COST_MODEL, "kappa_viscosity": "local",
+            sc["fluid"] = {"model": "carreau", **COST_MODEL,
                            "inertia": False, "interface_scheme": "conservative"}
             sc = validate_scene(sc)
         tmp = tempfile.mkdtemp(prefix=f"shear_thinning_cost_{name}_")

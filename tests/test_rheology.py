@@ -181,7 +181,7 @@ def test_kappa_term_vanishes_for_a_consistent_trace():
 
     def shear(x):
         return np.stack([2.0 * x[1], 0 * x[0]])
-    st = CutStokes(msh, SolidBoundary.circle((0.5, 0.5), 0.23), CARREAU,
+    st = CutStokes(msh, SolidBoundary.circle((0.5, 0.5), 0.23), CARREAU, kappa="local",
                    u_fs=lambda x: np.stack([2.0 * x[..., 1], 0 * x[..., 0]], axis=-1),
                    dirichlet=(ft, {LEFT: shear, RIGHT: shear, TOP: shear, BOTTOM: shear}))
     Vu, vmap = st.W.sub(0).collapse()

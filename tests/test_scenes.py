@@ -331,7 +331,7 @@ def test_defaults_filled():
     assert s["scene"] == {"name": "scene", "description": "", "allow_large": False}
     assert s["mesh"]["quadrature_degree"] == 4
     assert s["fluid"] == {"model": "newtonian", "viscosity": 1.0, "kappa": 1.0,
-                          "kappa_viscosity": "local", "inertia": False,
+                          "kappa_viscosity": "zero_shear", "inertia": False,
                           "interface_scheme": "conservative"}
     c = s["cilium"][0]
     assert c["tip_radius"] == 0.01 and c["model"] == "neo_hookean" and c["modulus_II"] == 0.0
@@ -521,9 +521,9 @@ def test_carreau_scene_from_preset_key_by_key():
     v = validate_scene(sc)
     fl = v["fluid"]
     assert (fl["eta_0"], fl["eta_inf"], fl["lambda"], fl["n"]) == (50.0, 1e-3, 100.0, 0.2)
-    assert "kappa" not in fl and fl["kappa_viscosity"] == "local"
+    assert "kappa" not in fl and fl["kappa_viscosity"] == "zero_shear"
     m = fluid_model(v)
-    assert (m.name, m.eta_0, m.kappa) == ("carreau", 50.0, "local")
+    assert (m.name, m.eta_0, m.kappa) == ("carreau", 50.0, "zero_shear")
     # omega = R4 G_s / eta_0
     assert v["actuation"]["omega"] == pytest.approx(3e-4 * 1e4 / 50.0)
     # the validated scene is itself a valid scene and loads to the same dict

@@ -199,7 +199,11 @@ class Carreau(FluidModel):
         eta_inf: infinite-shear viscosity [Pa s], 0 < eta_inf <= eta_0.
         lam: time constant lambda [s] >= 0 (lambda = 0 or eta_inf = eta_0: Newtonian eta_0).
         n: power-law index, 0 < n <= 1 (n < 1 shear thinning).
-        kappa: GW stabilisation viscosity choice (:data:`KAPPA_CHOICES` or a number).
+        kappa: GW stabilisation viscosity choice (:data:`KAPPA_CHOICES` or a number); default
+            the zero-shear viscosity: every kappa at or above the local viscosity at the
+            interface is accurate, and below it the no-slip weakens (the measured accuracy
+            range of each choice: ``demos/shear_thinning.py kappa``), and a constant kappa keeps
+            the GW term linear (fewer Newton iterations than the local choice).
         kappa_factor: factor on the chosen viscosity (default 1).
     """
 
@@ -207,7 +211,7 @@ class Carreau(FluidModel):
     eta_inf: float = 1.0
     lam: float = 0.0
     n: float = 1.0
-    kappa: str | float = "local"
+    kappa: str | float = "zero_shear"
     kappa_factor: float = 1.0
     name: ClassVar[str] = "carreau"
 

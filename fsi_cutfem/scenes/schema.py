@@ -273,7 +273,7 @@ SCHEMA: tuple[Table, ...] = (
         Field("kappa_viscosity", "choice", doc="which viscosity kappa is when it is not given "
               "(carreau): \"local\" eta(gamma_dot) per cut cell, \"zero_shear\" eta_0, "
               "\"infinite_shear\" eta_inf (measured by demos/shear_thinning.py kappa)",
-              default="local", choices=("local", "zero_shear", "infinite_shear")),
+              default="zero_shear", choices=("local", "zero_shear", "infinite_shear")),
         Field("inertia", "bool", doc="Navier-Stokes inertia", default=False,
               unsupported={True: "not implemented: inertialess Stokes only"}),
         Field("interface_scheme", "choice", doc="\"conservative\": geometrically conservative "
