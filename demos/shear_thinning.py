@@ -5,7 +5,7 @@ The fluid model is :class:`fsi_cutfem.forms.rheology.Carreau`, eta(gamma_dot) = 
 (eta_0 - eta_inf) (1 + (lambda gamma_dot)^2)^((n - 1) / 2) (the usual form; the module doc of
 ``fsi_cutfem.forms.rheology`` says why not eq. 2.6 as printed).
 
-Studies (positional ``STUDY``; default ``all`` = channel, newton, kappa, cost):
+Studies (positional ``STUDY``; default ``all`` = channel, newton, kappa, cost, scaling):
 
 * ``channel``: pressure-driven plane channel flow (the pressure gradient G as a body force,
   walls no-slip, inflow/outflow the exact profile) against the semi-analytic profile of
@@ -16,9 +16,10 @@ Studies (positional ``STUDY``; default ``all`` = channel, newton, kappa, cost):
   (the wall shear rate 23 s^-1 of the H = 1 m channel: lambda gamma_dot from 0 at the centre to
   23 at the walls).
 * ``newton``: Newton's residuals for eta_0 / eta_inf = 1, 10, 1e3, 7e4 (n = 0.2, the saliva
-  index) on the fitted channel (N = 16) and on one cilium step of the default scene with the
-  same viscosity ratios; the automatic continuation in eta_0 / eta_inf is reported where it
-  ran.
+  index) on the fitted channel (N = 16) and on the first steps of a chapter-7 cilium
+  (``CILIUM_STEP_SCENE``, the saliva parameters with eta_inf = eta_0 / ratio; at 7e4 also with
+  the monolithic line search); the automatic continuation in eta_0 / eta_inf is reported
+  where it ran.
 * ``kappa``: the choice of the GW parameter kappa for a shear-rate-dependent viscosity. A
   manufactured cylinder: the velocity and pressure of the Stokes cylinder of thesis eq. 4.57
   (``demos/cylinder.py``) with the body force that makes them a Carreau solution
@@ -29,6 +30,12 @@ Studies (positional ``STUDY``; default ``all`` = channel, newton, kappa, cost):
 * ``cost``: the default scene's first ``COST_STEPS`` steps with the Newtonian fluid and with
   ``COST_MODEL`` (a Carreau fluid with the same zero-shear viscosity, thinned ~3x at the
   cilium), run one after the other in this process: time per step and Newton iterations.
+
+* ``scaling``: the step-force start-up (``demos/step_force.py``'s scene and cases) of a
+  Carreau cilium (``SCALING_MODEL``) at f0 = 1e3, 4e3, 1.6e4 N m^-3, scaled with the viscosity
+  eta_* at the characteristic shear stress f0 L (thesis 7.1), against the Newtonian base case
+  (eta = 1 Pa s, f0 = 4e3): the largest difference of the scaled curves over t f0 L / eta_* <=
+  1, relative to the base's largest scaled velocity (the step-force study's collapse measure).
 
 Usage:
     .venv/bin/python demos/shear_thinning.py [STUDY] [--quick] [--json PATH]
@@ -41,14 +48,17 @@ keeps the others):
   for the cut-wall channel, plus ``angle_deg``), ``model``.
 * ``newton``: ``{ratio: [residuals]}`` for the channel, ``quadratic`` ({ratio: r_{k+1} / r_k^2
   of the last iterations}), ``continuation`` ({ratio: stages}), ``cilium`` ({ratio:
-  {"iterations", "residuals" [fluid, solid] per iteration, "fluid_only" (the cut Carreau
-  Newton on the frozen cilium geometry of that step: residuals)}}).
+  {"iterations" per step, "residuals" [fluid, solid] per iteration and step, "failed" (the
+  message, if a step failed)}}), ``cilium_line_search`` (the same at 7e4 with the line search).
 * ``kappa``: ``{ratio: {choice: {"factor": [...], "err_u": {h: [...]}, "kappa_range": [min,
   max] of kappa_K over the cut cells}}}``, ``accurate_factor_range`` ({ratio: {choice: [lo,
   hi] of the factors whose error is within 2x of the best of all choices at the finest h}}),
   ``h``.
-* ``cost_ratio`` (Carreau / Newtonian time per step), ``cost`` ({model: {"steps",
-  "newton_per_step", "seconds_per_step"}}).
+* ``cost_ratio`` (Carreau / Newtonian time per step), ``newton_ratio``, ``cost`` ({model:
+  {"steps", "newton_per_step", "seconds_per_step", "ranks"}}).
+* ``scaling``: ``cases`` (name, eta (the scale eta_*), f0, ``gamma_dot_star``, steps,
+  status, ``u0_scaled``), ``curves`` ({name: {t, tip_u}}), ``collapse_vs_newtonian`` ({name:
+  max relative difference}), ``collapse_spread`` (its largest value), ``u0_scaled_spread``.
 """
 
 from __future__ import annotations
@@ -188,26 +198,46 @@ def _quadratic_constants(hist):
     return [h[k + 1] / h[k] ** 2 for k in range(1, len(h) - 1)]
 
 
-def _cilium_step(ratio: float, steps: int) -> dict:
-    """The default scene with a Carreau fluid of eta_0 / eta_inf = ratio (n = 0.2, lambda =
-    1e-3 s: lambda gamma_dot ~ 1 ... 10 at the cilium): ``steps`` steps of 2e-4 s; the
-    monolithic residuals of each step, then the cut Carreau Newton alone on the last step's
-    frozen geometry with the solid's velocity as interface data (fluid-only residuals)."""
-    from fsi_cutfem.scenes import load_scene
+#: the chapter-7 cilium (L = 0.5 mm, G_s = 1 MPa, two-stroke force f1 = 4e5 N m^-3, dt1 =
+#: 0.02 s, dt2 = 0.04 s, periodic 1 mm channel) at twice the thickness, T_c = 20 um, so that
+#: the mesh that resolves it (h < T_c / 1.5) has a quarter of the cells of the thesis' case
+CILIUM_STEP_SCENE = {
+    "scene": {"name": "newton_cilium_step"},
+    "domain": {"kind": "channel", "width": 1e-3, "height": 1e-3},
+    "mesh": {"n": [76, 54], "band_y": [0.0, 5e-4, 3.0]},
+    "cilium": [{"x": 5e-4, "length": 5e-4, "thickness": 2e-5, "model": "neo_hookean",
+                "modulus": 1e6}],
+    "actuation": {"type": "two_stroke", "f1": 4e5, "dt1": 0.02, "dt2": 0.04},
+    "time": {"cycles": 1, "dt": 1e-5, "adaptive": True, "tolerance": 0.75},
+    "output": {"plots": False},
+}
+
+
+def _cilium_steps(ratio: float, steps: int, line_search: bool) -> dict:
+    """``steps`` steps of 1e-5 s of :data:`CILIUM_STEP_SCENE` in a Carreau fluid with the
+    saliva parameters (eta_0 = 70 Pa s, lambda = 100 s, n = 0.2) but eta_inf = eta_0 / ratio:
+    the monolithic Newton's iterations and residuals [fluid, solid] of each step."""
     from fsi_cutfem.scenes.runner import Simulation
-    sc = load_scene(ROOT / "scenes" / "default.toml", ["output.plots=false"])
-    sc["fluid"] = {"model": "carreau", "eta_0": 1.0, "eta_inf": 1.0 / ratio, "lambda": 1e-3,
-                   "n": 0.2, "kappa_viscosity": "local", "inertia": False,
-                   "interface_scheme": "conservative"}
     from fsi_cutfem.scenes.schema import validate_scene
+    sc = json.loads(json.dumps(CILIUM_STEP_SCENE))
+    sc["fluid"] = {"model": "carreau", "eta_0": 70.0, "eta_inf": 70.0 / ratio,
+                   "lambda": 100.0, "n": 0.2}
+    sc["time"]["max_newton"] = 40
     sc = validate_scene(sc)
-    tmp = tempfile.mkdtemp(prefix="shear_thinning_newton_")
-    sim = Simulation(sc, out=Path(tmp) / "run", comm=MPI.COMM_SELF, progress=False)
+    comm = MPI.COMM_WORLD
+    tmp = comm.bcast(tempfile.mkdtemp(prefix="shear_thinning_newton_") if comm.rank == 0
+                     else None, root=0)
+    sim = Simulation(sc, out=Path(tmp) / "run", comm=comm, progress=False)
     fsi = sim.fsi
-    out = {"iterations": [], "residuals": []}
-    t, dt = 0.0, 2e-4
+    fsi.line_search = line_search
+    out = {"iterations": [], "residuals": [], "line_search": line_search}
+    t, dt = 0.0, 1e-5
     for _ in range(steps):
-        rep = fsi.step(t + dt)
+        try:
+            rep = fsi.step(t + dt)
+        except Exception as exc:  # a failed step is a result of this study
+            out["failed"] = str(exc)
+            break
         t += dt
         out["iterations"].append(rep.iterations)
         out["residuals"].append(rep.residuals)
@@ -225,12 +255,14 @@ def study_newton(quick: bool) -> dict:
         _log(f"newton channel ratio {r:g}: residuals {['%.2e' % v for v in hist]}, "
              f"continuation {cont}")
         t0 = time.perf_counter()
-        try:
-            c = _cilium_step(r, 2 if quick else 3)
-        except Exception as exc:  # reported: a failed cilium step is a result of this study
-            c = {"failed": str(exc)}
-        out["cilium"][f"{r:g}"] = c
-        _log(f"newton cilium ratio {r:g}: {c.get('iterations', c)} ({time.perf_counter() - t0:.0f} s)")
+        out["cilium"][f"{r:g}"] = c = _cilium_steps(r, 1 if quick else 3, False)
+        _log(f"newton cilium ratio {r:g}: {c['iterations']} {c.get('failed', '')} "
+             f"({time.perf_counter() - t0:.0f} s)")
+    if not quick:  # the line search at saliva's ratio
+        r = RATIOS[-1]
+        out["cilium_line_search"] = c = _cilium_steps(r, 3, True)
+        _log(f"newton cilium ratio {r:g} with the line search: {c['iterations']} "
+             f"{c.get('failed', '')}")
     return out
 
 
@@ -311,7 +343,7 @@ def study_cost(quick: bool) -> dict:
     for name in ("newtonian", "carreau"):
         sc = load_scene(ROOT / "scenes" / "default.toml", ["output.plots=false"])
         if name == "carreau":
-            sc["fluid"] = {"model": "carreau", **COST_MODEL, "kappa_viscosity": "local",
+            sc["fluid"] = {"model": "carreau", **COST_MODEL,
                            "inertia": False, "interface_scheme": "conservative"}
             sc = validate_scene(sc)
         tmp = tempfile.mkdtemp(prefix=f"shear_thinning_cost_{name}_")
@@ -333,8 +365,56 @@ def study_cost(quick: bool) -> dict:
             / out["newtonian"]["newton_per_step"]}
 
 
+# ---------------------------------------------------------------------------- scaling
+#: Carreau fluid of the scaling study: eta_0 = 1 Pa s (the step-force study's Newtonian
+#: viscosity), thinning from gamma_dot ~ 1 / lambda = 100 s^-1; the characteristic shear rates
+#: f0 L / eta_* of the cases are ~ 1e3 ... 1e5 s^-1
+SCALING_MODEL = Carreau(eta_0=1.0, eta_inf=1e-3, lam=1e-2, n=0.5)
+SCALING_F0 = (1e3, 4e3, 1.6e4)
+
+
+def study_scaling(quick: bool) -> dict:
+    """Thesis 7.1's scaling: with eta_* = eta(gamma_dot_*) at the characteristic shear stress
+    eta_* gamma_dot_* = f0 L, the step-force start-up of a Carreau cilium (scaled velocity
+    u eta_* / (f0 L^2) against t f0 L / eta_*) collapses onto the Newtonian one, as the
+    Newtonian curves do for changed eta and f0 (demos/step_force.py, whose run_case is used:
+    the same scene, G_s = 1e4 Pa, L = 0.5 m)."""
+    from fsi_cutfem.fluid.analytic import shear_rate_at_stress
+    spec = importlib.util.spec_from_file_location("step_force", ROOT / "demos" / "step_force.py")
+    sf = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sf)
+    out_dir = ROOT / "output" / "shear_thinning_scaling"
+    G, L = 1e4, 0.5
+    base = sf.run_case("newtonian", G, 1.0, 4e3, L, out_dir)
+    cases = [base]
+    fl = {"model": "carreau", "eta_0": SCALING_MODEL.eta_0, "eta_inf": SCALING_MODEL.eta_inf,
+          "lambda": SCALING_MODEL.lam, "n": SCALING_MODEL.n}
+    for f0 in (SCALING_F0[1:2] if quick else SCALING_F0):
+        gd = float(shear_rate_at_stress(SCALING_MODEL, np.array([f0 * L]))[0])
+        eta_star = f0 * L / gd
+        c = sf.run_case(f"carreau_f0={f0:g}", G, eta_star, f0, L, out_dir, fluid=fl)
+        c["eta_star"], c["gamma_dot_star"] = eta_star, gd
+        cases.append(c)
+        _log(f"scaling f0 = {f0:g}: eta_* = {eta_star:.4g} Pa s, {c['status']}")
+
+    def scaled(c):
+        return (np.array(c["t"]) / c["t_visc"],
+                np.array(c["tip_u"]) / (c["f0"] * c["L"] ** 2 / c["eta"]))
+    ok = [c for c in cases[1:] if c["status"] == "finished"]
+    collapse = {c["name"]: sf._interp_rel(c, base, scaled, 0.0, 1.0) for c in ok}
+    u0 = [c["u0_scaled"] for c in ok]
+    return {"model": SCALING_MODEL.parameters, "G": G, "L": L,
+            "cases": [{k: v for k, v in c.items() if k not in ("t", "tip_u")} for c in cases],
+            "curves": {c["name"]: {"t": c["t"], "tip_u": c["tip_u"]} for c in cases},
+            "collapse_vs_newtonian": collapse,
+            "collapse_spread": max(collapse.values()) if collapse else None,
+            "u0_scaled": {c["name"]: c["u0_scaled"] for c in cases},
+            "u0_scaled_spread": (max(u0 + [base["u0_scaled"]]) / min(u0 + [base["u0_scaled"]])
+                                 - 1.0) if u0 else None}
+
+
 STUDIES = {"channel": study_channel, "newton": study_newton, "kappa": study_kappa,
-           "cost": study_cost}
+           "cost": study_cost, "scaling": study_scaling}
 
 
 def main(argv=None):
