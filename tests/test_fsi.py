@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from fsi_cutfem.coupling.monolithic import MonolithicFSI, ThinSolidError
+from fsi_cutfem.solvers.monolithic import MonolithicFSI, ThinSolidError
 from fsi_cutfem.geometry import BOTTOM, LEFT, RIGHT, TOP, box_mesh, rounded_cilium
 from fsi_cutfem.metrics import SectionFlux, flow_rate_vertical
 from fsi_cutfem.solid import SolidProblem
@@ -23,7 +23,7 @@ def make(comm=MPI.COMM_WORLD, N=24, G=1e3, eta=1.0, dp=20.0, dt=1e-2, T=0.15, **
     sm = rounded_cilium(0.5, T, base=(0.5, 0.0), h=T / 2, comm=MPI.COMM_SELF)
     sp = SolidProblem(sm, G_I=G)
     msh, ft = box_mesh((0, 0), (1, 1), (N, N), comm=comm)
-    return MonolithicFSI(msh, sp, eta=eta, dt=dt, dirichlet=(ft, {BOTTOM: _zero, TOP: _zero}),
+    return MonolithicFSI(msh, sp, eta, dt=dt, dirichlet=(ft, {BOTTOM: _zero, TOP: _zero}),
                          pressure_bcs=(ft, {LEFT: dp, RIGHT: 0.0}), **kw)
 
 
@@ -49,15 +49,20 @@ def _state_vec(fsi, J):
     return J.createVecRight()
 
 
-def test_finite_difference_jacobian(stepped):
-    """Hand-assembled coupling blocks (frozen geometry) equal the FD derivative of the residual."""
-    fsi, _ = stepped
+def fd_jacobian_error(fsi) -> float:
+    """||J d - FD(d)|| / ||J d|| for a random direction d (central differences of the
+    residual with the geometry frozen, as the Newton Jacobian)."""
     J, r0, store, extra = fsi._system()
     rng = np.random.default_rng(0)
     d = J.createVecRight()
     vals = rng.standard_normal(d.getLocalSize())
+    # no perturbation of constrained dofs (their rows are identities; a nonlinear fluid's
+    # residual is evaluated with their constrained values). Serial layout of the monolithic
+    # vector: the fluid's owned dofs, then the solid's
+    assert fsi.comm.size == 1 and fsi.periodic is None
+    nf = fsi.fluid.W.dofmap.index_map.size_local
+    vals[np.concatenate([fsi.fluid._bc_mask[:nf], fsi._sbc])] = 0.0
     d.setArray(vals)
-    # no perturbation of constrained dofs (their rows are identities)
     Jd = J.createVecLeft()
     J.mult(d, Jd)
 
@@ -85,11 +90,18 @@ def test_finite_difference_jacobian(stepped):
     diff = fd.copy()
     diff.axpy(-1.0, Jd)
     rel = diff.norm() / Jd.norm()
-    # central differences of the (nonlinear) solid terms: O(eps^2) ~ 1e-12 relative, plus
-    # round-off ~ 1e-16 |r| / eps: 1e-6 is a safe bound
-    assert rel < 1e-6, rel
     for m in [J, r0, d, Jd, rp, rm, fd, diff, *extra]:
         m.destroy()
+    return rel
+
+
+def test_finite_difference_jacobian(stepped):
+    """Hand-assembled coupling blocks (frozen geometry) equal the FD derivative of the residual."""
+    fsi, _ = stepped
+    # central differences of the (nonlinear) solid terms: O(eps^2) ~ 1e-12 relative, plus
+    # round-off ~ 1e-16 |r| / eps: 1e-6 is a safe bound
+    rel = fd_jacobian_error(fsi)
+    assert rel < 1e-6, rel
 
 
 def test_flux_conservation(stepped):
@@ -194,7 +206,7 @@ def test_geometry_failure_of_an_iterate_is_a_failed_step(where, monkeypatch):
     cutter cannot resolve (DegenerateCutError, e.g. self-contact) ends the step with
     FSINewtonError, which the time stepper answers by halving the step, instead of
     ending the run. Seen in the mixing scene A1 (t = 0.15 s, buckled cilia)."""
-    from fsi_cutfem.coupling.monolithic import FSINewtonError
+    from fsi_cutfem.solvers.monolithic import FSINewtonError
     from fsi_cutfem.cut.cutter import DegenerateCutError
     fsi = make(N=16)
     fsi.step(fsi.dt)  # a first step, so the next starts from the predictor (re-cut at it = 0)

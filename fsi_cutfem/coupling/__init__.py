@@ -1,1 +1,0 @@
-"""Interface coupling: weak Dirichlet conditions on cut interfaces, fluid-solid transfer."""
