@@ -1,0 +1,719 @@
+"""Generate ``results/README.md``: the measured tables of every study, read from results/*.json.
+
+A measured number lives in one place, the study's ``results/NAME.json`` (written by the demo or
+benchmark script that documents its keys in its docstring). This script is the only way such a
+number reaches the documentation: one short section per study (what it measures, the command
+that writes the file, a compact table of its key numbers, links to its PNGs), and a generic
+listing of the top-level scalar keys for every results file no section knows.
+
+It never fails on one odd file: a missing file gives "not measured yet: run COMMAND", a missing
+key is shown as ``n/a``, and a section whose table cannot be built falls back to the generic
+listing with the error named.
+
+Usage:
+    .venv/bin/python scripts/results_tables.py            # (re)write results/README.md
+    .venv/bin/python scripts/results_tables.py --check    # exit 1 if results/README.md is stale
+    .venv/bin/python scripts/results_tables.py --stdout   # print instead of writing
+
+Pure standard library (no fsi_cutfem import), so it runs in milliseconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "results"
+NA = "n/a"
+
+
+# --------------------------------------------------------------------------------- formatting
+
+def fmt(x: Any, digits: int = 4) -> str:
+    """One table cell: numbers to ``digits`` significant digits, lists joined by " / "."""
+    if x is None:
+        return "-"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, int):
+        return str(x)
+    if isinstance(x, float):
+        if math.isnan(x):
+            return "nan"
+        if math.isinf(x):
+            return "inf" if x > 0 else "-inf"
+        if x == 0:
+            return "0"
+        return f"{x:.{digits}g}"
+    if isinstance(x, (list, tuple)):
+        if not x:
+            return "-"
+        if len(x) > 8:
+            return f"[{len(x)} values]"
+        return " / ".join(fmt(v, digits) for v in x)
+    if isinstance(x, dict):
+        return f"{{{len(x)} keys}}"
+    s = str(x).replace("|", "\\|").replace("\n", " ")
+    return s if len(s) <= 80 else s[:77] + "..."
+
+
+def pct(x: Any, digits: int = 3) -> str:
+    """A relative quantity as a percentage."""
+    if isinstance(x, (int, float)) and not isinstance(x, bool):
+        return f"{100 * x:.{digits}g}%"
+    return fmt(x)
+
+
+def get(d: Any, *path: Any, default: Any = NA) -> Any:
+    """``d[path[0]][path[1]]...``, or ``default`` where any step is missing."""
+    for p in path:
+        try:
+            d = d[p]
+        except (KeyError, IndexError, TypeError):
+            return default
+    return d
+
+
+def table(header: list[str], rows: list[list[Any]]) -> str:
+    """A markdown table; cells that are not strings go through :func:`fmt`."""
+    if not rows:
+        return "(no rows in the file)\n"
+    cells = [[c if isinstance(c, str) else fmt(c) for c in r] for r in rows]
+    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    out += ["| " + " | ".join(r) + " |" for r in cells]
+    return "\n".join(out) + "\n"
+
+
+def kv_table(pairs: list[tuple[str, Any]]) -> str:
+    """A two-column quantity / value table."""
+    return table(["quantity", "value"], [[k, v] for k, v in pairs])
+
+
+def scalars(d: Any) -> list[tuple[str, Any]]:
+    """The top-level scalar (and short list) entries of a JSON object."""
+    if not isinstance(d, dict):
+        return [("(top level)", f"{type(d).__name__} of {len(d)}" if hasattr(d, "__len__") else d)]
+    out = []
+    for k, v in d.items():
+        if isinstance(v, (str, int, float, bool)) or v is None:
+            out.append((f"`{k}`", v))
+        elif isinstance(v, list) and len(v) <= 8 and all(
+                isinstance(x, (int, float, bool)) or x is None for x in v):
+            out.append((f"`{k}`", v))
+    return out
+
+
+def generic(d: Any) -> str:
+    """Listing of the top-level scalar keys (and the names of the structured ones)."""
+    s = scalars(d)
+    text = kv_table(s) if s else "(no top-level scalar keys)\n"
+    if isinstance(d, dict):
+        nested = [f"`{k}`" for k, v in d.items() if (f"`{k}`", v) not in s]
+        if nested:
+            text += "\nStructured keys: " + ", ".join(nested) + ".\n"
+    return text
+
+
+# ------------------------------------------------------------------------------------ studies
+
+@dataclass
+class Study:
+    """One section: the results file(s) it reads and how it renders them."""
+
+    name: str                      # results/NAME.json (the section's main file)
+    title: str
+    what: str
+    command: str
+    render: Callable[[dict], str] | None = None
+    also: list[str] = field(default_factory=list)   # further files the section covers
+    pngs: list[str] = field(default_factory=list)   # PNG name prefixes (default: name)
+
+
+def r_cylinder_convergence(d):
+    rows = []
+    for m, v in d.items():
+        if m == "meta" or not isinstance(v, dict):
+            continue
+        rows.append([f"`{m}`", get(v, "h", -1), get(v, "dofs", -1), get(v, "err_u", -1),
+                     get(v, "err_p", -1), get(v, "rate_u"), get(v, "rate_p"),
+                     get(v, "force", 0)])
+    return ("Finest mesh; rates from the two finest meshes; exact drag 4 pi = 12.566.\n\n"
+            + table(["method", "h", "dofs", "err_u", "err_p", "rate u", "rate p", "Fx"], rows))
+
+
+def r_cylinder_cost(d):
+    rows = [[get(r, "n"), get(r, "degree"), get(r, "dofs"), get(r, "err_u"), get(r, "t_cut"),
+             get(r, "t_assemble"), get(r, "t_factor"), get(r, "t_solve")]
+            for r in get(d, "rows", default=[])]
+    return table(["n", "degree", "dofs", "err_u", "cut [s]", "assemble [s]", "factor [s]",
+                  "solve [s]"], rows)
+
+
+def r_cylinder_kappa(d):
+    return kv_table([("h", get(d, "h")),
+                     ("kappa / eta values", len(get(d, "kappa_over_eta", default=[]))),
+                     ("accurate range (errors within 10x of the minimum)",
+                      get(d, "accurate_range")),
+                     ("range within 2x", get(d, "range_within_2x")),
+                     ("smallest err_u", min((e for e in get(d, "err_u", default=[]) or []
+                                             if isinstance(e, (int, float))), default=None))])
+
+
+def r_cut_quadrature(d):
+    rows = [[get(c, "shape"), get(c, "n"), get(c, "cut_cells"), get(c, "t_cut_s"),
+             get(c, "t_rules_s"), get(c, "t_assemble_runtime_s"), get(c, "t_assemble_standard_s"),
+             get(c, "overhead")] for c in get(d, "cases", default=[])]
+    text = table(["shape", "n", "cut cells", "cut [s]", "rules [s]", "runtime asm [s]",
+                  "standard asm [s]", "overhead"], rows)
+    text += "\nExactness checks:\n\n" + kv_table(
+        [(f"`{k}`", v) for k, v in get(d, "checks", default={}).items()])
+    text += "\nGrowth exponent of the cut-cell cost in n: " + ", ".join(
+        f"{k} {fmt(v, 3)}" for k, v in get(d, "growth_exponent", default={}).items()) + "\n"
+    return text
+
+
+def r_cut_degenerate(d):
+    fams = get(d, "families", default={})
+    names = sorted({n for f in fams.values() if isinstance(f, dict) for n in f})
+    rows = [[f"`{n}`"] + [f"{fmt(get(fams, m, n, 'worst_rel_area_error'), 2)} "
+                          f"({fmt(get(fams, m, n, 'failures'))} failed of "
+                          f"{fmt(get(fams, m, n, 'count'))})" for m in fams]
+            for n in names]
+    text = table(["placement"] + [f"{m}: worst rel. area error" for m in fams], rows)
+    text += "\n" + kv_table([("placements", get(d, "placements")), ("seeds", get(d, "seed")),
+                             ("worst relative area error", get(d, "worst_rel_area_error")),
+                             ("failures", get(d, "failures")),
+                             ("partial (stopped before all placements)", get(d, "partial")),
+                             ("checks / cut time, straight cilium",
+                              get(d, "check_cost", "straight", "ratio")),
+                             ("checks / cut time, bent cilium",
+                              get(d, "check_cost", "bent", "ratio"))])
+    for m in get(d, "failure_messages", default=[]) or []:
+        text += f"\nFailure: {str(m)[:300]}\n"
+    return text
+
+
+def r_default_summary(d):
+    return kv_table([("ranks", get(d, "ranks")), ("dofs", get(d, "dofs")),
+                     ("steps (rejected)", f"{fmt(get(d, 'steps'))} ({fmt(get(d, 'rejected_steps'))})"),
+                     ("Newton iterations per step", get(d, "newton_iterations_mean")),
+                     ("q per cycle [m^2]", fmt(get(d, "q_per_cycle"), 6)),
+                     ("efficiency per cycle", get(d, "efficiency")),
+                     ("swept area [m^2]", get(d, "swept_area")),
+                     ("wall time [s]", get(d, "wall_time_s")),
+                     ("phase times [s]: cut / assemble / factor / solve",
+                      [get(d, "phase_time_s", k) for k in ("cut", "assemble", "factor", "solve")]),
+                     ("flux mismatch (no solid between)",
+                      max(get(d, "flux_mismatch_rel", default={}).values(), default=None))])
+
+
+def r_serial_vs_2rank(d):
+    rows = [[get(d, k, "dir"), get(d, k, "ranks"), get(d, k, "steps"), get(d, k, "q_per_cycle"),
+             get(d, k, "wall_time_s")] for k in ("a", "b")]
+    text = table(["run", "ranks", "steps", "q per cycle", "wall [s]"], rows)
+    text += "\n" + kv_table([("q relative difference per cycle", get(d, "q_rel_diff")),
+                             ("same steps", get(d, "same_steps")),
+                             ("steps whose Newton counts differ",
+                              len(get(d, "newton_differs_at", default=[]) or [])),
+                             ("max rel. difference tip x / tip y / Q_right",
+                              [get(d, "max_rel_diff", k) for k in ("tip_x", "tip_y", "Q_right")])])
+    return text
+
+
+def r_cilium_resolution(d):
+    rows = [[get(r, "mesh"), get(r, "tolerance"), get(r, "dofs"), get(r, "steps"),
+             get(r, "newton_mean"), get(r, "ranks"), get(r, "wall_time_s"),
+             fmt(get(r, "q_last"), 6)] for r in get(d, "runs", default=[])]
+    text = (f"R4 = {fmt(get(d, 'R4'))}, {fmt(get(d, 'cycles'))} cycles; q of the last cycle.\n\n"
+            + table(["mesh", "step tolerance [T_c]", "dofs", "steps", "Newton/step", "ranks",
+                     "wall [s]", "q [m^2]"], rows))
+    text += "\nChange of q between the two finest settings: " + ", ".join(
+        f"{k} {pct(v)}" for k, v in get(d, "q_change_finest", default={}).items()) + "\n"
+    return text
+
+
+def r_r4_sweep(d):
+    rows = [[get(c, "R4"), get(c, "cycles"), fmt(get(c, "q_last"), 3),
+             fmt(get(c, "mean_flow_rate"), 3), get(c, "periodic_after_cycle"), get(c, "steps"),
+             get(c, "newton_mean"), get(c, "wall_time_s")] for c in get(d, "cases", default=[])]
+    text = table(["R4", "cycles run", "q last cycle [m^2]", "q omega [m^2/s]", "periodic after",
+                  "steps", "Newton/step", "wall [s]"], rows)
+    ch = get(d, "checks", default={})
+    text += "\n" + kv_table([(f"`{k}`", v) for k, v in ch.items()] if isinstance(ch, dict) else [])
+    common = get(d, "checks_at_common_cycle", default={})
+    if isinstance(common, dict) and common:
+        text += (f"\nAt the common cycle {fmt(common.get('cycle'))}: q decreasing "
+                 f"{fmt(common.get('q_decreasing'))}, maximum of q omega at R4 = "
+                 f"{fmt(common.get('R4_max_flow_rate'))}.\n")
+    return text
+
+
+def r_step_force(d):
+    rows = [[get(c, "name"), get(c, "G"), get(c, "eta"), get(c, "f0"), get(c, "L"),
+             get(c, "steps"), get(c, "u0_scaled"), get(c, "wall_time_s")]
+            for c in get(d, "cases", default=[])]
+    text = table(["case", "G_s", "eta", "f0", "L", "steps", "u0 eta / (f0 L^2)", "wall [s]"], rows)
+    text += "\n" + kv_table(
+        [("u0_scaled spread over G_s (bound 10%)", pct(get(d, "u0_scaled_spread")))]
+        + [(f"collapse `{k}` (bound 10%)", pct(v))
+           for k, v in get(d, "collapse_eta_f0_L", default={}).items()]
+        + [("stiff decay collapse (bound 15%)", pct(get(d, "decay_collapse_stiff"))),
+           ("L halved alone (reported, not checked)",
+            pct(get(d, "aspect_ratio_change", "L_half_fixed_T_H")))]
+        + [(f"`{k}`", v) for k, v in get(d, "checks", default={}).items()])
+    return text
+
+
+def r_cilia_mixing(d):
+    rows = [[c, get(v, "table"), get(v, "right_modulus_f0L"), get(v, "right_thickness_L"),
+             get(v, "R4"), get(v, "status"), get(v, "stretch_final"), get(v, "steps"),
+             get(v, "ranks"), get(v, "wall_time_s")]
+            for c, v in get(d, "cases", default={}).items()]
+    text = table(["case", "table", "right modulus [f0 L]", "right thickness [L]", "R4", "status",
+                  "stretch", "steps", "ranks", "wall [s]"], rows)
+    for c, v in (get(d, "not_finished", default={}) or {}).items():
+        text += (f"\nNot finished: {c} stopped at t = {fmt(get(v, 't_reached'))} "
+                 f"(stretch {fmt(get(v, 'stretch_at_stop'))}): {fmt(get(v, 'status'))}\n")
+    text += "\nTrends (thesis 5.2.2; `-` = a case is missing): " + ", ".join(
+        f"`{k}` {fmt(v)}" for k, v in get(d, "trends", default={}).items()) + "\n"
+    return text
+
+
+def r_beam(d):
+    mesh = get(d, "cantilever", "meshes", default=[])
+    text = "Cantilever against Euler-Bernoulli:\n\n" + table(
+        ["h", "cells", "tip / EB", "det F error (L2)", "Newton", "seconds"],
+        [[get(m, "h"), get(m, "cells"), get(m, "tip_ratio"), get(m, "detF_L2"),
+          get(m, "newton_iterations"), get(m, "seconds")] for m in mesh])
+    text += "\n" + kv_table(
+        [("P1 penalty tip / EB (locking)", get(d, "cantilever", "p1_penalty_tip_ratio")),
+         ("rotating force: limit point at t", get(d, "rotating", "limit_point_t")),
+         ("rotating force: max tip rotation [deg]", get(d, "rotating", "max_tip_rotation_deg")),
+         ("frequency / EB at 20/40/80 steps per period",
+          [get(r, "ratio") for r in get(d, "frequency", "runs", default=[])]),
+         ("seconds per solid Newton iteration", get(d, "timing", "mean_seconds_per_iteration"))])
+    mod = get(d, "moduli", default=[])
+    if mod:
+        text += "\nStep force, Newton per modulus:\n\n" + table(
+            ["G_s", "iterations", "load increments", "seconds"],
+            [[get(m, "G"), get(m, "iterations"), len(get(m, "increments", default=[]) or []),
+              get(m, "seconds")] for m in mod])
+    return text
+
+
+def r_mbfm_beam(d):
+    rows = [[get(r, "resolution"), get(r, "dofs"), get(r, "tip", 0), get(r, "tip", 1),
+             get(r, "min_J_fluid"), get(r, "seconds_per_step")] for r in get(d, "runs", default=[])]
+    text = table(["resolution", "dofs", "tip dx [m]", "tip dy [m]", "min J fluid", "s/step"], rows)
+    text += "\n" + kv_table([("observed order of tip dx", get(d, "convergence", "observed_order")),
+                             ("Richardson tip dx [m]", get(d, "convergence", "richardson_dx")),
+                             ("ranks", get(d, "ranks"))])
+    return text
+
+
+def r_mbfm_validation(d):
+    rows = []
+    for o, v in get(d, "exact", default={}).items():
+        rows.append([o, get(v, "dofs", -1), get(v, "err_u", -1), get(v, "err_p", -1),
+                     get(v, "err_drag", -1), get(v, "rate_u", -1), get(v, "rate_p", -1),
+                     get(v, "rate_drag", -1), get(v, "rate_drag_traction", -1)])
+    text = "Exact Stokes cylinder (eq. 4.57), finest mesh and last rates:\n\n" + table(
+        ["cells", "dofs", "err_u", "err_p", "err drag", "rate u", "rate p", "rate drag (reaction)",
+         "rate drag (boundary integral)"], rows)
+    ch = get(d, "channel", default={})
+    text += "\nDrag on a cylinder in a channel, body-fitted vs cut-cell `CutStokes`:\n\n" + table(
+        ["solver", "dofs", "drag"],
+        [["MBFM", get(ch, "mbfm", "dofs"), get(ch, "mbfm", "drag")],
+         ["cut", get(ch, "cut", "dofs"), get(ch, "cut", "drag")]])
+    text += "\n" + kv_table([("MBFM Richardson drag", get(ch, "mbfm_richardson")),
+                             ("cut vs MBFM (relative)", get(ch, "cut_vs_mbfm")),
+                             ("Carreau: " + fmt(get(d, "carreau", "model")) + ", MBFM drag",
+                              get(d, "carreau", "mbfm", "drag")),
+                             ("Carreau: cut drag", get(d, "carreau", "cut", "drag")),
+                             ("Carreau: cut vs MBFM", get(d, "carreau", "cut_vs_mbfm"))])
+    return text
+
+
+def r_mbfm_obstacles(d):
+    rows = [[get(r, "resolution"), get(r, "dofs"), get(r, "forces", "cylinder", 0),
+             get(r, "forces_traction", "cylinder", 0), get(r, "cylinder_alone", 0),
+             get(r, "forces", "flap", 0), get(r, "tip", 0), get(r, "seconds")]
+            for r in get(d, "runs", default=[])]
+    text = table(["resolution", "dofs", "cylinder drag (reaction) [N/m]",
+                  "(boundary integral)", "cylinder alone", "flap drag [N/m]", "tip dx [m]",
+                  "seconds"], rows)
+    text += "\nChange between the two meshes: " + ", ".join(
+        f"{k} {pct(v)}" for k, v in get(d, "change", default={}).items()) + "\n"
+    return text
+
+
+def r_output_cost(d):
+    rows = []
+    for part in ("fluid", "solid"):
+        for n, v in get(d, part, "variants", default={}).items():
+            rows.append([part, f"`{n}`", get(v, "bytes_per_frame"), get(v, "write_time_s_median"),
+                         get(v, "bytes_vs_ascii"), get(v, "time_vs_ascii")])
+    return (f"{fmt(get(d, 'scene'))}, {fmt(get(d, 'state'))}, {fmt(get(d, 'ranks'))} rank(s), "
+            f"medians of {fmt(get(d, 'repeats'))} repeats.\n\n"
+            + table(["mesh", "variant", "bytes / frame", "write [s]", "bytes vs ASCII",
+                     "time vs ASCII"], rows))
+
+
+def r_eta_accuracy(d):
+    rows = [[get(a, "step"), get(a, "t_s"), get(a, "elapsed_s"), get(a, "true_remaining_s"),
+             get(a, "before_over_true"), get(a, "now_over_true")]
+            for a in get(d, "at_steps", default=[])]
+    return (f"Run: {fmt(get(d, 'run'))} ({fmt(get(d, 'steps'))} steps).\n\n"
+            + table(["step", "t [s]", "elapsed [s]", "true remaining [s]", "former ETA / true",
+                     "ETA now / true"], rows))
+
+
+def r_memory_model(d):
+    rows = [[", ".join(c.get("sets") or []) or "(default scene)", get(c, "ranks"), get(c, "dofs"),
+             get(c, "rss_peak_mb"), get(c, "estimate", "memory_mb"), get(c, "s_per_iteration")]
+            for c in get(d, "cases", default=[])]
+    text = table(["overrides", "ranks", "dofs", "peak RSS [MB]", "model [MB]", "s / Newton it."],
+                 rows)
+    fit = get(d, "fit", default={})
+    text += "\n" + kv_table([(f"fit `{k}`", v) for k, v in fit.items()] if isinstance(fit, dict)
+                            else [])
+    return text
+
+
+def r_ch7_cost(d):
+    rows = [[get(r, "dir"), get(r, "dofs"), get(r, "cycles_run"), get(r, "steps"),
+             get(r, "newton_mean"), get(r, "wall_per_step_s"),
+             get(r, "phase_share", "factor"), get(r, "q_per_cycle")]
+            for r in get(d, "runs", default=[])]
+    text = table(["run", "dofs", "cycles", "steps", "Newton/step", "wall/step [s]",
+                  "factor share", "q per cycle [m^2]"], rows)
+    st = get(d, "study", default={})
+    text += "\n" + kv_table([("study: cycles x forces x fluids",
+                              [get(st, "cycles"), get(st, "forces"), get(st, "fluids")]),
+                             ("extrapolated hours, serial", get(st, "hours_serial")),
+                             ("extrapolated hours, two runs at a time",
+                              get(st, "hours_two_at_a_time")),
+                             ("assumes", get(st, "assumes"))])
+    return text
+
+
+def r_shear_thinning(d):
+    text = ""
+    ch = get(d, "channel", default=None)
+    if isinstance(ch, dict):
+        rows = [["fitted", get(ch, "h", -1), get(ch, "err_u", -1), get(ch, "rate"), "-"],
+                ["tilted (cut walls)", get(ch, "tilted", "h", -1), get(ch, "tilted", "err_u", -1),
+                 get(ch, "tilted", "rate"), get(ch, "tilted", "angle_deg")]]
+        text += "Channel against the semi-analytic profile (finest mesh):\n\n" + table(
+            ["mesh", "h", "err_u", "rate", "angle [deg]"], rows)
+    nw = get(d, "newton", default=None)
+    if isinstance(nw, dict):
+        rows = [[k, len(v), v[-1] if v else None] for k, v in nw.items()
+                if isinstance(v, list) and all(isinstance(x, (int, float)) for x in v)]
+        text += "\nNewton on the fitted channel, per eta_0 / eta_inf:\n\n" + table(
+            ["eta_0 / eta_inf", "residuals", "last residual"], rows)
+    acc = get(d, "kappa", "accurate_factor_range", default=None)
+    if isinstance(acc, dict):
+        choices = sorted({c for v in acc.values() if isinstance(v, dict) for c in v})
+        rows = [[r] + [get(v, c) for c in choices] for r, v in acc.items()]
+        text += ("\nkappa factors whose error is within 2x of the best choice, per "
+                 "eta_0 / eta_inf:\n\n" + table(["ratio"] + choices, rows))
+    cost = get(d, "cost", default=None)
+    if isinstance(cost, dict):
+        rows = [[m, get(v, "steps"), get(v, "newton_per_step"), get(v, "seconds_per_step")]
+                for m, v in cost.items()]
+        text += "\nCost on the default scene's first steps:\n\n" + table(
+            ["model", "steps", "Newton/step", "s/step"], rows)
+    pairs = [(k, get(d, k)) for k in ("cost_ratio", "newton_ratio") if k in d]
+    if isinstance(get(d, "scaling", default=None), dict):
+        pairs += [("step-force collapse spread", get(d, "scaling", "collapse_spread")),
+                  ("u0_scaled spread", get(d, "scaling", "u0_scaled_spread"))]
+    if pairs:
+        text += "\n" + kv_table(pairs)
+    return text or generic(d)
+
+
+def r_beam_pressure_drop(d):
+    rows = [[n, get(d, "dofs", i), get(d, "diff_tau", i), get(d, "diff_p", i),
+             get(d, "diff_ux_over_U0", i), get(d, "flux_mismatch", i), get(d, "step_time_s", i)]
+            for i, n in enumerate(get(d, "N", default=[]))]
+    text = (f"Scheme `{fmt(get(d, 'scheme'))}`, mesh {fmt(get(d, 'mesh', 'kind'))}; differences "
+            "from the body-fitted reference along Gamma_fs (relative).\n\n"
+            + table(["N", "dofs", "tau_xy", "p", "u_x / U0", "flux mismatch", "s/step"], rows))
+    text += "\n" + kv_table([("MBFM reference dofs", get(d, "mbfm", "dofs")),
+                             ("MBFM reference resolution", get(d, "mbfm", "resolution"))])
+    return text
+
+
+def r_replay_error(d):
+    rows = []
+    for n, v in get(d, "replays", default={}).items():
+        errs = get(v, "errors", default=[]) or []
+        last = errs[-1] if errs else {}
+        rows.append([f"`{n}`", get(v, "cycle_start"), get(v, "start_time"), get(v, "cycles"),
+                     get(v, "wall_time_per_cycle_s"), get(last, "t"),
+                     get(last, "stretch_rel_error"), get(last, "particles_max_error_m")])
+    text = kv_table([("solved: wall time per cycle [s]", get(d, "solved", "wall_time_per_cycle_s")),
+                     ("ranks", get(d, "ranks"))]
+                    + [(f"non-periodicity {k}", v)
+                       for k, v in get(d, "nonperiodicity", default={}).items()])
+    text += "\nAt the end of each replay:\n\n" + table(
+        ["replay", "stored cycle from [s]", "start [s]", "cycles", "wall per cycle [s]", "t [s]",
+         "stretch rel. error", "particles max error [m]"], rows)
+    return text
+
+
+def r_predictor_order(d):
+    rows = [[get(c, "order"), get(c, "iterations_per_step"), get(c, "wall_time_s")]
+            for c in get(d, "cases", default=[])]
+    return (f"{fmt(get(d, 'steps'))} steps, {fmt(get(d, 'ranks'))} rank(s).\n\n"
+            + table(["predictor order", "Newton/step", "wall [s]"], rows)
+            + "\n" + kv_table([("same times", get(d, "same_t")),
+                               ("tip relative difference", get(d, "tip_rel_diff"))]))
+
+
+def r_fsi_system_cost(d):
+    return kv_table([("ranks", get(d, "ranks")), ("after steps", get(d, "steps")),
+                     ("cut cells", get(d, "cut_cells")),
+                     ("interface operators [s] (min)", get(d, "coupling_s", "min")),
+                     ("Jacobian + residual [s] (min)", get(d, "system_s", "min"))])
+
+
+PY = ".venv/bin/python"
+NP2 = ".venv/bin/mpiexec -n 2 .venv/bin/python"
+
+STUDIES = [
+    Study("default_scene_summary", "Default scene",
+          "The main job (`scenes/default.toml`: one neo-Hookean cilium, R4 = 3e-4, two cycles, "
+          "periodic channel): the run's `summary.json`.",
+          "bash scripts/main.sh && cp output/default/summary.json "
+          "results/default_scene_summary.json", r_default_summary, pngs=["default_scene"]),
+    Study("default_scene_serial_vs_2rank", "Default scene: serial against 2 ranks",
+          "The same scene run serially and on 2 ranks: steps, Newton iterations, q.",
+          f"{PY} benchmarks/compare_runs.py DIR_SERIAL DIR_NP2 "
+          "--json results/default_scene_serial_vs_2rank.json", r_serial_vs_2rank),
+    Study("cilium_resolution", "Default scene: accuracy against cost",
+          "Net flow per cycle q on meshes T_c/1.5 and T_c/2 and step tolerances 0.75 and "
+          "0.5 T_c.", f"{NP2} demos/cilium_resolution.py", r_cilium_resolution),
+    Study("cylinder_convergence", "Cylinder: weak no-slip methods, convergence",
+          "Stokes flow around a cylinder on cut cells (thesis 4.5.1): relative L2 errors of u "
+          "and p against the exact solution (4.57) per no-slip method.",
+          f"{PY} demos/cylinder.py convergence", r_cylinder_convergence),
+    Study("cylinder_cost", "Cylinder: cost per phase",
+          "Time of cutting, assembly, factorisation and solve against the mesh size.",
+          f"{PY} demos/cylinder.py cost", r_cylinder_cost),
+    Study("cylinder_kappa", "Cylinder: the GW parameter kappa",
+          "Errors against kappa / eta (thesis figure 4.9).",
+          f"{PY} demos/cylinder.py kappa", r_cylinder_kappa),
+    Study("cut_quadrature", "Cutting and runtime quadrature",
+          "Cost of cutting, rule construction and runtime assembly against standard dolfinx "
+          "assembly (64^2..512^2), with exactness checks.",
+          f"{PY} benchmarks/cut_quadrature.py", r_cut_quadrature),
+    Study("cut_degenerate", "Cut classification under near-degenerate placements",
+          "Circles and cilia touching mesh lines, offset by 10^-k h: worst relative fluid-area "
+          "error and failed placements.", f"{PY} benchmarks/cut_degenerate.py",
+          r_cut_degenerate, also=["cut_degenerate_seed1", "cut_degenerate_seed2"]),
+    Study("step_force", "Step-force scaling (thesis 5.1.1)",
+          "Initial scaled tip velocity against G_s, collapse under 2x changes of eta, f0, L, "
+          "stiff decay.", f"{PY} demos/step_force.py", r_step_force),
+    Study("r4_sweep", "The R4 sweep (thesis 5.1.2)",
+          "Net flow per cycle q and q omega against R4 = omega eta / G_s; periodicity.",
+          ".venv/bin/fsi-cutfem sweep scenes/rotating_sweep.toml --param "
+          "actuation.R4=1e-4,2e-4,3e-4,5e-4,1e-3,2e-3,5e-3,1e-2 --out output/sweep_R4, then "
+          f"{PY} demos/r4_sweep.py --continue-to N --values ...", r_r4_sweep,
+          also=["r4_sweep_4cycles_sweep"]),
+    Study("cilia_mixing", "Mixing by two cilia (thesis tables 5.1-5.3)",
+          "Stretch of a tracked blob between two cilia differing in modulus or thickness.",
+          f"{NP2} demos/cilia_mixing.py", r_cilia_mixing),
+    Study("beam", "Standalone solid",
+          "The cilium as an incompressible hyperelastic beam without fluid: cantilever, "
+          "rotating force, moduli, frequency, Mooney-Rivlin, timing.",
+          f"{PY} demos/beam.py", r_beam),
+    Study("mbfm_beam", "Body-fitted ALE reference: the thesis beam (4.5.2)",
+          "Mesh convergence of the tip displacement of the MBFM reference.",
+          f"{PY} demos/mbfm_beam.py", r_mbfm_beam),
+    Study("beam_pressure_drop", "Cut-cell FSI against the body-fitted reference (4.5.2)",
+          "Monolithic cut-cell FSI of the pressure-driven beam against MBFM: fields along "
+          "Gamma_fs, tip, flux, cost (graded meshes; `_uniform`: the thesis' uniform meshes; "
+          "`_flux`: the thesis' interface scheme).",
+          f"{NP2} demos/beam_pressure_drop.py --mbfm-json results/beam_pressure_drop_uniform.json",
+          r_beam_pressure_drop, also=["beam_pressure_drop_uniform", "beam_pressure_drop_flux"]),
+    Study("mbfm_validation", "Body-fitted solver on rigid obstacles",
+          "Exact Stokes cylinder convergence (curved vs affine cells, reaction vs boundary "
+          "integral drag), channel drag against the cut-cell `CutStokes`, Carreau drag.",
+          f"{PY} benchmarks/mbfm_validation.py", r_mbfm_validation),
+    Study("mbfm_obstacles", "A cylinder and a flexible flap (literate demo)",
+          "Drag on each body, tip displacement, the cylinder alone, two meshes.",
+          f"{PY} demos/mbfm_obstacles.py", r_mbfm_obstacles),
+    Study("shear_thinning", "Shear-thinning (Carreau) fluids",
+          "Channel accuracy (fitted and cut walls), Newton for large viscosity ratios, the "
+          "choice of kappa, cost against Newtonian, step-force scaling.",
+          f"{PY} demos/shear_thinning.py", r_shear_thinning),
+    Study("ch7_cost", "Cost of the chapter-7 study",
+          "One cycle of `ch7_newtonian`, extrapolated to cycles x forces x fluids.",
+          ".venv/bin/fsi-cutfem run scenes/ch7_newtonian.toml --set time.cycles=1 --out "
+          f"output/ch7_1cycle, then {PY} benchmarks/ch7_cost.py output/ch7_1cycle",
+          r_ch7_cost),
+    Study("output_cost", "Cost of one ParaView frame",
+          "Bytes and write time per frame: ASCII VTK of before, binary VTU, XDMF, VTX.",
+          f"{PY} benchmarks/output_cost.py --steps 4 --repeats 5", r_output_cost),
+    Study("eta_accuracy", "Progress ETA accuracy",
+          "The former linear ETA against the cost-model ETA, replayed over a finished run.",
+          f"{PY} benchmarks/eta_accuracy.py RUN_DIR", r_eta_accuracy),
+    Study("memory_model", "Memory and cost model (scene size guard)",
+          "Peak memory and Newton-iteration cost against the system size; the fit behind "
+          "`fsi_cutfem.scenes.schema.size_estimate`.",
+          f"{PY} benchmarks/memory_model.py", r_memory_model),
+    Study("predictor_order_np1", "Newton predictor order",
+          "Linear against quadratic Newton predictor on the default scene's first steps.",
+          f"{PY} benchmarks/predictor_order.py", r_predictor_order),
+    Study("fsi_system_cost_np1", "Cost of one monolithic Newton system (serial)",
+          "Interface operators and whole Jacobian + residual after 12 steps of the default "
+          "scene; no factorisation.", f"{PY} benchmarks/fsi_system_cost.py", r_fsi_system_cost),
+    Study("fsi_system_cost_np2", "Cost of one monolithic Newton system (2 ranks)",
+          "As above on 2 ranks.", f"{NP2} benchmarks/fsi_system_cost.py", r_fsi_system_cost),
+    Study("replay_error", "Replay of a stored cycle",
+          "Error and cost of tracking through a stored cycle instead of re-solving.",
+          f"{NP2} benchmarks/replay_error.py", r_replay_error),
+]
+
+
+def load(path: Path) -> tuple[Any, str | None]:
+    try:
+        return json.loads(path.read_text()), None
+    except (OSError, ValueError) as e:
+        return None, f"{type(e).__name__}: {e}"
+
+
+def pngs(prefixes: list[str]) -> list[str]:
+    """The PNGs named ``PREFIX.png`` or ``PREFIX_*.png``, unless a longer study or results
+    file name claims them (``beam_pressure_drop_fields.png`` is not ``beam``'s)."""
+    names = {s.name for s in STUDIES} | {p.stem for p in RESULTS.glob("*.json")}
+    found = []
+    for p in prefixes:
+        longer = [n for n in names if n.startswith(p + "_")]
+        for f in sorted(RESULTS.glob("*.png")):
+            if (f.stem == p or f.stem.startswith(p + "_")) and f.name not in found and not any(
+                    f.stem == n or f.stem.startswith(n + "_") for n in longer):
+                found.append(f.name)
+    return found
+
+
+def section(title: str, name: str, body: str, what: str | None = None,
+            command: str | None = None, images: list[str] | None = None) -> str:
+    out = [f"## {title}", ""]
+    if what:
+        out += [what, ""]
+    out += [f"File: [`{name}.json`]({name}.json)" if (RESULTS / f"{name}.json").exists()
+            else f"File: `{name}.json`"]
+    if command:
+        out[-1] += f"; written by `{command}`"
+    out[-1] += "."
+    out += ["", body.rstrip(), ""]
+    if images:
+        out += ["Plots: " + ", ".join(f"[{p}]({p})" for p in images) + ".", ""]
+    return "\n".join(out)
+
+
+def render_study(s: Study) -> str:
+    images = pngs(s.pngs or [s.name] + s.also)
+    path = RESULTS / f"{s.name}.json"
+    if not path.exists():
+        return section(s.title, s.name, f"Not measured yet: run `{s.command}`.", s.what,
+                       s.command, images)
+    d, err = load(path)
+    if err:
+        body = f"Could not read the file ({fmt(err)})."
+    else:
+        try:
+            body = s.render(d) if s.render else generic(d)
+        except Exception as e:  # noqa: BLE001 - one odd file must not stop the page
+            body = (f"(the table could not be built: {type(e).__name__}: {fmt(str(e))}; "
+                    "the file's top-level keys follow)\n\n" + generic(d))
+    for extra in s.also:
+        p = RESULTS / f"{extra}.json"
+        if p.exists():
+            e, err = load(p)
+            body += f"\n\n### [`{extra}.json`]({extra}.json)\n\n"
+            if err:
+                body += f"Could not read the file ({fmt(err)}).\n"
+            else:
+                try:
+                    body += s.render(e) if s.render and not extra.startswith(
+                        ("cut_degenerate_seed", "r4_sweep_")) else generic(e)
+                except Exception as ex:  # noqa: BLE001
+                    body += (f"(the table could not be built: {type(ex).__name__})\n\n"
+                             + generic(e))
+    return section(s.title, s.name, body, s.what, s.command, images)
+
+
+def generate(results: Path | None = None) -> str:
+    """The text of ``README.md`` for the results folder ``results`` (default: results/)."""
+    global RESULTS
+    RESULTS = Path(results) if results is not None else ROOT / "results"
+    known = {s.name for s in STUDIES} | {a for s in STUDIES for a in s.also}
+    parts = [
+        "# Measured results",
+        "",
+        "<!-- generated by scripts/results_tables.py from results/*.json: do not edit; "
+        "run `.venv/bin/python scripts/results_tables.py` after a study writes its file -->",
+        "",
+        "Every number below is read from the study's JSON file in this folder, committed with "
+        "the code that produced it. Each study script takes `--quick` (a smoke run) and "
+        "`--json PATH`, and documents its JSON keys in its docstring. Wall times were measured "
+        "on a 2-core machine often shared with other runs: compare ratios, not seconds.",
+        "",
+    ]
+    body = [render_study(s) for s in STUDIES]
+    others = sorted(p for p in RESULTS.glob("*.json") if p.stem not in known)
+    for p in others:
+        d, err = load(p)
+        txt = f"Could not read the file ({fmt(err)})." if err else generic(d)
+        body.append(section(f"Other: {p.stem}", p.stem, txt, images=pngs([p.stem])))
+    parts += ["Contents: " + ", ".join(
+        f"[{s.title}](#{anchor(s.title)})" for s in STUDIES) + (
+        ", and the other files at the end." if others else "."), ""]
+    return "\n".join(parts + body).rstrip() + "\n"
+
+
+def anchor(title: str) -> str:
+    """GitHub's heading anchor (lower case, punctuation dropped, spaces to dashes)."""
+    keep = "".join(c for c in title.lower() if c.isalnum() or c in " -_")
+    return keep.replace(" ", "-")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--check", action="store_true",
+                    help="exit 1 if results/README.md differs from what would be written")
+    ap.add_argument("--stdout", action="store_true", help="print instead of writing")
+    ap.add_argument("--results", default=str(RESULTS),
+                    help="the folder of results files (default: results/)")
+    ap.add_argument("--out", help="default: README.md in the results folder")
+    args = ap.parse_args(argv)
+    text = generate(Path(args.results))
+    out = Path(args.out) if args.out else Path(args.results) / "README.md"
+    if args.stdout:
+        sys.stdout.write(text)
+        return 0
+    if args.check:
+        current = out.read_text() if out.exists() else ""
+        if current != text:
+            print(f"{out} is stale: run .venv/bin/python scripts/results_tables.py",
+                  file=sys.stderr)
+            return 1
+        print(f"{out} is current")
+        return 0
+    out.write_text(text)
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
