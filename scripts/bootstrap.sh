@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Create (or reuse) the project-local virtual environment in .venv/ and install fsi-cutfem
-# editable with its test extras. Idempotent: when .venv is complete and pyproject.toml has not
-# changed since the last install, it returns in well under a second.
+# editable with its test and docs extras. Idempotent: when .venv is complete and pyproject.toml
+# has not changed since the last install, it returns in well under a second.
 #
 #   bash scripts/bootstrap.sh               # ensure .venv exists and is current
 #   bash scripts/bootstrap.sh --print-python  # only print the interpreter it would use
@@ -62,10 +62,10 @@ MSG
   rm -rf "$venv"
   "$py" -m venv "$venv"
 fi
-echo "[bootstrap] installing fsi-cutfem (editable) with test extras into .venv" >&2
+echo "[bootstrap] installing fsi-cutfem (editable) with test and docs extras into .venv" >&2
 log="$venv/pip-install.log"
 rc=0
-"$venv/bin/python" -m pip install -q --disable-pip-version-check -e "$root[test]" >"$log" 2>&1 || rc=$?
+"$venv/bin/python" -m pip install -q --disable-pip-version-check -e "$root[test,docs]" >"$log" 2>&1 || rc=$?
 grep -v "^WARNING: Location .* is ignored" "$log" >&2 || true
 [ "$rc" -eq 0 ] || { echo "[bootstrap] pip install failed (exit $rc), log: $log" >&2; exit 1; }
 "$venv/bin/python" -c 'import fsi_cutfem, dolfinx; print("[bootstrap] dolfinx", dolfinx.__version__)' >&2

@@ -640,7 +640,7 @@ def render_study(s: Study) -> str:
         p = RESULTS / f"{extra}.json"
         if p.exists():
             e, err = load(p)
-            body += f"\n\n### [`{extra}.json`]({extra}.json)\n\n"
+            body += f"\n\n### {extra}\n\nFile: [`{extra}.json`]({extra}.json).\n\n"
             if err:
                 body += f"Could not read the file ({fmt(err)}).\n"
             else:

@@ -79,3 +79,35 @@ def test_check_mode_detects_a_stale_page(tmp_path):
     assert run("--check").returncode == 0
     (tmp_path / "README.md").write_text((tmp_path / "README.md").read_text() + "edited\n")
     assert run("--check").returncode == 1
+
+
+def test_docs_site_builds_without_warnings(tmp_path):
+    """``bash scripts/docs.sh`` minus the bootstrap: Sphinx with -W (about 15 s)."""
+    if importlib.util.find_spec("sphinx") is None:
+        pytest.skip("sphinx is not installed: bash scripts/bootstrap.sh installs the docs extra "
+                    "(or .venv/bin/pip install -e '.[test,docs]')")
+    r = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
+                        "-d", str(tmp_path / "doctrees"), str(ROOT / "docs"),
+                        str(tmp_path / "html")],
+                       capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-6000:]
+    html = tmp_path / "html"
+    api = (html / "api.html").read_text()
+    for name in ("fsi_cutfem.fluid.CutStokes", "fsi_cutfem.solvers.MonolithicFSI",
+                 "fsi_cutfem.solvers.MBFMSolver", "fsi_cutfem.forms.rheology.Carreau",
+                 "fsi_cutfem.assembly.integration.FluidMeasure",
+                 "fsi_cutfem.assembly.CutIntegration", "fsi_cutfem.geometry.box_mesh",
+                 "fsi_cutfem.geometry.conforming.conforming_mesh",
+                 "fsi_cutfem.geometry.conforming.Circle", "fsi_cutfem.geometry.conforming.Polygon",
+                 "fsi_cutfem.geometry.conforming.Cilium", "fsi_cutfem.cut.Cutter",
+                 "fsi_cutfem.metrics.SectionFlux", "fsi_cutfem.scenes.load_scene",
+                 "fsi_cutfem.io.FieldWriter"):
+        assert f'id="{name}"' in api, name
+    # every literate demo (jupytext header) is a tutorial page, with its source not executed
+    demos = [p for p in (ROOT / "demos").glob("*.py")
+             if p.read_text().startswith("# ---\n# jupyter:")]
+    assert demos
+    for p in demos:
+        assert (html / "_generated" / "tutorials" / f"{p.stem}.html").exists(), p.name
+    for page in ("overview", "scenes", "results"):
+        assert (html / "_generated" / f"{page}.html").exists(), page

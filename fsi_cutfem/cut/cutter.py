@@ -88,7 +88,7 @@ class CellRule:
     Attributes:
         cells: int32[nc] local cell indices (owned cells).
         points: float[nc, N, 2] reference coordinates in the parent cell.
-        weights: float[nc, N] reference-measure weights (physical weight / |det J|); zero
+        weights: float[nc, N] reference-measure weights (physical weight / ``|det J|``); zero
             for padding points.
     """
 
@@ -126,7 +126,7 @@ class CutMesh:
         cell_class: int8[num local cells incl. ghosts], FLUID / CUT / SOLID.
         volume: rule for the fluid part of owned cut cells.
         interface: rule on the wet interface pieces of owned cut cells.
-        fluid_fraction: float[nc] |K_f| / |K| for the cells of ``volume``.
+        fluid_fraction: float[nc] ``|K_f| / |K|`` for the cells of ``volume``.
         chains: int[nc] number of separate pieces of solid boundary crossing each cell of
             ``volume``; two or more mean fluid on several sides of the solid inside one
             cell (e.g. a cilium thinner than the cell), which one set of dofs per node
@@ -458,7 +458,7 @@ class Cutter:
 
     Every cut is checked (collectively, at a cost of a few per cent of the cut:
     ``benchmarks/cut_degenerate.py`` measures it): the fluid area summed over the ranks must
-    equal |Omega| minus the exact area of the solid inside the box, and the interface rules
+    equal ``|Omega|`` minus the exact area of the solid inside the box, and the interface rules
     must integrate the length and the normal of the wet boundary inside the box; otherwise
     :class:`CutConsistencyError` is raised. The area and interface checks need a rectangular
     fluid domain (a :func:`~fsi_cutfem.geometry.box_mesh`); on other meshes only the per-cell

@@ -610,7 +610,7 @@ class CutStokes:
         store x.
 
         With ``pressure_mean`` the system is augmented by one multiplier row/column
-        [[A, c], [c^T, 0]] [x; mu] = [b; m |Omega_f|], c_i = (q_i, 1)_{Omega_f}, which fixes
+        ``[[A, c], [c^T, 0]] [x; mu] = [b; m |Omega_f|]``, ``c_i = (q_i, 1)_{Omega_f}``, which fixes
         the mean pressure and absorbs the discretisation-level incompatibility of the
         boundary data instead of a pressure spike at a pinned dof.
         """

@@ -60,7 +60,7 @@ def rate_of_deformation(L):
 
 
 def shear_rate_squared(D):
-    """gamma_dot^2 = 2 D : D [s^-2] (simple shear u = (g y, 0): gamma_dot = |g|)."""
+    """gamma_dot^2 = 2 D : D [s^-2] (simple shear u = (g y, 0): gamma_dot = ``|g|``)."""
     return 2.0 * ufl.inner(D, D)
 
 

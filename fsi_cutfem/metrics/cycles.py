@@ -460,7 +460,7 @@ def cycle_summary(t, Q, tip_xy, period: float, scale: float, tol: float, t0: flo
 
     Keys: ``cycles`` (number N of complete cycles), ``q_per_cycle`` (flow per cycle, section
     5.1.2), ``mean_flow_rate`` (q omega of the last complete cycle, section 2.5, or None),
-    ``displaced_per_cycle`` (int |Q| dt, section 7.1), ``efficiency`` (|q|/displaced per
+    ``displaced_per_cycle`` (``int |Q| dt``, section 7.1), ``efficiency`` (``|q|/displaced`` per
     cycle, section 7.1; None where nothing flowed), the same three with Q read as the
     backward-Euler steps' flow rates (``rule = "steps"``, module docstring):
     ``q_per_cycle_steps``, ``displaced_per_cycle_steps``, ``efficiency_steps``,

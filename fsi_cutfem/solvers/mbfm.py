@@ -1203,8 +1203,8 @@ class MBFMSolver:
         return out
 
     def mesh_residual(self) -> float:
-        """Max |row| of the harmonic mesh equation over the fluid d-rows that carry it
-        (not interface, not boundary), relative to max |row| of its stiffness part
+        """Max ``|row|`` of the harmonic mesh equation over the fluid d-rows that carry it
+        (not interface, not boundary), relative to max ``|row|`` of its stiffness part
         (a measure of how exactly eq. 4.49 holds; round-off ~1e-12)."""
         if not self.has_solids:
             raise ValueError("mesh_residual: no mesh motion without solids")
