@@ -8,6 +8,7 @@ The demos are converted, never executed: the test suite runs them.
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import sys
@@ -86,7 +87,6 @@ def rewrite_links(text: str, source: Path, page: Path) -> str:
 
 
 def _rel(target: Path, start: Path) -> str:
-    import os
     return os.path.relpath(target, start)
 
 

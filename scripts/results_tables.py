@@ -505,6 +505,16 @@ STUDIES = [
           "Stokes flow around a cylinder on cut cells (thesis 4.5.1): relative L2 errors of u "
           "and p against the exact solution (4.57) per no-slip method.",
           f"{PY} demos/cylinder.py convergence", r_cylinder_convergence),
+    Study("cylinder_small_cuts", "Cylinder: small cuts",
+          "Errors and condition estimates as the cylinder moves through positions with tiny "
+          "cut fractions, with and without ghost penalty, per method.",
+          f"{PY} demos/cylinder.py small-cuts"),
+    Study("cylinder_interface_fields", "Cylinder: fields along the interface",
+          "Pressure, vorticity, shear and velocity along the cylinder against the exact "
+          "solution.", f"{PY} demos/cylinder.py interface-fields"),
+    Study("cylinder_options", "Cylinder: the measurements behind the defaults",
+          "E-space degree, pressure constraint, ghost penalty and Nitsche penalty choices.",
+          f"{PY} demos/cylinder.py options"),
     Study("cylinder_cost", "Cylinder: cost per phase",
           "Time of cutting, assembly, factorisation and solve against the mesh size.",
           f"{PY} demos/cylinder.py cost", r_cylinder_cost),
@@ -579,8 +589,22 @@ STUDIES = [
     Study("fsi_system_cost_np2", "Cost of one monolithic Newton system (2 ranks)",
           "As above on 2 ranks.", f"{NP2} benchmarks/fsi_system_cost.py", r_fsi_system_cost),
     Study("replay_error", "Replay of a stored cycle",
-          "Error and cost of tracking through a stored cycle instead of re-solving.",
-          f"{NP2} benchmarks/replay_error.py", r_replay_error),
+          "Error and cost of tracking through a stored cycle instead of re-solving (measured "
+          "with the thesis' interface scheme, before the volume-conservative one became the "
+          "default).", f"{NP2} benchmarks/replay_error.py", r_replay_error),
+    Study("tracking_cost", "Cost of particle and line tracking",
+          "Time per step of tracked particles and material-line points against the FSI step "
+          "(measured with the thesis' interface scheme).", f"{PY} benchmarks/tracking_cost.py"),
+    Study("fsi_newton_options", "Monolithic Newton options",
+          "Predictor and chord (reused factorisation) variants of the monolithic Newton "
+          "(measured with the thesis' interface scheme).",
+          f"{PY} benchmarks/fsi_newton_options.py"),
+    Study("mumps_ordering_np2", "MUMPS orderings",
+          "Factorisation and solve time of the monolithic system per MUMPS ordering, 2 ranks.",
+          f"{NP2} benchmarks/mumps_ordering.py"),
+    Study("logistic_cilium", "The one-degree-of-freedom cilium (thesis 5.3)",
+          "The nonlinear-spring cilium: bifurcation diagram and thresholds.",
+          f"{PY} demos/logistic_cilium.py"),
 ]
 
 

@@ -81,8 +81,8 @@ class SectionFlux:
 
     The line integral of :func:`flow_rate_vertical` sees the pointwise divergence of the
     Taylor-Hood velocity, which is not zero (only its P1 moments are), so two sections with
-    no solid between them differ by int div u_h ~ ``h^2 |u''|`` (measured 3e-5 of max ``|Q|`` next to
-    the curled cilium of the default scene). The flux through x = a is instead measured as
+    no solid between them differ by int div u_h ~ ``h^2 |u''|`` (measured 3e-5 of max ``|Q|``
+    next to the curled cilium of the default scene). The flux through x = a is instead measured as
 
         Q(a) = int_{Omega} grad psi_a . u_h dx,
 
