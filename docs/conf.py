@@ -108,8 +108,8 @@ def demo_markdown(path: Path, page: Path) -> str:
             out.append("```python\n" + src + "\n```")
         if i == 0:
             link = Path(_rel(path, page.parent)).as_posix()
-            out.append(f"Source: [`{rel}`]({link}); run it with "
-                       f"`.venv/bin/python {rel}` (the test suite runs it with `--quick`).")
+            out.append(f"Source: [`{rel}`]({link}); run it from the repository root with "
+                       f"`.venv/bin/python {rel}`.")
     return "\n\n".join(out) + "\n"
 
 

@@ -201,7 +201,8 @@ def r_cut_degenerate(d):
 
 def r_default_summary(d):
     return kv_table([("ranks", get(d, "ranks")), ("dofs", get(d, "dofs")),
-                     ("steps (rejected)", f"{fmt(get(d, 'steps'))} ({fmt(get(d, 'rejected_steps'))})"),
+                     ("steps (rejected)",
+                      f"{fmt(get(d, 'steps'))} ({fmt(get(d, 'rejected_steps'))})"),
                      ("Newton iterations per step", get(d, "newton_iterations_mean")),
                      ("q per cycle [m^2]", fmt(get(d, "q_per_cycle"), 6)),
                      ("efficiency per cycle", get(d, "efficiency")),

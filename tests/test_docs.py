@@ -72,8 +72,11 @@ def test_results_tables_survive_odd_files(tmp_path):
 def test_check_mode_detects_a_stale_page(tmp_path):
     shutil.copy(ROOT / "results" / "cylinder_kappa.json", tmp_path)
     script = str(ROOT / "scripts" / "results_tables.py")
-    run = lambda *a: subprocess.run([sys.executable, script, "--results", str(tmp_path), *a],  # noqa: E731
-                                    capture_output=True, text=True, timeout=120)
+
+    def run(*a):
+        return subprocess.run([sys.executable, script, "--results", str(tmp_path), *a],
+                              capture_output=True, text=True, timeout=120)
+
     assert run("--check").returncode == 1                          # no README.md yet
     assert run().returncode == 0
     assert run("--check").returncode == 0
