@@ -1,0 +1,61 @@
+"""The literate tutorials (demos/tutorial_*.py) run in quick mode and give the right numbers.
+
+Each demo is loaded as a module and its ``main(["--quick", ...])`` called in this process
+(serial); the tests check what it returns against analytic values or conservation laws, with
+the tolerances justified next to each assertion. Every tutorial must start with the jupytext
+header (the documentation build discovers the demos by it).
+"""
+
+import importlib.util
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+ROOT = Path(__file__).resolve().parents[1]
+TUTORIALS = sorted((ROOT / "demos").glob("tutorial_*.py"))
+HEADER = "# ---\n# jupyter:\n#   jupytext:\n"
+
+
+def _load(name: str):
+    path = ROOT / "demos" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"_tutorial_{name}", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_tutorials_have_the_jupytext_header():
+    assert TUTORIALS, "no demos/tutorial_*.py found"
+    for p in TUTORIALS:
+        text = p.read_text()
+        assert text.startswith(HEADER), p.name
+        assert "format_name: percent" in text.split("# ---", 2)[1], p.name
+        assert "# %% [markdown]" in text and 'if __name__ == "__main__":' in text, p.name
+
+
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial tutorial check")
+def test_tutorial_cylinder(tmp_path):
+    """Cylinder in [-1, 1]^2 against the exact solution (4.57), n = 16 and 32."""
+    r = _load("tutorial_cylinder").main(["--quick", "--out", str(tmp_path)])
+    R = 0.2
+    for m in ("gw_modified", "nitsche"):
+        rows = r["rows"][m]
+        fine = rows[-1]
+        # the arcs are integrated exactly by the cut rules: area and perimeter to round-off
+        assert fine["fluid_area"] == pytest.approx(4 - math.pi * R**2, rel=1e-13)
+        assert fine["interface_length"] == pytest.approx(2 * math.pi * R, rel=1e-13)
+        # errors at h = 0.0625 (measured GW 2.3e-4 / 1.6e-3, Nitsche 1.0e-3 / 5.0e-3): a 2x
+        # margin on the coarser method's numbers
+        assert fine["err_u"] < 2e-3 and fine["err_p"] < 1e-2, (m, fine)
+        # P2/P1 orders (thesis fig. 4.8: 3 and 2); measured 2.8 / 2.3 (GW), 3.0 / 2.5 (Nitsche)
+        assert r[f"rate_u_{m}"][-1] > 2.5 and r[f"rate_p_{m}"][-1] > 1.8, (m, r)
+        # the force of (4.57) is (4 pi eta, 0); measured 0.04 % (GW) and 0.09 % (Nitsche)
+        # off at h = 0.0625 (as tests/test_api.py): within 0.5 %
+        Fx, Fy = fine["force"]
+        assert abs(Fx - 4 * math.pi) < 5e-3 * 4 * math.pi and abs(Fy) < 1e-3 * 4 * math.pi
+    # on the same mesh the modified GW scheme is the more accurate (measured 4.4x in u)
+    assert r["rows"]["gw_modified"][-1]["err_u"] < r["rows"]["nitsche"][-1]["err_u"]
+    assert (tmp_path / "cylinder.pvd").exists() and (tmp_path / "cylinder_convergence.png").exists()
