@@ -59,3 +59,36 @@ def test_tutorial_cylinder(tmp_path):
     # on the same mesh the modified GW scheme is the more accurate (measured 4.4x in u)
     assert r["rows"]["gw_modified"][-1]["err_u"] < r["rows"]["nitsche"][-1]["err_u"]
     assert (tmp_path / "cylinder.pvd").exists() and (tmp_path / "cylinder_convergence.png").exists()
+
+
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial tutorial check")
+def test_tutorial_obstacle(tmp_path):
+    """Tilted ellipse in a channel, Newtonian and Carreau, graded 48 x 16 mesh."""
+    mod = _load("tutorial_obstacle")
+    r = mod.main(["--quick"])
+    run = r["runs"][0]
+    # the band is refined 2x: its largest cells are about half the largest outside
+    assert 0.4 < run["h_band"] / run["h_outside"] < 0.6
+    N, C = run["newtonian"], run["carreau"]
+    for m in (N, C):
+        # the strong inflow data integrate to 2/3 U H (P2 interpolates the parabola exactly)
+        assert m["Q_in"] == pytest.approx(r["Q_in_exact"], rel=1e-12)
+        # outlet and fluid-volume flow rates: weak divergence and weak no-slip on the
+        # ellipse, measured 1.1e-4 / 1.7e-4 (Newtonian), 1e-5 / 7e-5 (Carreau) off: 1e-3
+        assert m["Q_out"] == pytest.approx(m["Q_in"], rel=1e-3)
+        assert m["Q_volume"] == pytest.approx(m["Q_in"], rel=1e-3)
+        # energy balance: the inflow power equals the dissipation (measured 6e-4 and 1e-3
+        # apart: the Dirichlet-side traction converges more slowly); 5e-3
+        assert m["dissipation"] == pytest.approx(m["power_in"], rel=5e-3)
+        assert m["drag"] > 0 and m["lift"] < 0
+    # the obstacle raises the empty channel's pressure drop (measured 3.13x)
+    assert 2.5 < N["dp"] / r["dp_empty"] < 4.0
+    # the fluid area is L H minus the ellipse (P2 chain of 32 segments: O(1e-6) relative)
+    assert N["fluid_area"] == pytest.approx(3e-6 - math.pi * mod.A * mod.B, rel=1e-5)
+    # Carreau: eta_inf <= eta <= eta_0, and Stokes drag is proportional to a constant
+    # viscosity, so drag and pressure drop lie between those of the Newtonian fluids with
+    # eta_inf = 0.1 eta_0 and eta_0 (measured 0.41 and 0.45 of the eta_0 values)
+    for k in ("drag", "dp"):
+        assert 0.1 * N[k] < C[k] < N[k], k
+    assert 1e-4 < C["mean_viscosity"] < 1e-3 and N["mean_viscosity"] == pytest.approx(1e-3)
+    assert 1 <= C["newton_iterations"] <= 15 and N["newton_iterations"] == 0
