@@ -92,3 +92,36 @@ def test_tutorial_obstacle(tmp_path):
         assert 0.1 * N[k] < C[k] < N[k], k
     assert 1e-4 < C["mean_viscosity"] < 1e-3 and N["mean_viscosity"] == pytest.approx(1e-3)
     assert 1 <= C["newton_iterations"] <= 15 and N["newton_iterations"] == 0
+
+
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial tutorial check")
+def test_tutorial_beam_fsi(tmp_path):
+    """Flexible beam in a pressure-driven channel, 24 x 24 mesh, 3 steps (the setup of
+    tests/test_fsi.py, through FluidBoundaryConditions)."""
+    r = _load("tutorial_beam_fsi").main(["--quick", "--out", str(tmp_path)])
+    hist = r["history"]
+    assert len(hist) == 3
+    dx = [h["tip"][0] for h in hist]
+    for h in hist:
+        # Newton reaches its tolerance (1e-6 of the step's largest residual) in few
+        # iterations (measured 5, 4, 3)
+        assert h["newton"] <= 8 and h["residual_drop"] <= 1e-6
+        # conservative section fluxes: the same number left of, right of and across the
+        # moving beam to the Newton tolerance (measured <= 1e-8 relative; tests/test_fsi.py
+        # bounds the same quantity by 1e-6)
+        assert all(h["sections_valid"])
+        Q = np.asarray(h["Q"])
+        assert np.ptp(Q) < 1e-6 * abs(Q[-1])
+        # the beam obstructs the channel: less than the empty channel's Poiseuille flux
+        # (measured 0.88 ... 0.69 of it)
+        assert 0.3 * r["Q_empty"] < Q[-1] < r["Q_empty"]
+        # the P2/P1 solid imposes det F = 1 weakly: measured 1e-3 ... 3e-3 (rms)
+        assert h["detF_error"] < 1e-2
+        # the force on the beam (from the clamp stress) is downstream and part of the
+        # driving force dp H = 20 N/m (measured 3.3 ... 4.7 N/m)
+        assert 0 < h["force"][0] < 20.0
+    # bends downstream, shortening slightly; the motion slows step by step
+    assert 0 < dx[0] < dx[1] < dx[2] < 0.5 * 0.5 and hist[-1]["tip"][1] < 0
+    inc = np.diff([0.0] + dx)
+    assert np.all(np.diff(inc) < 0), inc
+    assert (tmp_path / "fluid.pvd").exists() and (tmp_path / "solid.pvd").exists()
