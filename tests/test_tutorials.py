@@ -125,3 +125,31 @@ def test_tutorial_beam_fsi(tmp_path):
     inc = np.diff([0.0] + dx)
     assert np.all(np.diff(inc) < 0), inc
     assert (tmp_path / "fluid.pvd").exists() and (tmp_path / "solid.pvd").exists()
+
+
+@pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial tutorial check")
+def test_tutorial_cilium_scene(tmp_path):
+    """The default scene changed in Python into a small one, run for 12 ms."""
+    mod = _load("tutorial_cilium_scene")
+    err = mod.show_validation_error()  # both problems reported at once, by key
+    assert [k for k, _ in err.problems] == ["cilium[0].modulus", "mesh.n"]
+    out = tmp_path / "run"
+    r = mod.main(["--quick", "--out", str(out)])
+    s, ts = r["summary"], {k: np.asarray(v) for k, v in r["ts"].items()}
+    assert s["status"] == "finished"
+    assert s["t_end_reached"] == pytest.approx(0.012, rel=1e-12) and s["steps"] >= 3
+    assert math.isclose(ts["t"][-1], 0.012, rel_tol=1e-12)
+    scale = np.max(np.abs(ts["Q_right"]))
+    assert scale > 0 and np.all(ts["Q_right"][1:] > 0)  # pumped along +x, the force's way
+    # periodic sides: the same dofs, round-off only (measured 3e-16 relative)
+    assert np.max(np.abs(ts["Q_left"] - ts["Q_right"])) <= 1e-10 * scale
+    # the section x = 0.25 (no solid between it and the boundary in the short run) carries
+    # the same conservative flux to the Newton tolerance (measured 2e-15)
+    assert np.all(ts["Q_x0_free"] == 1.0)
+    assert s["flux_mismatch_rel"]["Q_x0"] <= 1e-9
+    # the cilium bends downstream: the tip moves in +x every step, less than its length
+    assert np.all(np.diff(ts["tip_x"]) > 0) and 0.5 < ts["tip_x"][-1] < 0.5 + 0.3
+    assert ts["tip_y"][-1] < ts["tip_y"][0]
+    # frames at t = 0, 4, 8, 12 ms
+    assert (out / "fluid.pvd").read_text().count("<DataSet") == 4
+    assert (out / "solid.pvd").exists() and (out / "summary.json").exists()
