@@ -53,7 +53,6 @@ import tomllib
 from pathlib import Path
 
 import fsi_cutfem  # noqa: F401  (imports MPI and PETSc in the right order: first)
-import numpy as np
 from mpi4py import MPI
 
 from fsi_cutfem.io import read_timeseries

@@ -48,15 +48,17 @@
 # Units: SI throughout (m, m/s, Pa, Pa s); forces per unit depth (N/m), flow rates per unit
 # depth (m$^2$/s), powers per unit depth (W/m).
 #
-# Run: `.venv/bin/python demos/tutorial_obstacle.py [--quick] [--png PATH]`
+# Run: `.venv/bin/python demos/tutorial_obstacle.py [--quick] [--out DIR]`
 # (`--quick`: one mesh of $48 \times 16$ squares, what the fast test suite runs; the default
 # also runs $96 \times 32$ and $144 \times 48$ and prints how much each result changes).
+# With `--out` it writes a picture of the speed on the finest mesh, `DIR/obstacle_speed.png`.
 
 # %%
 from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import fsi_cutfem  # noqa: F401  (imports MPI and PETSc in the right order: first)
 import numpy as np
@@ -113,9 +115,10 @@ def ellipse(m: int = 32) -> SolidBoundary:
 # `box_mesh` takes a grading per axis: `("band", lo, hi, ratio)` makes the cells `ratio` times
 # smaller inside `[lo, hi]` than outside, with smooth ramps, keeping the topology of the
 # uniform mesh (same number of cells). There is no target-size argument: the cell size in
-# the band follows from the cell counts and the ratio. The band here covers the ellipse, $x \in [0.6, 1.4]H$,
-# $y \in [0.25, 0.75]H$, with ratio 2; `cell_sizes` measures the cell diameters it gives
-# (quick mesh: up to 66 um in the band, 132 um outside, against 88 um uniform).
+# the band follows from the cell counts and the ratio. The band here covers the ellipse,
+# $x \in [0.6, 1.4]H$, $y \in [0.25, 0.75]H$, with ratio 2; `cell_sizes` measures the cell
+# diameters it gives (quick mesh: up to 66 um in the band, 132 um outside, against 88 um on
+# the uniform mesh).
 
 # %%
 GRADING = {"x": ("band", 0.6 * H, 1.4 * H, 2.0), "y": ("band", 0.25 * H, 0.75 * H, 2.0)}
@@ -211,16 +214,19 @@ def measure(stokes: CutStokes, ft) -> dict:
 # the three flow rates and the two sides of the energy balance.
 
 # %%
-def run(ny: int, comm=MPI.COMM_WORLD) -> dict:
+def run(ny: int, comm=MPI.COMM_WORLD) -> tuple[dict, CutStokes]:
+    """Both fluids on the ny-mesh: the measurements and the Newtonian solver."""
     msh, ft = mesh(ny, comm)
     h_band, h_out = cell_sizes(msh)
     out = dict(ny=ny, h_band=h_band, h_outside=h_out)
     for name, fl in (("newtonian", ETA), ("carreau", CARREAU)):
         t0 = time.perf_counter()
         st, newton = solve(msh, ft, fl)
+        if name == "newtonian":
+            newtonian = st
         out[name] = dict(measure(st, ft), newton_iterations=max(len(newton) - 1, 0),
                          seconds=time.perf_counter() - t0)
-    return out
+    return out, newtonian
 
 
 def report(r: dict) -> None:
@@ -239,13 +245,14 @@ def report(r: dict) -> None:
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description="an elliptic obstacle in a channel")
     ap.add_argument("--quick", action="store_true", help="one coarse mesh (48 x 16)")
-    ap.add_argument("--png", default=None, help="plot of the speed on the finest mesh")
+    ap.add_argument("--out", default=None, help="folder for a PNG of the speed")
     a = ap.parse_args(argv)
     comm = MPI.COMM_WORLD
     t0 = time.perf_counter()
     runs = []
     for ny in ([16] if a.quick else [16, 32, 48]):
-        runs.append(run(ny, comm))
+        r, newtonian = run(ny, comm)
+        runs.append(r)
         if comm.rank == 0:
             report(runs[-1])
     if len(runs) > 1 and comm.rank == 0:
@@ -254,8 +261,9 @@ def main(argv=None) -> dict:
             print(f"change from the coarser mesh ({name}): drag "
                   f"{abs(c[name]['drag'] / f[name]['drag'] - 1):.1e}, dp "
                   f"{abs(c[name]['dp'] / f[name]['dp'] - 1):.1e}")
-    if a.png:
-        plot(runs[-1]["ny"], a.png, comm)
+    if a.out:
+        Path(a.out).mkdir(parents=True, exist_ok=True)
+        plot(newtonian, Path(a.out) / "obstacle_speed.png")
     return dict(runs=runs, quick=a.quick, Q_in_exact=Q_IN, dp_empty=DP_EMPTY,
                 wall_time_s=time.perf_counter() - t0)
 
@@ -287,16 +295,15 @@ def main(argv=None) -> dict:
 # and open them in ParaView (see tutorial 1).
 
 # %%
-def plot(ny: int, path: str, comm=MPI.COMM_WORLD) -> None:
+def plot(st: CutStokes, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import matplotlib.tri as mtri
 
-    msh, ft = mesh(ny, comm)
-    st, _ = solve(msh, ft, ETA)
-    if comm.size > 1:
+    msh = st.msh
+    if msh.comm.size > 1:
         return  # the plot reads the local mesh only
     V1 = fem.functionspace(msh, ("Lagrange", 1, (2,)))
     u1 = fem.Function(V1)

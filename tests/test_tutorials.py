@@ -65,7 +65,7 @@ def test_tutorial_cylinder(tmp_path):
 def test_tutorial_obstacle(tmp_path):
     """Tilted ellipse in a channel, Newtonian and Carreau, graded 48 x 16 mesh."""
     mod = _load("tutorial_obstacle")
-    r = mod.main(["--quick"])
+    r = mod.main(["--quick", "--out", str(tmp_path)])
     run = r["runs"][0]
     # the band is refined 2x: its largest cells are about half the largest outside
     assert 0.4 < run["h_band"] / run["h_outside"] < 0.6
@@ -92,6 +92,7 @@ def test_tutorial_obstacle(tmp_path):
         assert 0.1 * N[k] < C[k] < N[k], k
     assert 1e-4 < C["mean_viscosity"] < 1e-3 and N["mean_viscosity"] == pytest.approx(1e-3)
     assert 1 <= C["newton_iterations"] <= 15 and N["newton_iterations"] == 0
+    assert (tmp_path / "obstacle_speed.png").exists()
 
 
 @pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial tutorial check")
