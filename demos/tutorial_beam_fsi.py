@@ -130,8 +130,11 @@ def build(n: int, comm=MPI.COMM_WORLD) -> MonolithicFSI:
 #   fluid's force on its wet boundary balances the force of the floor on its base,
 #   $F = -\int_\text{clamp} P N\, dS$, with $P = J\sigma_s F^{-T}$ the first Piola-Kirchhoff
 #   stress from `SolidProblem.stress_expression()` and $N = -e_y$ the outward normal of the
-#   base. (`MonolithicFSI` has no force method of its own; the fluid's `interface_force` is
-#   the rigid-body version of `CutStokes` and does not see the solid's velocity.)
+#   base. This is a derived quantity: the stress of the P2/P1 solid at its base converges
+#   slowly with the solid's cell size (after the first step, $h_s = T/2, T/3, T/4$:
+#   $F_x = 3.29, 3.50, 3.61$ N/m), so read it to about 10% on this mesh. (`MonolithicFSI`
+#   has no force method of its own; the fluid's `interface_force` is the rigid-body version
+#   of `CutStokes` and does not see the solid's velocity.)
 
 # %%
 def clamp_force(solid: SolidProblem) -> np.ndarray:
@@ -233,7 +236,7 @@ def main(argv=None) -> dict:
 # * Newton converges in 2-5 iterations per step (linearly: its Jacobian holds the cut
 #   geometry fixed; the predictor from the previous steps saves iterations later on).
 # * The fluid mesh hardly matters here: from $24 \times 24$ to $48 \times 48$ the tip
-#   after the first step moves by 0.2% (the solid mesh is the same).
+#   after 10 steps changes by 0.1%, the flow rate by 0.08% (the solid mesh is the same).
 
 if __name__ == "__main__":
     main()
