@@ -19,8 +19,9 @@
 #   (`FluidBoundaryConditions.pressure`),
 # * step the coupled problem in time and read the tip displacement,
 # * check the fluid volume balance with the conservative section flux
-#   (`fsi_cutfem.metrics.SectionFlux`), the solid's incompressibility, and read the force on
-#   the beam from the solid's stress at its clamped base.
+#   (`fsi_cutfem.metrics.SectionFlux`) and the solid's incompressibility,
+# * read the force of the fluid on the beam (`MonolithicFSI.interface_force`) and compare it
+#   with the force the beam's own stress carries into its clamped base.
 #
 # ## Problem
 #
@@ -126,15 +127,22 @@ def build(n: int, comm=MPI.COMM_WORLD) -> MonolithicFSI:
 #   beam is accounted for exactly.
 # * The solid's incompressibility: `detF_error()` returns $\|\det F - 1\|_{L^2}$ (the mixed
 #   P2/P1 formulation imposes $\det F = 1$ weakly).
-# * The force of the fluid on the beam: the beam is in equilibrium (quasi-static), so the
+# * The force of the fluid on the beam: `fsi.interface_force()` integrates the weak traction
+#   the solid equation sees, $F = -\int_\Gamma n\cdot(\sigma_f + 2\kappa(E - D))\, ds$
+#   (eq. 4.43), with $E - D$ from the fluid velocity relative to the solid's. (Not
+#   `fsi.fluid.interface_force()`: that is the rigid-body formula of `CutStokes`, which
+#   does not see the solid's velocity.)
+# * The same force from the solid side: the beam is in equilibrium (quasi-static), so the
 #   fluid's force on its wet boundary balances the force of the floor on its base,
 #   $F = -\int_\text{clamp} P N\, dS$, with $P = J\sigma_s F^{-T}$ the first Piola-Kirchhoff
 #   stress from `SolidProblem.stress_expression()` and $N = -e_y$ the outward normal of the
-#   base. This is a derived quantity: the stress of the P2/P1 solid at its base converges
-#   slowly with the solid's cell size (after the first step, $h_s = T/2, T/3, T/4$:
-#   $F_x = 3.29, 3.50, 3.61$ N/m), so read it to about 10% on this mesh. (`MonolithicFSI`
-#   has no force method of its own; the fluid's `interface_force` is the rigid-body version
-#   of `CutStokes` and does not see the solid's velocity.)
+#   base. This is a derived quantity, the P2/P1 solid's stress at its base, which converges
+#   slowly with the solid's cell size: after the first step, for $h_s = T/2, T/3, T/4$,
+#   $F_x = 3.29, 3.50, 3.61$ N/m from the clamp and $4.21, 4.11, 4.03$ N/m from the
+#   interface, the gap shrinking like $h_s$ (0.91, 0.61, 0.42 N/m; after the second step
+#   1.92, 1.30, 0.92 N/m). The gap is the traction on the wet faces within one solid cell
+#   of the base: the clamped nodes' basis functions take it directly, without it passing
+#   through the stress in the beam.
 
 # %%
 def clamp_force(solid: SolidProblem) -> np.ndarray:
@@ -168,7 +176,8 @@ def run(n: int, steps: int, comm=MPI.COMM_WORLD, out: Path | None = None) -> dic
                          tip=tip.tolist(), Q=Q.tolist(),
                          sections_valid=flux.valid(fsi.fluid.ci.cell_class),
                          detF_error=fsi.solid.detF_error()[1],
-                         force=clamp_force(fsi.solid).tolist()))
+                         force=fsi.interface_force().tolist(),
+                         force_clamp=clamp_force(fsi.solid).tolist()))
         if writers is not None:
             writers[0].fields[0].interpolate(fsi.fluid.w.sub(0))
             writers[0].write(rep.t)
@@ -179,7 +188,8 @@ def run(n: int, steps: int, comm=MPI.COMM_WORLD, out: Path | None = None) -> dic
             h = hist[-1]
             print(f"t = {h['t']:.3f} s: Newton {h['newton']}, tip ({tip[0]:.4e}, {tip[1]:.3e}) m,"
                   f" Q = {Q[-1]:.5f} m^2/s (sections {np.array2string(np.asarray(Q), precision=8)}"
-                  f"), force on the beam ({h['force'][0]:.4f}, {h['force'][1]:.4f}) N/m, "
+                  f"), force on the beam ({h['force'][0]:.4f}, {h['force'][1]:.4f}) N/m "
+                  f"(from the clamp ({h['force_clamp'][0]:.4f}, {h['force_clamp'][1]:.4f})), "
                   f"|det F - 1| {h['detF_error']:.1e}")
     if writers is not None:
         for w in writers:
@@ -232,7 +242,8 @@ def main(argv=None) -> dict:
 #   height) and falls as the beam slows down: at first the beam moving downstream carries
 #   fluid with it.
 # * The force on the beam is downstream and a fraction of the total driving force
-#   $\Delta p H = 20$ N/m: the rest is taken by the walls' shear stress.
+#   $\Delta p H = 20$ N/m: the rest is taken by the walls' shear stress. The clamp's value is
+#   20-40% lower on this coarse solid mesh (see above: the gap closes as $h_s$ shrinks).
 # * Newton converges in 2-5 iterations per step (linearly: its Jacobian holds the cut
 #   geometry fixed; the predictor from the previous steps saves iterations later on).
 # * The fluid mesh hardly matters here: from $24 \times 24$ to $48 \times 48$ the tip

@@ -146,6 +146,40 @@ def test_section_flux_next_to_cut_cells(stepped):
     assert abs(Q[1] - Q[2]) < 1e-6 * abs(Q[2])  # across the beam: Newton tolerance
 
 
+def test_interface_force(stepped):
+    """MonolithicFSI.interface_force: the weak traction the solid sees, integrated.
+
+    With the solid's interface velocity set to zero (d_n = d) it is the rigid-body force of
+    the fluid solver (CutStokes.interface_force, an independent implementation of the GW
+    term): equal to round-off. On the moving beam it is downstream and agrees with the force
+    read from the solid's stress at the clamp, -int_clamp P N dS (the quasi-static beam's
+    balance), to that derived stress's discretisation error: measured 4.21 vs 3.29 N/m here,
+    the gap falling 0.91 -> 0.61 -> 0.42 N/m for solid cells T/2, T/3, T/4 (the traction on
+    the wet faces next to the base goes to the clamped nodes directly, not through the
+    beam's stress)."""
+    import ufl
+
+    import dolfinx.fem as fem
+    from fsi_cutfem.geometry import CLAMPED
+    fsi, _ = stepped
+    F = fsi.interface_force()
+    d_n = fsi.d_n.copy()
+    try:
+        fsi.d_n[:] = fsi.solid.w.x.array
+        rest, rigid = fsi.interface_force(), fsi.fluid.interface_force()
+    finally:
+        fsi.d_n[:] = d_n
+    assert np.allclose(rest, rigid, rtol=0, atol=1e-12 * np.abs(rigid).max())
+    # the moving beam's velocity matters: the rigid-body formula is off by orders of magnitude
+    assert np.abs(rigid[0]) > 100 * np.abs(F[0])
+    sp = fsi.solid
+    Fd = ufl.Identity(2) + ufl.grad(sp.d)
+    P = ufl.det(Fd) * sp.stress_expression() * ufl.inv(Fd).T
+    clamp = np.array([fem.assemble_scalar(fem.form(P[i, 1] * sp.ds(CLAMPED))) for i in range(2)])
+    assert 0 < clamp[0] < F[0] < 20.0  # downstream, part of the driving force dp H = 20 N/m
+    assert abs(F[0] - clamp[0]) < 0.3 * F[0]
+
+
 @pytest.mark.parametrize("gcl, continuity, lo, hi", [
     # the thesis scheme: backward-Euler d_dot on the current boundary plus the leak of the
     # weak condition; measured 0.81-0.97% over the three steps

@@ -118,10 +118,12 @@ def test_tutorial_beam_fsi(tmp_path):
         assert 0.3 * r["Q_empty"] < Q[-1] < r["Q_empty"]
         # the P2/P1 solid imposes det F = 1 weakly: measured 1e-3 ... 3e-3 (rms)
         assert h["detF_error"] < 1e-2
-        # the force on the beam (from the clamp stress, a derived quantity that changes by
-        # 6% and 3% on refining the solid mesh twice) is downstream and part of the driving
-        # force dp H = 20 N/m (measured 3.3 ... 4.7 N/m): a bound, not an accuracy check
-        assert 0 < h["force"][0] < 20.0
+        # the force on the beam is downstream and part of the driving force dp H = 20 N/m
+        # (measured 4.2, 6.1, 7.4 N/m); the clamp stress's value is lower by its
+        # discretisation error (measured 22%, 31%, 37% on this solid mesh, shrinking like h_s:
+        # see tests/test_fsi.py::test_interface_force): within 45%
+        F, Fc = h["force"][0], h["force_clamp"][0]
+        assert 0 < Fc < F < 20.0 and F - Fc < 0.45 * F
     # bends downstream, shortening slightly; the motion slows step by step
     assert 0 < dx[0] < dx[1] < dx[2] < 0.5 * 0.5 and hist[-1]["tip"][1] < 0
     inc = np.diff([0.0] + dx)

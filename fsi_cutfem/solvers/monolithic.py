@@ -986,6 +986,28 @@ class MonolithicFSI:
         kap, _ = self.fluid.gw_kappa()
         return 2.0 * kap[:, None, None, None] * self.interface_e_minus_d()
 
+    def interface_force(self) -> np.ndarray:
+        """Force of the fluid on the solid [N per unit depth], F = -int_Gamma t ds, with the
+        weak traction the solid equation sees, t = n . (sigma_f(u_h, p) + 2 kappa (E - D))
+        (eq. 4.43; n out of the fluid), E - D from the fluid velocity relative to the
+        solid's interface velocity (collective).
+
+        Use this, not ``self.fluid.interface_force()``: the fluid solver's own method is for
+        rigid bodies at rest (or a given ``u_fs``) and does not see the solid's velocity.
+        """
+        import ufl
+        from fsi_cutfem.forms.rheology import cauchy_stress
+        fl = self.fluid
+        ci = fl.ci
+        uh, ph = ufl.split(fl.w)
+        t = ufl.dot(cauchy_stress(self.model, uh, ph, fl.P), ci.n)
+        F = np.array([ci.form(t[i] * ci.dGamma, follow=False).assemble_scalar()
+                      for i in range(2)])
+        S = self.interface_gw_stress()  # 2 kappa (E - D) at the interface points
+        gw = self._coupling().gw
+        local = np.einsum("cq,cqi,cqij->j", gw._wi, ci.cut.interface.normal, S)
+        return -(F + self.comm.allreduce(local, MPI.SUM))
+
     def tip_displacement(self, X_tip) -> np.ndarray:
         """Solid displacement at the reference point X_tip (identical on every rank)."""
         return np.asarray(self.solid.evaluate_displacement(np.atleast_2d(X_tip)))[0]
