@@ -249,5 +249,6 @@ def main(argv=None) -> dict:
 # * The fluid mesh hardly matters here: from $24 \times 24$ to $48 \times 48$ the tip
 #   after 10 steps changes by 0.1%, the flow rate by 0.08% (the solid mesh is the same).
 
+# %%
 if __name__ == "__main__":
     main()

@@ -238,5 +238,6 @@ def main(argv=None) -> dict:
 #   cycle `q_per_cycle` and the `mean_flow_rate`, the pumping the thesis studies; extend a
 #   finished run with `fsi-cutfem resume DIR --cycles N`.
 
+# %%
 if __name__ == "__main__":
     main()

@@ -34,6 +34,11 @@ def test_tutorials_have_the_jupytext_header():
         assert text.startswith(HEADER), p.name
         assert "format_name: percent" in text.split("# ---", 2)[1], p.name
         assert "# %% [markdown]" in text and 'if __name__ == "__main__":' in text, p.name
+        # the script guard is code, not the tail of a markdown cell (a cell runs to the next
+        # "# %%" marker)
+        cells = text.split("\n# %%")
+        guard = [c for c in cells if 'if __name__ == "__main__":' in c]
+        assert len(guard) == 1 and not guard[0].startswith(" [markdown]"), p.name
 
 
 @pytest.mark.skipif(MPI.COMM_WORLD.size > 1, reason="serial tutorial check")
