@@ -34,9 +34,11 @@
 # $q$ is the result of interest. The coupled problem is the monolithic cut-cell FSI of
 # tutorial 3 (`MonolithicFSI`), with adaptive time steps.
 #
-# The full scene (two cycles, 43k fluid dofs) takes a few hours on one core. For this
-# tutorial the scene is changed in Python into a small one: a thicker, shorter cilium
-# ($T_c = 0.05$ m, $L = 0.3$ m) that a $32 \times 32$ mesh resolves, run for 12 ms.
+# The full scene (two cycles, 43k fluid dofs, 280 steps) takes about 11 minutes on one core
+# (`results/default_scene_serial_vs_2rank.json`; it pumps $q = 0.134$ m$^2$ in its second
+# cycle). For this tutorial the scene is changed in Python into a small one: a thicker,
+# shorter cilium ($T_c = 0.05$ m, $L = 0.3$ m) that a $32 \times 32$ mesh resolves, run for
+# 40 ms (12 ms with `--quick`), an eighth of a period.
 #
 # Units: SI throughout (m, s, Pa, Pa s, N m$^{-3}$); flow rates per unit depth (m$^2$/s).
 #
