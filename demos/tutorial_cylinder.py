@@ -167,7 +167,7 @@ def errors(stokes: CutStokes) -> dict:
 # of the fluid on the solid, $F = -\int_\Gamma t\, ds$ [N/m] ($t$ includes the GW term
 # $2\kappa\, n\cdot(E - D)$, eq. 4.43, resp. Nitsche's penalty). For several bodies
 # `forces()` returns one force per `solid_id`. The exact solution (4.57) exerts
-# $F = (4\pi\eta, 0)$ on the cylinder (the Stokeslet strength of its $r^2 \ln r$ term).
+# $F = (4\pi\eta, 0)$ on the cylinder (the Stokeslet strength of its $\ln r$ term).
 
 # %%
 F_EXACT = np.array([4 * np.pi * ETA, 0.0])
@@ -201,12 +201,12 @@ def rates(rows, key):
 # ## Run and read the output
 #
 # For each method and mesh the demo prints the velocity and pressure errors, the force and its
-# error, and the observed convergence orders. What to expect (thesis figure 4.8): P2/P1 gives
+# error, and the observed convergence orders. What to expect (thesis 4.5.1): P2/P1 gives
 # order 3 for the velocity and about 2 for the pressure in $L^2$ with both methods (the
 # quick meshes show 2.8-3.0 and 2.3-2.5). The force of the GW scheme is within 0.3% of
 # $4\pi\eta$ on the coarsest mesh ($h = 0.125$, Nitsche 1.3%) and within 0.1% for both at
-# $h = 0.0625$; on these meshes GW has the smaller errors (Nitsche needs its larger ghost
-# penalty, see `CutStokes`' `ghost_penalty` argument). The fluid area is
+# $h = 0.0625$; on these meshes GW has the smaller errors (4.4x in the velocity at
+# $h = 0.0625$). The fluid area is
 # $4 - \pi R^2$ to round-off: the arcs of the boundary are integrated exactly.
 
 # %%

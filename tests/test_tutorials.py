@@ -55,7 +55,7 @@ def test_tutorial_cylinder(tmp_path):
         # errors at h = 0.0625 (measured GW 2.3e-4 / 1.6e-3, Nitsche 1.0e-3 / 5.0e-3): a 2x
         # margin on the coarser method's numbers
         assert fine["err_u"] < 2e-3 and fine["err_p"] < 1e-2, (m, fine)
-        # P2/P1 orders (thesis fig. 4.8: 3 and 2); measured 2.8 / 2.3 (GW), 3.0 / 2.5 (Nitsche)
+        # P2/P1 orders (3 and 2); measured 2.8 / 2.3 (GW), 3.0 / 2.5 (Nitsche)
         assert r[f"rate_u_{m}"][-1] > 2.5 and r[f"rate_p_{m}"][-1] > 1.8, (m, r)
         # the force of (4.57) is (4 pi eta, 0); measured 0.04 % (GW) and 0.09 % (Nitsche)
         # off at h = 0.0625 (as tests/test_api.py): within 0.5 %
