@@ -48,8 +48,9 @@ keeps the others):
   for the cut-wall channel, plus ``angle_deg``), ``model``.
 * ``newton``: ``{ratio: [residuals]}`` for the channel, ``quadratic`` ({ratio: r_{k+1} / r_k^2
   of the last iterations}), ``continuation`` ({ratio: stages}), ``cilium`` ({ratio:
-  {"iterations" per step, "residuals" [fluid, solid] per iteration and step, "failed" (the
-  message, if a step failed)}}), ``cilium_line_search`` (the same at 7e4 with the line search).
+  {"iterations" per step, "residuals" [fluid, solid] per iteration and step,
+  "retried_iterations" per step (those of a failed first attempt from the predictor's
+  extrapolation, see ``MonolithicFSI.step``), "failed" (the message, if a step failed)}}), ``cilium_line_search`` (the same at 7e4 with the line search).
 * ``kappa``: ``{ratio: {choice: {"factor": [...], "err_u": {h: [...]}, "kappa_range": [min,
   max] of kappa_K over the cut cells}}}``, ``accurate_factor_range`` ({ratio: {choice: [lo,
   hi] of the factors whose error is within 2x of the best of all choices at the finest h}}),
@@ -230,7 +231,8 @@ def _cilium_steps(ratio: float, steps: int, line_search: bool) -> dict:
     sim = Simulation(sc, out=Path(tmp) / "run", comm=comm, progress=False)
     fsi = sim.fsi
     fsi.line_search = line_search
-    out = {"iterations": [], "residuals": [], "line_search": line_search}
+    out = {"iterations": [], "residuals": [], "retried_iterations": [],
+           "line_search": line_search}
     t, dt = 0.0, 1e-5
     for _ in range(steps):
         try:
@@ -240,6 +242,7 @@ def _cilium_steps(ratio: float, steps: int, line_search: bool) -> dict:
             break
         t += dt
         out["iterations"].append(rep.iterations)
+        out["retried_iterations"].append(rep.retried_iterations)
         out["residuals"].append(rep.residuals)
     return out
 

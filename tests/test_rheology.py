@@ -277,3 +277,25 @@ def test_carreau_parallel_equals_serial(comm):
                            atol=1e-9 * abs(tip[0]))
     # the P2 error of the N = 8 tilted channel (measured 2.1e-3): the solve is right
     assert e < 3e-3 and tip[0] > 0
+
+
+def test_saliva_cilium_steps_converge_from_an_impulsive_start():
+    """The chapter-7 cilium in saliva (eta_0 / eta_inf = 7e4, n = 0.2), three steps of 1e-5 s
+    from rest (``demos/shear_thinning.py``'s ``CILIUM_STEP_SCENE``). The quadratic predictor's
+    extrapolation through the impulsive start puts the third step's first iterate where
+    Newton diverges (residual 357 after 40 iterations, measured); the step is then retried
+    from the last state, where it converges in 2. Without that retry the third step fails."""
+    import importlib.util
+    from pathlib import Path
+    spec = importlib.util.spec_from_file_location(
+        "shear_thinning", Path(__file__).resolve().parents[1] / "demos" / "shear_thinning.py")
+    st = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(st)
+    out = st._cilium_steps(7e4, 3, False)
+    assert "failed" not in out, out.get("failed")
+    # measured 13 from rest (the fluid starts at zero shear rate, eta = eta_0), then 2-3; the
+    # bounds leave room for round-off in the cut but fail on a stalled or diverging Newton
+    assert out["iterations"][0] <= 20 and max(out["iterations"][1:]) <= 6, out["iterations"]
+    # converged: the last residual of every step is far below its first (both N/m)
+    for res in out["residuals"][1:]:
+        assert max(res[-1]) < 1e-4 * max(res[0]), res

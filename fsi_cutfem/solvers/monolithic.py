@@ -83,6 +83,9 @@ class StepReport:
     timings: dict = field(default_factory=dict)
     max_move: float = 0.0  # largest solid node displacement in the step [m]
     factorizations: int = 0
+    # Newton iterations of a failed first attempt from the extrapolated state (the step was
+    # then retried from the last state, see MonolithicFSI.step); 0 when the first attempt held
+    retried_iterations: int = 0
 
 
 _P2 = basix.create_element(basix.ElementFamily.P, basix.CellType.triangle, 2,
@@ -259,6 +262,7 @@ class MonolithicFSI:
         self.chord, self.chord_ratio = bool(chord), float(chord_ratio)
         self.final_correction = bool(final_correction)
         self._rate = None  # (fluid, solid) rate of the last step for the predictor
+        self._iterations_tried = 0  # Newton updates of the last attempt (see step)
         self._rate_prev = None  # ... and of the step before (quadratic predictor)
         self._h = self._h_prev = None  # their step sizes
         self._run_ref = [0.0, 0.0]  # largest residual per block over the run (convergence)
@@ -569,10 +573,33 @@ class MonolithicFSI:
         Newton iteration starts from the extrapolation of the last time levels (predictor:
         quadratic through three levels with ``predictor_order=2``, the default; linear
         through two with 1; the interface is re-cut there), which saves one to two
-        iterations when the motion is smooth. On :class:`FSINewtonError` or
-        :class:`ThinSolidError` the state is left at the failed iterate: restore it with
-        :meth:`set_state`.
+        iterations when the motion is smooth. When Newton fails from the extrapolated state,
+        the step is retried once from the last state (no predictor) before it counts as
+        failed: after an impulsive start or a jump of the load the extrapolation can put a
+        shear-thinning fluid's velocity gradient far from the solution, where Newton does not
+        converge although it does from the last state (measured on the chapter-7 saliva
+        cilium: ``demos/shear_thinning.py newton``); the report's ``retried_iterations``
+        counts the first attempt. On :class:`FSINewtonError` or :class:`ThinSolidError` the
+        state is left at the failed iterate: restore it with :meth:`set_state`.
         """
+        if not (self.predictor and self._rate is not None):
+            return self._advance(t_new, predict=False)
+        start = self.get_state()
+        try:
+            return self._advance(t_new, predict=True)
+        except FSINewtonError as e:
+            wasted = self._iterations_tried
+            if self.comm.rank == 0:
+                _log.info("t = %.6g s: Newton from the extrapolated state failed (%s); the step "
+                          "is retried from the last state", t_new, e)
+            self.set_state(start)
+        rep = self._advance(t_new, predict=False)
+        rep.retried_iterations = wasted
+        return rep
+
+    def _advance(self, t_new: float, predict: bool) -> StepReport:
+        """One Newton solve of the step to ``t_new``, from the extrapolated state when
+        ``predict`` (see :meth:`step`)."""
         dt = float(t_new - self.t)
         if not (dt > 0 and np.isfinite(dt)):
             raise ValueError(f"step must advance in time: t = {self.t}, t_new = {t_new}")
@@ -583,7 +610,7 @@ class MonolithicFSI:
         xf_n = self.fluid.w.x.array.copy()
         rep = StepReport(t=t_new, iterations=0)
         tim = {"cut": 0.0, "assemble": 0.0, "factor": 0.0, "solve": 0.0}
-        if self.predictor and self._rate is not None:
+        if predict:
             rate_f, rate_s = self._predictor_rates(dt)
             self.solid.w.x.array[:] += dt * rate_s
             self.fluid.w.x.array[:] += dt * rate_f
@@ -593,8 +620,9 @@ class MonolithicFSI:
         rep.factorizations = 0
         prev = None  # (state before the last update, the update, its merit) for the search
         for it in range(self.max_iterations + 1):
+            self._iterations_tried = it  # updates made so far (for the retry report)
             t0 = time.perf_counter()
-            if it > 0 or (self.predictor and self._rate is not None):
+            if it > 0 or predict:
                 self._recut_current(it, t_new, lu, kept)
             split = max(split, self.split_cells)
             t1 = time.perf_counter()
