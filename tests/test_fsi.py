@@ -166,10 +166,16 @@ def test_interface_force(stepped):
     d_n = fsi.d_n.copy()
     try:
         fsi.d_n[:] = fsi.solid.w.x.array
-        rest, rigid = fsi.interface_force(), fsi.fluid.interface_force()
+        rest, rigid = fsi.interface_force(), fsi.fluid.interface_force(assume_rest=True)
     finally:
         fsi.d_n[:] = d_n
     assert np.allclose(rest, rigid, rtol=0, atol=1e-12 * np.abs(rigid).max())
+    # the fluid's own method refuses inside the coupled solver (it would return `rigid`)
+    with pytest.raises(RuntimeError, match="MonolithicFSI.interface_force"):
+        fsi.fluid.interface_force()
+    # one cilium: the force of its id is the total
+    (sid, Fs), = fsi.forces().items()
+    assert np.allclose(Fs, F, rtol=1e-13, atol=0)
     # the moving beam's velocity matters: the rigid-body formula is off by orders of magnitude
     assert np.abs(rigid[0]) > 100 * np.abs(F[0])
     sp = fsi.solid

@@ -252,6 +252,9 @@ class CutStokes:
         n = ci.n
         self._ufs_pd = ci.point_data((2,), "u_fs", self._ufs_values)
         self._masks: dict = {}  # point-data masks of the bodies (interface_force)
+        # the class name of a solver that couples this fluid to a moving solid (set by it):
+        # interface_force then refuses, the coupled solver's own force is the right one
+        self.coupled_to: str | None = None
         if model.linear:  # bilinear form a(u, p; v, q) and linear form L(v, q)
             u, p = ufl.TrialFunctions(W)
         else:  # residual F(w; v, q) of the current state
@@ -852,7 +855,8 @@ class CutStokes:
             vals.append(ci.form(expr * ci.dx, follow=False).assemble_scalar())
         return float(np.sqrt(vals[0] / vals[1])), float(np.sqrt(vals[2] / vals[3]))
 
-    def interface_force(self, solid_id: int | None = None) -> np.ndarray:
+    def interface_force(self, solid_id: int | None = None, *,
+                        assume_rest: bool = False) -> np.ndarray:
         """Force of the fluid on the solid [N per unit depth], F = -int_Gamma t ds, from the
         method's weak traction (collective).
 
@@ -864,7 +868,17 @@ class CutStokes:
             solid_id: only the part of Gamma on the boundary segments of this solid
                 (``SolidBoundary.solid_id``: give each obstacle its own id when the boundary
                 is merged from several); None: all of Gamma.
+            assume_rest: for a fluid inside a coupled solver (``coupled_to`` set, e.g. by
+                :class:`~fsi_cutfem.solvers.MonolithicFSI`) the call raises, since the
+                solid's velocity is not seen here; True computes the force as if the
+                solid were at rest (or moved with the given ``u_fs``).
         """
+        if self.coupled_to is not None and not assume_rest:
+            raise RuntimeError(
+                f"this fluid is coupled to a moving solid by {self.coupled_to}: its interface "
+                "velocity is the solid's, which CutStokes.interface_force does not see (it "
+                "would return the force on a body at rest, wrong by orders of magnitude on a "
+                f"moving one); use {self.coupled_to}.interface_force() or .forces()")
         uh, ph = ufl.split(self.w)
         ci = self.ci
         sig = cauchy_stress(self.model, uh, ph, self.P)
@@ -899,6 +913,13 @@ class CutStokes:
             self._masks[key] = self.ci.point_data((), f"solid {solid_id}", values)
         return self._masks[key]
 
+    def _body_point_mask(self, solid_id: int) -> np.ndarray:
+        """(cut cell, interface point) array: True at the points on segments of
+        ``solid_id`` (the cut's own interface rule, as the GW arrays are laid out)."""
+        seg = self.ci.cut.interface.segment
+        ok = seg >= 0
+        return np.where(ok, self.ci.boundary.solid_id[np.where(ok, seg, 0)] == solid_id, False)
+
     def _gw_traction_correction(self, solid_id: int | None = None) -> np.ndarray:
         """int_Gamma 2 kappa n . (E - D) ds (both GW variants: for kappa = eta they coincide),
         over the points of ``solid_id`` only if given."""
@@ -912,10 +933,7 @@ class CutStokes:
         e = gw.e_minus_d(Hu).reshape(cells.size, gw.nb, 3)  # (k, s)
         w = gw._wi
         if solid_id is not None:
-            seg = self.ci.cut.interface.segment
-            ok = seg >= 0
-            w = w * np.where(ok, self.ci.boundary.solid_id[np.where(ok, seg, 0)] == solid_id,
-                             False)
+            w = w * self._body_point_mask(solid_id)
         # n . (E - D) at the interface points: sum_k,s e_ks lambda_k (S_s n)
         val = np.einsum("c,cks,cqk,cqsj,cq->j", kappa, e, gw._li, gw._Sn, w)
         return self.msh.comm.allreduce(2.0 * val, MPI.SUM)

@@ -232,6 +232,7 @@ class MonolithicFSI:
                                dirichlet=dirichlet, pressure_bcs=pressure_bcs, degree=degree,
                                ghost_penalty=ghost_penalty, pressure_point=pressure_point,
                                interface_continuity=self.interface_continuity)
+        self.fluid.coupled_to = "MonolithicFSI"
         self.model = self.fluid.model
         # the backtracking line search: off by default (plain Newton, as the thesis); see
         # the ``line_search`` argument for what it does and does not help
@@ -592,7 +593,10 @@ class MonolithicFSI:
             if self.comm.rank == 0:
                 _log.info("t = %.6g s: Newton from the extrapolated state failed (%s); the step "
                           "is retried from the last state", t_new, e)
-            self.set_state(start)
+            try:
+                self.set_state(start)  # re-cuts at the last state
+            except Exception:  # (collective) the last state does not cut either: the failure
+                raise e from None  # stands as it was
         rep = self._advance(t_new, predict=False)
         rep.retried_iterations = wasted
         return rep
@@ -1014,14 +1018,17 @@ class MonolithicFSI:
         kap, _ = self.fluid.gw_kappa()
         return 2.0 * kap[:, None, None, None] * self.interface_e_minus_d()
 
-    def interface_force(self) -> np.ndarray:
+    def interface_force(self, solid_id: int | None = None) -> np.ndarray:
         """Force of the fluid on the solid [N per unit depth], F = -int_Gamma t ds, with the
         weak traction the solid equation sees, t = n . (sigma_f(u_h, p) + 2 kappa (E - D))
         (eq. 4.43; n out of the fluid), E - D from the fluid velocity relative to the
         solid's interface velocity (collective).
 
-        Use this, not ``self.fluid.interface_force()``: the fluid solver's own method is for
-        rigid bodies at rest (or a given ``u_fs``) and does not see the solid's velocity.
+        Args:
+            solid_id: only the interface of this cilium (the ``solid_id`` of the boundary
+                segments, one per cilium of the solid mesh); None: all of Gamma.
+
+        ``self.fluid.interface_force()`` refuses (it does not see the solid's velocity).
         """
         import ufl
         from fsi_cutfem.forms.rheology import cauchy_stress
@@ -1029,12 +1036,22 @@ class MonolithicFSI:
         ci = fl.ci
         uh, ph = ufl.split(fl.w)
         t = ufl.dot(cauchy_stress(self.model, uh, ph, fl.P), ci.n)
+        w = self._coupling().gw._wi  # interface quadrature weights (cut cell, point)
+        if solid_id is not None:
+            t = fl._body_mask(int(solid_id)) * t
+            w = w * fl._body_point_mask(int(solid_id))
         F = np.array([ci.form(t[i] * ci.dGamma, follow=False).assemble_scalar()
                       for i in range(2)])
         S = self.interface_gw_stress()  # 2 kappa (E - D) at the interface points
-        gw = self._coupling().gw
-        local = np.einsum("cq,cqi,cqij->j", gw._wi, ci.cut.interface.normal, S)
+        local = np.einsum("cq,cqi,cqij->j", w, ci.cut.interface.normal, S)
         return -(F + self.comm.allreduce(local, MPI.SUM))
+
+    def forces(self) -> dict[int, np.ndarray]:
+        """The force on every solid of the interface, ``{solid_id: F}`` (see
+        :meth:`interface_force`; collective)."""
+        b = self.fluid.ci.boundary
+        ids = np.unique(b.solid_id[b.wet])
+        return {int(i): self.interface_force(int(i)) for i in ids}
 
     def tip_displacement(self, X_tip) -> np.ndarray:
         """Solid displacement at the reference point X_tip (identical on every rank)."""
