@@ -178,3 +178,29 @@ def test_band_map_hits_band_edges_exactly():
     # an edge inside a cell stays inside it: the default scene's y axis (45.39 band cells)
     y = band_map(0.0, 1.0, 0.0, 0.6, 3.0)(np.linspace(0.0, 1.0, 59))
     assert np.min(np.abs(y - 0.6)) > 0.3 * np.diff(y).min()
+
+
+def test_sized_box_mesh_meets_the_target_sizes():
+    """sized_box_mesh: the fewest squares whose side is at most h outside the bands and at
+    most h_band inside them (sizes that do not divide the box, so the counts are rounded
+    up); bad input is refused with its argument named."""
+    from fsi_cutfem.geometry import sized_box_mesh
+    h, hx, hy = 0.13, 0.031, 0.017
+    msh, ft = sized_box_mesh((0.0, 0.0), (2.0, 1.0), h, band_x=(0.7, 1.3, hx),
+                             band_y=(0.0, 0.35, hy), comm=MPI.COMM_SELF)
+    x = msh.geometry.x
+    for ax, (lo, hi, hb) in ((0, (0.7, 1.3, hx)), (1, (0.0, 0.35, hy))):
+        v = np.unique(np.round(x[:, ax], 12))
+        d, c = np.diff(v), 0.5 * (v[1:] + v[:-1])
+        band = (c > lo) & (c < hi)
+        # upper bounds up to the band map's 1e-9 snapping; the rounding up of the count
+        # makes cells at most one cell's worth smaller (>= 0.8 h_band for >= 5 cells)
+        assert d[band].max() <= hb * (1 + 1e-8) and d[band].min() >= 0.8 * hb
+        assert d.max() <= h * (1 + 1e-8)
+    # uniform: ceil(2 / 0.13) = 16, ceil(1 / 0.13) = 8 squares
+    m2, _ = sized_box_mesh((0.0, 0.0), (2.0, 1.0), h, comm=MPI.COMM_SELF)
+    assert m2.topology.index_map(2).size_global == 2 * 16 * 8
+    with pytest.raises(ValueError, match="band_y"):
+        sized_box_mesh((0.0, 0.0), (2.0, 1.0), h, band_y=(0.0, 0.35, 0.2), comm=MPI.COMM_SELF)
+    with pytest.raises(ValueError, match="band_x"):
+        sized_box_mesh((0.0, 0.0), (2.0, 1.0), h, band_x=(1.5, 2.5, 0.05), comm=MPI.COMM_SELF)

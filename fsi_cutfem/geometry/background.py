@@ -81,6 +81,66 @@ def band_map(a: float, b: float, lo: float, hi: float, ratio: float,
     return f
 
 
+def _band_density_integral(a: float, b: float, lo: float, hi: float, ratio: float,
+                           transition: float | None = None) -> float:
+    """int_a^b of :func:`band_map`'s density (1 outside, ``ratio`` on the band, linear
+    ramps of width ``transition``), by the same tabulation."""
+    w = (b - a) / 10 if transition is None else float(transition)
+    s = np.linspace(a, b, 8001)
+    dist = np.maximum(lo - s, 0.0) + np.maximum(s - hi, 0.0)
+    dens = 1.0 + (ratio - 1.0) * np.clip(1.0 - dist / max(w, 1e-300), 0.0, 1.0)
+    return float(np.sum(0.5 * (dens[1:] + dens[:-1]) * np.diff(s)))
+
+
+def sized_box_mesh(
+    p0: tuple[float, float],
+    p1: tuple[float, float],
+    h: float,
+    band_x: tuple[float, float, float] | None = None,
+    band_y: tuple[float, float, float] | None = None,
+    comm: MPI.Comm = MPI.COMM_WORLD,
+    diagonal: str = "right",
+) -> tuple[dolfinx.mesh.Mesh, dolfinx.mesh.MeshTags]:
+    """:func:`box_mesh` from target cell sizes instead of cell counts.
+
+    Args:
+        p0, p1: lower-left and upper-right corners [m].
+        h: largest cell leg (square side before the split into two triangles) outside the
+            bands [m]; the mesh takes the fewest squares per axis whose side is at most ``h``.
+        band_x, band_y: optional ``(lo, hi, h_band)``: the squares' side is at most
+            ``h_band`` (< ``h``) for ``lo <= x <= hi`` (resp. y), graded to ``h`` over
+            ramps of a tenth of the box side outside the band (:func:`band_map`).
+        comm, diagonal: as :func:`box_mesh`.
+
+    The sizes are upper bounds; the cells in a band are between ``(1 - 1/n_band) h_band``
+    and ``h_band`` (n_band: the cells across it). Returns the mesh and its side tags
+    (LEFT, RIGHT, BOTTOM, TOP).
+    """
+    if not h > 0:
+        raise ValueError(f"cell size h must be > 0, got {h}")
+    (x0, y0), (x1, y1) = p0, p1
+    n, grading = [], {}
+    for key, a, b, band in (("x", x0, x1, band_x), ("y", y0, y1, band_y)):
+        if band is None:
+            n.append(max(1, int(np.ceil((b - a) / h - 1e-9))))
+            continue
+        if len(band) != 3:
+            raise ValueError(f"band_{key} must be (lo, hi, h_band), got {band}")
+        lo, hi, hb = (float(v) for v in band)
+        if not 0 < hb <= h:
+            raise ValueError(f"band_{key}: h_band must be in (0, h = {h}], got {hb}")
+        if not a <= lo < hi <= b:
+            raise ValueError(f"band_{key} [{lo}, {hi}] must be a non-empty sub-interval of "
+                             f"[{a}, {b}]")
+        ratio = h / hb
+        # a uniform parameter step (b - a) / n maps to C / (n D) with C the density
+        # integral and D = ratio on the band, 1 far from it
+        C = _band_density_integral(a, b, lo, hi, ratio)
+        n.append(max(1, int(np.ceil(C / hb / ratio - 1e-9))))
+        grading[key] = ("band", lo, hi, ratio)
+    return box_mesh(p0, p1, tuple(n), comm=comm, grading=grading or None, diagonal=diagonal)
+
+
 def box_mesh(
     p0: tuple[float, float],
     p1: tuple[float, float],
