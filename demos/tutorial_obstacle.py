@@ -117,9 +117,9 @@ def ellipse(m: int = 32) -> SolidBoundary:
 # uniform mesh (same number of cells): the cell size in the band follows from the cell
 # counts and the ratio. To give target sizes instead, `sized_box_mesh(p0, p1, h,
 # band_x=(lo, hi, h_band), band_y=...)` picks the fewest cells with at most `h` outside and
-# `h_band` in the bands (this tutorial keeps the counts, to refine by doubling them). The band here covers the ellipse,
-# $x \in [0.6, 1.4]H$, $y \in [0.25, 0.75]H$, with ratio 2; `cell_sizes` measures the cell
-# diameters it gives (quick mesh: up to 66 um in the band, 132 um outside, against 88 um on
+# `h_band` in the bands (this tutorial keeps the counts, to refine by doubling them).
+# The band here covers the ellipse, $x \in [0.6, 1.4]H$, $y \in [0.25, 0.75]H$, with
+# ratio 2; `cell_sizes` measures the cell diameters it gives (quick mesh: up to 66 um in the band, 132 um outside, against 88 um on
 # the uniform mesh).
 
 # %%
