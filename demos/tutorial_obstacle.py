@@ -119,8 +119,8 @@ def ellipse(m: int = 32) -> SolidBoundary:
 # band_x=(lo, hi, h_band), band_y=...)` picks the fewest cells with at most `h` outside and
 # `h_band` in the bands (this tutorial keeps the counts, to refine by doubling them).
 # The band here covers the ellipse, $x \in [0.6, 1.4]H$, $y \in [0.25, 0.75]H$, with
-# ratio 2; `cell_sizes` measures the cell diameters it gives (quick mesh: up to 66 um in the band, 132 um outside, against 88 um on
-# the uniform mesh).
+# ratio 2; `cell_sizes` measures the cell diameters it gives (quick mesh: up to 66 um in
+# the band, 132 um outside, against 88 um on the uniform mesh).
 
 # %%
 GRADING = {"x": ("band", 0.6 * H, 1.4 * H, 2.0), "y": ("band", 0.25 * H, 0.75 * H, 2.0)}
