@@ -13,6 +13,7 @@ Usage:
     .venv/bin/python benchmarks/ch7_cost.py RUN_DIR [RUN_DIR ...] [--cycles 11] [--forces 4]
         [--fluids 2] [--note TEXT] [--json results/ch7_cost.json]
     .venv/bin/python benchmarks/ch7_cost.py --run-band-x LO,HI,NX --run-cycles C --out DIR
+        [--scene scenes/ch7_saliva.toml] [--set KEY=VALUE ...]
 
 The runs are made with the console script, e.g.
 ``.venv/bin/fsi-cutfem run scenes/ch7_newtonian.toml --set time.cycles=1 --out DIR``.
@@ -92,12 +93,16 @@ def run_cost(folder: Path) -> dict:
     return out
 
 
-def run_band_x(lo: float, hi: float, nx: int, cycles: float, out: Path) -> None:
-    """Run scenes/ch7_newtonian.toml on the band_x mesh (see the module docstring)."""
+def run_band_x(lo: float, hi: float, nx: int, cycles: float, out: Path,
+               scene: Path = ROOT / "scenes" / "ch7_newtonian.toml",
+               overrides: tuple[str, ...] = ()) -> None:
+    """Run a chapter-7 scene (default ``ch7_newtonian.toml``; ``ch7_saliva.toml`` for the
+    shear-thinning fluid) with ``--set``-style overrides on the band_x mesh (see the module
+    docstring)."""
     import fsi_cutfem  # noqa: F401  (dolfinx_solver first)
     from fsi_cutfem.scenes.runner import Simulation
     from fsi_cutfem.scenes.schema import _max_cell, _nodes, load_scene
-    sc = load_scene(ROOT / "scenes" / "ch7_newtonian.toml", [f"time.cycles={cycles!r}"])
+    sc = load_scene(Path(scene), [f"time.cycles={cycles!r}", *overrides])
     W, T = sc["domain"]["width"], sc["cilium"][0]["thickness"]
     h = _max_cell(_nodes(W, nx, [lo, hi, 3.0]), lo, hi)
     if not h < T / sc["mesh"]["cells_per_thickness"]:
@@ -114,6 +119,10 @@ def main(argv=None):
     ap.add_argument("--run-band-x", default=None, metavar="LO,HI,NX")
     ap.add_argument("--run-cycles", type=float, default=0.1)
     ap.add_argument("--out", default="output/ch7_band_x")
+    ap.add_argument("--scene", default=str(ROOT / "scenes" / "ch7_newtonian.toml"),
+                    help="the scene --run-band-x runs (default ch7_newtonian.toml)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="scene override for --run-band-x (repeatable), e.g. actuation.f1=2e5")
     ap.add_argument("--cycles", type=float, default=11.0)
     ap.add_argument("--forces", type=int, default=4)
     ap.add_argument("--fluids", type=int, default=2)
@@ -122,7 +131,8 @@ def main(argv=None):
     a = ap.parse_args(argv)
     if a.run_band_x:
         lo, hi, nx = a.run_band_x.split(",")
-        run_band_x(float(lo), float(hi), int(nx), a.run_cycles, Path(a.out))
+        run_band_x(float(lo), float(hi), int(nx), a.run_cycles, Path(a.out), Path(a.scene),
+                   tuple(a.set))
         return
     if not a.runs:
         ap.error("give run folders to read (or --run-band-x to make one)")
