@@ -14,7 +14,10 @@ tolerance and ``time.dt_max`` halved, and with the solid mesh refined (``cilium.
 * q, the net flow per cycle through the right boundary (zero in the closed box, where that
   boundary is a wall);
 * the cycle-mean tip position (the lean) and, in the channel, the mean flow velocity
-  q omega / H.
+  q omega / H;
+* the cycle-mean flow beside the cilium: <u_x>(y) on vertical lines between the cilium and
+  the side (from the fluid frames, 20 per cycle), its mean over the cilium's layer 0 <= y <= L
+  and the mean shear <u_x>(L) / L across that layer.
 
 The drift converges when every refinement changes it by less than ``DRIFT_TOL`` (10 %) in
 every common cycle: an error of first order in the refined size would change it by at least
@@ -51,7 +54,10 @@ JSON keys:
   ``cycles`` (complete cycles), ``drift_per_cycle`` (cycles 2..N, units of L),
   ``q_per_cycle`` (m^2), ``mean_tip_per_cycle`` ([x, y] per cycle, m),
   ``mean_velocity_per_cycle`` (q omega / H, m/s), ``drift_decay`` (:func:`decay_rate` of the
-  drift: ``ratio``, ``tau_s``, ``log_residual``, ``cycles_fitted``), ``steps``,
+  drift: ``ratio``, ``tau_s``, ``log_residual``, ``cycles_fitted``), ``mean_flow`` (per
+  vertical line ``"x=X"`` of :data:`PROFILE_X`, from the cycle-mean velocity profiles of the
+  fluid frames, :func:`flow_readings`: ``layer_velocity`` (m/s), ``layer_shear`` (1/s),
+  ``flux`` (m^2/s) per cycle), ``steps``,
   ``newton_mean``, ``dofs``, ``wall_s``, ``status``, ``dir``;
 * ``comparisons``: per refinement (``domain``, ``refinement``, ``reference``, ``refined``,
   ``cycles`` compared, ``drift_rel_change`` and ``q_rel_change`` per common cycle and their
@@ -99,7 +105,7 @@ CASES = [
     dict(name="channel", domain="channel", mesh="T/1.5", tolerance=0.75, dt_max=None,
          cells_across=3, cycles=8),
     dict(name="channel_T2", domain="channel", mesh="T/2", tolerance=0.75, dt_max=None,
-         cells_across=3, cycles=8),
+         cells_across=3, cycles=6),
     dict(name="box", domain="box", mesh="T/1.5", tolerance=0.75, dt_max=None,
          cells_across=3, cycles=6),
     dict(name="box_T2", domain="box", mesh="T/2", tolerance=0.75, dt_max=None,
@@ -122,6 +128,9 @@ PAIRS = [("mesh T/1.5 -> T/2", "{d}", "{d}_T2"),
          ("tolerance and dt_max halved", "{d}", "{d}_dt"),
          ("solid mesh T_c/3 -> T_c/6", "{d}", "{d}_solid")]
 DRIFT_TOL = 0.10
+#: vertical lines (x, m) of the cycle-mean velocity profiles: between the cilium (x = 0.5) and
+#: the side (wall or periodic image); x = 0 in the channel is midway between two cilia
+PROFILE_X = {"channel": [0.0, 0.25, 0.75], "box": [0.25, 0.75]}
 QUICK = dict(name="quick", domain="channel", mesh="coarse", tolerance=0.75, dt_max=None,
              cells_across=3, cycles=0.1)
 MACHINE_NOTE = ("wall_s: serial runs (one process) on a 2-core machine shared with other "
@@ -195,6 +204,83 @@ def relaxation_fit(t, x, start_frac: float = 0.1) -> dict:
         return out
     out.update(tau_s=float(tau), x_inf=float(xi), amplitude=float(a),
                fit_residual=float(np.max(np.abs(x[m] - f(t[m], xi, a, tau)))))
+    return out
+
+
+def read_vtu(path, names=("u",)) -> tuple[np.ndarray, dict]:
+    """Points (m, 3) and the named point arrays of an ASCII ``.vtu`` piece (as the runner's
+    ``dolfinx.io.VTKFile`` frames are written)."""
+    import xml.etree.ElementTree as ET
+    piece = ET.parse(path).getroot().find("UnstructuredGrid/Piece")
+    pts = np.array(piece.find("Points/DataArray").text.split(), dtype=float).reshape(-1, 3)
+    out = {}
+    for arr in piece.find("PointData"):
+        if arr.get("Name") in names:
+            v = np.array(arr.text.split(), dtype=float)
+            out[arr.get("Name")] = v.reshape(pts.shape[0], -1)
+    missing = set(names) - set(out)
+    if missing:
+        raise ValueError(f"{path}: no point arrays {sorted(missing)}")
+    return pts, out
+
+
+def line_profile(points, values, x0: float, y) -> np.ndarray:
+    """``values`` (one per point) on the vertical line x = ``x0`` (nodes within 1e-9 m of it:
+    a vertex line of the background mesh), linearly interpolated at ``y``."""
+    m = np.abs(points[:, 0] - x0) < 1e-9
+    if m.sum() < 2:
+        raise ValueError(f"no mesh nodes on the line x = {x0}")
+    yy, idx = np.unique(np.round(points[m, 1], 12), return_index=True)
+    return np.interp(y, yy, np.asarray(values)[m][idx])
+
+
+def frame_files(folder: Path) -> list[tuple[float, Path]]:
+    """(time, piece) of the fluid frames of a serial run folder (``fluid.pvd``)."""
+    import xml.etree.ElementTree as ET
+    root = ET.parse(folder / "fluid.pvd").getroot()
+    return [(float(d.get("timestep")), folder / d.get("file")) for d in root.iter("DataSet")]
+
+
+def mean_flow_profiles(folder: Path, period: float, xs, y) -> np.ndarray:
+    """Cycle-mean horizontal velocity <u_x>(x, y) on the vertical lines ``xs`` per complete
+    cycle, shape (N, len(xs), len(y)), from the fluid frames (``output.field_interval``
+    apart, piecewise linear in time between them: :func:`cycle_means`). Cached in
+    ``folder/mean_profiles.npz`` (re-read when the run has more frames)."""
+    xs, y = np.asarray(xs, dtype=float), np.asarray(y, dtype=float)
+    frames = frame_files(folder)
+    cache = folder / "mean_profiles.npz"
+    t = np.array([f[0] for f in frames])
+    prof = None
+    if cache.exists():
+        c = np.load(cache)
+        if (c["t"].shape == t.shape and np.allclose(c["t"], t) and np.array_equal(c["y"], y)
+                and np.array_equal(c["xs"], xs)):
+            prof = c["profiles"]
+    if prof is None:
+        prof = []
+        for _, f in frames:
+            pts, v = read_vtu(f)
+            prof.append([line_profile(pts, v["u"][:, 0], x0, y) for x0 in xs])
+        prof = np.array(prof)
+        np.savez(cache, t=t, y=y, xs=xs, profiles=prof)
+    return cycle_means(t, prof, period)
+
+
+def flow_readings(profiles: np.ndarray, xs, y, length: float) -> dict:
+    """Per cycle and line x: the mean horizontal velocity over the cilium's layer,
+    ``layer_velocity`` = (1/L) int_0^L <u_x> dy (m/s), the mean shear across it,
+    ``layer_shear`` = <u_x>(L) / L (1/s; u = 0 on the floor), and the flux
+    ``flux`` = int_0^H <u_x> dy (m^2/s). ``profiles``: :func:`mean_flow_profiles`."""
+    y = np.asarray(y, dtype=float)
+    m = y <= length * (1 + 1e-12)
+    uL = np.array([[np.interp(length, y, p) for p in cyc] for cyc in profiles])
+    out = {}
+    for j, x0 in enumerate(xs):
+        P = profiles[:, j, :]
+        out[f"x={x0:g}"] = {
+            "layer_velocity": (np.trapezoid(P[:, m], y[m], axis=1) / length).tolist(),
+            "layer_shear": (uL[:, j] / length).tolist(),
+            "flux": np.trapezoid(P, y, axis=1).tolist()}
     return out
 
 
@@ -375,8 +461,18 @@ def collect_case(case: dict, root: Path, quick: bool = False) -> dict | None:
     row.update({"mesh": case["mesh"], "n": sc["mesh"]["n"], "tolerance": sc["time"]["tolerance"],
                 "dt_max": sc["time"]["dt_max"], "cells_across": cil["cells_across"],
                 "solid_h": cil["thickness"] / cil["cells_across"]})
-    row.update(case_metrics(ts, sc["actuation"]["period"], cil["length"],
-                            sc["domain"]["height"], sc["metrics"]["periodicity_tolerance"]))
+    period, H = sc["actuation"]["period"], sc["domain"]["height"]
+    row.update(case_metrics(ts, period, cil["length"], H, sc["metrics"]["periodicity_tolerance"]))
+    row["mean_flow"] = None
+    if row["cycles"] and (folder / "fluid.pvd").exists():
+        xs = PROFILE_X[row["domain"]]
+        y = np.linspace(0.0, H, 201)
+        try:
+            prof = mean_flow_profiles(folder, period, xs, y)
+        except (OSError, ValueError) as e:  # frames missing or unreadable: say so, go on
+            print(f"    {case['name']}: no mean flow profiles ({e})", flush=True)
+        else:
+            row["mean_flow"] = flow_readings(prof[:row["cycles"]], xs, y, cil["length"])
     return row
 
 

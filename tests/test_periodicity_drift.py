@@ -122,3 +122,33 @@ def test_folder_state(mod, tmp_path):
     (d / "scene.json").write_text(json.dumps(other))
     with pytest.raises(SystemExit, match=r"\[time\] differs"):
         mod.folder_state(d, scene)
+
+
+def test_vtu_profile_and_flow_readings(mod, tmp_path):
+    """An ASCII .vtu piece is read back; a profile is taken on a vertex line; the layer
+    readings of a known mean profile u = 2 y (1 - y) (H = 1, L = 0.5) are its integrals."""
+    pts = np.array([[0.25, 0.0, 0], [0.25, 1.0, 0], [0.5, 0.5, 0], [0.25, 0.5, 0]])
+    u = np.c_[[0.0, 0.0, 9.0, 0.5], np.zeros(4), np.zeros(4)]
+    txt = lambda a: " ".join(f"{v:.17g}" for v in np.ravel(a))  # noqa: E731
+    (tmp_path / "f.vtu").write_text(
+        '<?xml version="1.0"?><VTKFile type="UnstructuredGrid"><UnstructuredGrid>'
+        '<Piece NumberOfPoints="4" NumberOfCells="0"><Points><DataArray type="Float64" '
+        f'NumberOfComponents="3" format="ascii">{txt(pts)}</DataArray></Points><PointData>'
+        f'<DataArray type="Float64" Name="u" NumberOfComponents="3" format="ascii">{txt(u)}'
+        '</DataArray></PointData></Piece></UnstructuredGrid></VTKFile>')
+    p, v = mod.read_vtu(tmp_path / "f.vtu")
+    np.testing.assert_array_equal(p, pts)
+    # on x = 0.25: nodes y = 0, 0.5, 1 with u = 0, 0.5, 0 (the node at x = 0.5 is left out)
+    np.testing.assert_allclose(mod.line_profile(p, v["u"][:, 0], 0.25, [0.25, 0.5, 0.75]),
+                               [0.25, 0.5, 0.25], rtol=1e-15)
+    with pytest.raises(ValueError, match="no point arrays"):
+        mod.read_vtu(tmp_path / "f.vtu", names=("p",))
+    y = np.linspace(0.0, 1.0, 201)
+    prof = (2 * y * (1 - y))[None, None, :] * np.array([1.0, -1.0])[:, None, None]
+    r = mod.flow_readings(prof, [0.25], y, 0.5)["x=0.25"]
+    # int_0^0.5 2 y (1 - y) dy = 1/6, over L: 1/3; int_0^1: 1/3; u(L)/L = 0.5 / 0.5 = 1.
+    # The trapezoid rule on h = 0.005 overestimates the mean of a parabola by h^2 |u''| / 12
+    # = 2.5e-5 * 4 / 12 = 8.3e-6, i.e. 2.5e-5 of 1/3 (both integrals)
+    np.testing.assert_allclose(r["layer_velocity"], [1 / 3, -1 / 3], rtol=3e-5)
+    np.testing.assert_allclose(r["flux"], [1 / 3, -1 / 3], rtol=3e-5)
+    np.testing.assert_allclose(r["layer_shear"], [1.0, -1.0], rtol=1e-12)
