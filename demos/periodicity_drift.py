@@ -177,20 +177,24 @@ def relative_changes(ref, fine) -> list[float]:
             for k in range(n)]
 
 
-def relaxation_fit(t, x, start_frac: float = 0.1) -> dict:
+def relaxation_fit(t, x, remaining: float = 0.6) -> dict:
     """Fit ``x(t) = x_inf - A exp(-t / tau)`` to the approach of a tip coordinate to its static
-    value (t >= ``start_frac`` * t_end, after the fast start-up modes).
+    value, over the samples where the remaining distance to the last value is below
+    ``remaining`` times the initial one (past the fast start-up of the higher modes).
 
     Returns ``tau_s``, ``x_inf`` (same unit as x), ``amplitude`` A and ``fit_residual`` (largest
-    |x - fit|); ``tau_s`` None if the fit fails or the record is shorter than 3 tau (the
-    approach is then not seen far enough to separate x_inf and tau).
+    |x - fit| over the fitted samples); ``tau_s`` None if the fit fails or the record is
+    shorter than 3 tau (the approach is then not seen far enough to separate x_inf and tau).
     """
     from scipy.optimize import curve_fit
     t = np.asarray(t, dtype=float)
     x = np.asarray(x, dtype=float)
     out = {"tau_s": None, "x_inf": None, "amplitude": None, "fit_residual": None}
-    m = t >= start_frac * t[-1]
-    if m.sum() < 5 or x[-1] == x[0]:
+    d = np.abs(x - x[-1])
+    if t.size < 5 or d[0] == 0:
+        return out
+    m = np.arange(t.size) >= int(np.argmax(d < remaining * d[0]))
+    if m.sum() < 5:
         return out
 
     def f(s, xi, a, tau):

@@ -88,10 +88,12 @@ def test_relaxation_fit(mod):
     t = np.linspace(0.0, 3.0, 301)
     x = 0.56 - 0.06 * np.exp(-t / 0.4) - 0.01 * np.exp(-t / 0.01)  # + a fast start-up mode
     f = mod.relaxation_fit(t, x)
-    # the fast mode is 0.01 exp(-0.3 / 0.01) ~ 1e-15 at the fit's start (t >= 0.3)
-    assert math.isclose(f["tau_s"], 0.4, rel_tol=1e-6)
-    assert math.isclose(f["x_inf"], 0.56, rel_tol=1e-9)
-    assert f["fit_residual"] < 1e-9
+    # the fit starts where less than 60 % of the initial distance 0.07 remains, at t = 0.14
+    # (0.06 exp(-t / 0.4) = 0.042): the fast mode is 0.01 exp(-14) = 8e-9 there, which
+    # perturbs tau and x_inf by about that relative to A = 0.06
+    assert math.isclose(f["tau_s"], 0.4, rel_tol=1e-5)
+    assert math.isclose(f["x_inf"], 0.56, rel_tol=1e-7)
+    assert f["fit_residual"] < 1e-7
     assert mod.relaxation_fit(t[:41], x[:41])["tau_s"] is None  # 0.4 s record < 3 tau
 
 
