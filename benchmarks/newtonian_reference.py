@@ -20,7 +20,6 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import csv
 import importlib.util
 import subprocess
 import sys
@@ -37,16 +36,16 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 def default_scene(steps: int = 30) -> dict:
     from _default_scene import default_scene_after
     sim, out, _ = default_scene_after(steps, MPI.COMM_SELF, "newtonian_ref_")
-    with open(out / "timeseries.csv") as f:
-        rows = [r for r in csv.DictReader(f)]
+    from fsi_cutfem.io import read_timeseries
+    ts = read_timeseries(out / "timeseries.csv")  # (skips the run-id line before the header)
     fsi = sim.fsi
     W = fsi.fluid.W
     u = fsi.fluid.w.sub(0).collapse().x.array
     p = fsi.fluid.w.sub(1).collapse().x.array
-    return {"default_t": np.array([float(r["t"]) for r in rows]),
-            "default_tip": np.array([[float(r["tip_x"]), float(r["tip_y"])] for r in rows]),
-            "default_Q": np.array([[float(r["Q_left"]), float(r["Q_right"])] for r in rows]),
-            "default_newton": np.array([int(r["newton"]) for r in rows]),
+    return {"default_t": ts["t"],
+            "default_tip": np.stack([ts["tip_x"], ts["tip_y"]], axis=1),
+            "default_Q": np.stack([ts["Q_left"], ts["Q_right"]], axis=1),
+            "default_newton": ts["newton"],
             "default_solid": fsi.solid.w.x.array.copy(),
             "default_u_norm": np.linalg.norm(u), "default_p_norm": np.linalg.norm(p),
             "default_fluid_dofs": W.dofmap.index_map.size_global}

@@ -8,7 +8,6 @@ cell sums, the model's stress expression), which changes round-off (~1e-16 per o
 the Newton iterations are the same, so the states agree to ~1e-13.
 """
 
-import csv
 import importlib.util
 import sys
 from pathlib import Path
@@ -16,6 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mpi4py import MPI
+
+from fsi_cutfem.io import read_timeseries
 
 ROOT = Path(__file__).resolve().parents[1]
 REF = ROOT / "tests" / "data" / "newtonian_reference.npz"
@@ -35,15 +36,11 @@ def test_default_scene_first_30_steps(ref):
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from _default_scene import default_scene_after
     sim, out, _ = default_scene_after(30, MPI.COMM_SELF, "newtonian_test_")
-    with open(out / "timeseries.csv") as f:
-        rows = list(csv.DictReader(f))
-    assert [int(r["newton"]) for r in rows] == list(ref["default_newton"])
-    t = np.array([float(r["t"]) for r in rows])
-    assert _rel(t, ref["default_t"]) < 1e-12
-    tip = np.array([[float(r["tip_x"]), float(r["tip_y"])] for r in rows])
-    assert _rel(tip, ref["default_tip"]) < 1e-12
-    Q = np.array([[float(r["Q_left"]), float(r["Q_right"])] for r in rows])
-    assert _rel(Q, ref["default_Q"]) < 1e-12
+    ts = read_timeseries(out / "timeseries.csv")  # (skips the run-id line before the header)
+    assert list(ts["newton"]) == list(ref["default_newton"])
+    assert _rel(ts["t"], ref["default_t"]) < 1e-12
+    assert _rel(np.stack([ts["tip_x"], ts["tip_y"]], axis=1), ref["default_tip"]) < 1e-12
+    assert _rel(np.stack([ts["Q_left"], ts["Q_right"]], axis=1), ref["default_Q"]) < 1e-12
     assert _rel(sim.fsi.solid.w.x.array, ref["default_solid"]) < 1e-12
     u = np.linalg.norm(sim.fsi.fluid.w.sub(0).collapse().x.array)
     assert _rel(u, ref["default_u_norm"]) < 1e-12

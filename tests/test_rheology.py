@@ -279,23 +279,52 @@ def test_carreau_parallel_equals_serial(comm):
     assert e < 3e-3 and tip[0] > 0
 
 
-def test_saliva_cilium_steps_converge_from_an_impulsive_start():
-    """The chapter-7 cilium in saliva (eta_0 / eta_inf = 7e4, n = 0.2), three steps of 1e-5 s
-    from rest (``demos/shear_thinning.py``'s ``CILIUM_STEP_SCENE``). The quadratic predictor's
-    extrapolation through the impulsive start puts the third step's first iterate where
-    Newton diverges (residual 357 after 40 iterations, measured); the step is then retried
-    from the last state, where it converges in 2. Without that retry the third step fails."""
+def test_saliva_cilium_newton_through_the_start_and_a_stroke_switch():
+    """The chapter-7 cilium in saliva (eta_0 / eta_inf = 7e4, n = 0.2; ``demos/
+    shear_thinning.py``'s ``CILIUM_STEP_SCENE`` with the saliva preset), steps of 1e-5 s from
+    rest with the two-stroke force switched after three steps (dt1 = 3e-5 s).
+
+    * From rest (step 1) Newton converges (measured 13 iterations at max_newton 40).
+    * Step 3: the quadratic predictor extrapolates through the impulsive start to an iterate
+      where Newton diverges (residual 357 after 40 iterations, measured); the "auto" starts
+      retry from the last state, which converges in 2.
+    * Step 4, after the switch: from the last state (the forward stroke's flow) Newton
+      diverges at any dt (measured down to 8e-8 s on the ch7 scene); from rest it converges
+      in about 5, as the runner starts it after a jump (start="rest")."""
     import importlib.util
+    import json
+    import tempfile
     from pathlib import Path
+
+    from fsi_cutfem.scenes.runner import Simulation
+    from fsi_cutfem.scenes.schema import validate_scene
+    from fsi_cutfem.solvers.monolithic import FSINewtonError
     spec = importlib.util.spec_from_file_location(
         "shear_thinning", Path(__file__).resolve().parents[1] / "demos" / "shear_thinning.py")
     st = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(st)
-    out = st._cilium_steps(7e4, 3, False)
-    assert "failed" not in out, out.get("failed")
-    # measured 13 from rest (the fluid starts at zero shear rate, eta = eta_0), then 2-3; the
-    # bounds leave room for round-off in the cut but fail on a stalled or diverging Newton
-    assert out["iterations"][0] <= 20 and max(out["iterations"][1:]) <= 6, out["iterations"]
-    # converged: the last residual of every step is far below its first (both N/m)
-    for res in out["residuals"][1:]:
-        assert max(res[-1]) < 1e-4 * max(res[0]), res
+    sc = json.loads(json.dumps(st.CILIUM_STEP_SCENE))
+    sc["fluid"] = {"model": "carreau", "preset": "saliva"}
+    sc["actuation"].update({"dt1": 3e-5, "dt2": 6e-5})
+    sc["time"].update({"max_newton": 20, "dt_max": 1e-5})
+    sc["output"].update({"field_interval": 1e-5, "checkpoint_interval": 1e-5})
+    sim = Simulation(validate_scene(sc), out=Path(tempfile.mkdtemp()) / "run",
+                     comm=MPI.COMM_SELF, progress=False)
+    fsi = sim.fsi
+    reps = [fsi.step(k * 1e-5) for k in (1, 2, 3)]
+    # bounds: measured 13, 3, 2; they fail on a stalled or diverging Newton
+    assert reps[0].iterations <= 20 and reps[1].iterations <= 6
+    assert reps[2].iterations <= 6 and reps[2].retried_iterations > 0
+    tip = sim.scene["cilium"][0]
+    X_tip = [tip["x"], tip["length"]]
+    x3 = fsi.tip_displacement(X_tip)[0]
+    assert x3 > 0  # the forward stroke (+x) moved the tip forward
+    state = fsi.get_state()
+    with pytest.raises(FSINewtonError):
+        fsi.step(4e-5, start="last")
+    fsi.set_state(state)
+    rep = fsi.step(4e-5, start="rest")
+    assert rep.retried_iterations == 0 and rep.iterations <= 10, rep.iterations
+    # (converged by the solver's own test: else it raises FSINewtonError)
+    # the force reversed (the return stroke along -x): the tip moves back at once
+    assert fsi.tip_displacement(X_tip)[0] < x3

@@ -750,6 +750,9 @@ class Simulation:
         steps_here = 0
         self._bar = (RunProgress(self.fsi.t, self.t_end, model_step(self.scene["time"]))
                      if self.progress and comm.rank == 0 else None)
+        # the step after a jump of the load starts a nonlinear fluid at rest (see
+        # MonolithicFSI.step; a run resumed at a jump gets there through the "auto" starts)
+        after_jump = False
         try:
             while self.fsi.t < self.t_end * (1 - 1e-12):
                 t = self.fsi.t
@@ -762,7 +765,8 @@ class Simulation:
                 state = self.fsi.get_state()
                 w0 = time.perf_counter()
                 try:
-                    rep = self.fsi.step(t_new)
+                    rep = self.fsi.step(t_new, start="rest" if after_jump
+                                        and not self.fsi.model.linear else "auto")
                 except (FSINewtonError, ThinSolidError) as e:
                     # a thin-solid failure can come from an overshooting iterate of a large
                     # step (the default scene recovers from such steps by halving), or be
@@ -782,7 +786,8 @@ class Simulation:
                     continue
                 # the load jumps now: start small again (t_new may end an ulp short of the
                 # switch when an output time rounds below it; it counts as the switch)
-                if self.sp.program.next_switch(t_new) != switch:
+                after_jump = self.sp.program.next_switch(t_new) != switch
+                if after_jump:
                     self.ctrl.restart()
                 step += 1
                 steps_here += 1

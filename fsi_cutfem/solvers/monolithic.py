@@ -567,43 +567,79 @@ class MonolithicFSI:
         return J, R
 
     # ------------------------------------------------------------------------ Newton step
-    def step(self, t_new: float) -> StepReport:
+    def step(self, t_new: float, start: str = "auto") -> StepReport:
         """Advance from ``self.t`` to ``t_new`` by one backward-Euler step (loads at t_new).
 
-        The step size dt = t_new - t may change from step to step (adaptive stepping). The
-        Newton iteration starts from the extrapolation of the last time levels (predictor:
-        quadratic through three levels with ``predictor_order=2``, the default; linear
-        through two with 1; the interface is re-cut there), which saves one to two
-        iterations when the motion is smooth. When Newton fails from the extrapolated state,
-        the step is retried once from the last state (no predictor) before it counts as
-        failed: after an impulsive start or a jump of the load the extrapolation can put a
-        shear-thinning fluid's velocity gradient far from the solution, where Newton does not
-        converge although it does from the last state (measured on the chapter-7 saliva
-        cilium: ``demos/shear_thinning.py newton``); the report's ``retried_iterations``
-        counts the first attempt. On :class:`FSINewtonError` or :class:`ThinSolidError` the
-        state is left at the failed iterate: restore it with :meth:`set_state`.
-        """
-        if not (self.predictor and self._rate is not None):
-            return self._advance(t_new, predict=False)
-        start = self.get_state()
-        try:
-            return self._advance(t_new, predict=True)
-        except FSINewtonError as e:
-            wasted = self._iterations_tried
-            if self.comm.rank == 0:
-                _log.info("t = %.6g s: Newton from the extrapolated state failed (%s); the step "
-                          "is retried from the last state", t_new, e)
-            try:
-                self.set_state(start)  # re-cuts at the last state
-            except Exception:  # (collective) the last state does not cut either: the failure
-                raise e from None  # stands as it was
-        rep = self._advance(t_new, predict=False)
-        rep.retried_iterations = wasted
-        return rep
+        The step size dt = t_new - t may change from step to step (adaptive stepping).
 
-    def _advance(self, t_new: float, predict: bool) -> StepReport:
+        Args:
+            t_new: the time to step to [s].
+            start: the Newton iteration's first iterate, and what is tried when Newton fails
+                from it (each start at most once, in this order, before the step counts as
+                failed):
+
+                * ``"auto"``: the extrapolation of the last time levels (predictor: quadratic
+                  through three levels with ``predictor_order=2``, the default; linear
+                  through two with 1; the interface re-cut there), which saves one to two
+                  iterations when the motion is smooth; then the last state; then, for a
+                  nonlinear fluid, the fluid at rest (velocity and pressure 0) beside the
+                  solid's last state;
+                * ``"rest"``: the fluid at rest, then the last state: for the step after a
+                  jump of the load with a nonlinear fluid (the scene runner passes it there).
+                  Inertialess flow answers a reversed force at once; from the last state's
+                  velocity field, now pointing the wrong way, Newton with a strongly
+                  shear-thinning fluid diverges at any dt, from rest it converges in a few
+                  iterations, as at the start of a run (the saliva cilium at a stroke
+                  switch: ``tests/test_rheology.py``);
+                * ``"last"``: the last state only.
+
+        The report's ``retried_iterations`` counts the iterations of failed starts. On
+        :class:`FSINewtonError` or :class:`ThinSolidError` the state is left at the failed
+        iterate: restore it with :meth:`set_state`.
+        """
+        nonlinear = not self.model.linear
+        if start == "auto":
+            starts = (["predicted"] if self.predictor and self._rate is not None else []) \
+                + ["last"] + (["rest"] if nonlinear else [])
+        elif start == "rest":
+            starts = ["rest", "last"]
+        elif start == "last":
+            starts = ["last"]
+        else:
+            raise ValueError(f"start must be 'auto', 'rest' or 'last', got {start!r}")
+        if len(starts) == 1:
+            return self._advance(t_new, predict=False)
+        state0 = self.get_state()
+        wasted = 0
+        for k, how in enumerate(starts):
+            if k > 0:
+                try:
+                    self.set_state(state0)  # re-cuts at the last state
+                except Exception:  # (collective) the last state does not cut either: the
+                    raise failure from None  # failure stands as it was
+            fluid_n = None
+            if how == "rest":
+                fluid_n = self.fluid.w.x.array.copy()
+                self.fluid.w.x.array[:] = 0.0
+            try:
+                rep = self._advance(t_new, predict=how == "predicted", fluid_n=fluid_n)
+            except FSINewtonError as e:
+                if k == len(starts) - 1:
+                    raise
+                failure = e
+                wasted += self._iterations_tried
+                if self.comm.rank == 0:
+                    _log.info("t = %.6g s: Newton from the %s state failed (%s); the step is "
+                              "retried from the %s state", t_new,
+                              "extrapolated" if how == "predicted" else how, e, starts[k + 1])
+                continue
+            rep.retried_iterations = wasted
+            return rep
+
+    def _advance(self, t_new: float, predict: bool, fluid_n=None) -> StepReport:
         """One Newton solve of the step to ``t_new``, from the extrapolated state when
-        ``predict`` (see :meth:`step`)."""
+        ``predict`` (see :meth:`step`), else from the current one; ``fluid_n``: the last
+        fluid state when the current one is not it (the rest start), for the step's rate."""
         dt = float(t_new - self.t)
         if not (dt > 0 and np.isfinite(dt)):
             raise ValueError(f"step must advance in time: t = {self.t}, t_new = {t_new}")
@@ -611,7 +647,7 @@ class MonolithicFSI:
         self.solid.dt.value = dt
         self.solid.set_time(t_new)
         self.d_n = self.solid.w.x.array.copy()
-        xf_n = self.fluid.w.x.array.copy()
+        xf_n = self.fluid.w.x.array.copy() if fluid_n is None else fluid_n
         rep = StepReport(t=t_new, iterations=0)
         tim = {"cut": 0.0, "assemble": 0.0, "factor": 0.0, "solve": 0.0}
         if predict:
