@@ -62,8 +62,10 @@ JSON keys:
 * ``comparisons``: per refinement (``domain``, ``refinement``, ``reference``, ``refined``,
   ``cycles`` compared, ``drift_rel_change`` and ``q_rel_change`` per common cycle and their
   maxima ``drift_max_rel_change``, ``q_max_rel_change``);
-* ``converged``: true when every comparison's ``drift_max_rel_change`` < ``drift_tol``, None
-  while no comparison is complete; ``drift_tol``;
+* ``converged``: true when every planned comparison (mesh, step, solid mesh; channel and
+  box) is complete with ``drift_max_rel_change`` < ``drift_tol``, false as soon as one is
+  not, None otherwise; ``missing_refinements`` (the planned comparisons not complete);
+  ``drift_tol``;
 * ``relaxation``: per domain the small-force run's ``tau_s``, ``tip_x_inf`` (m),
   ``deflection`` (m), ``fit_residual`` (m), ``force`` (N m^-3), ``status``, ``wall_s``;
 * ``mechanism``: ``period_s``, ``drift_tau_s`` and ``relaxation_tau_s`` per domain,
@@ -372,6 +374,10 @@ def folder_state(folder: Path, scene: dict) -> str:
         if k == "time":
             a, b = ({x: v for x, v in (d or {}).items() if x not in ("end", "cycles")}
                     for d in (a, b))
+        if isinstance(a, dict) and isinstance(b, dict):
+            # a key the stored scene lacks came into the schema after that run, which ran
+            # with the behaviour its default now names (e.g. fluid.kappa_viscosity)
+            b = {x: v for x, v in b.items() if x in a}
         if a != b:
             raise SystemExit(f"{folder} holds a run of another scene (section [{k}] differs): "
                              "move it away or choose another --out")
@@ -485,14 +491,18 @@ def _fmt(v, f="{:.3g}"):
     return "n/a" if v is None else f.format(v)
 
 
-def conclusion(cases: dict, comps: list[dict], converged, relax: dict) -> str:
+def conclusion(cases: dict, comps: list[dict], converged, relax: dict,
+               missing: list[str] = ()) -> str:
     parts = []
     for c in comps:
         parts.append(f"{c['domain']}, {c['refinement']}: drift changes by at most "
                      f"{_fmt(c['drift_max_rel_change'], '{:.1%}')} over cycles {c['cycles']}"
                      + (f", q by at most {_fmt(c['q_max_rel_change'], '{:.1%}')}"
                         if c["q_rel_change"] else ""))
-    if converged is None:
+    if converged is None and comps:
+        head = (f"Not decided yet: the refinements finished so far change the drift by less "
+                f"than {DRIFT_TOL:.0%} per cycle; still to run: {'; '.join(missing)}.")
+    elif converged is None:
         head = "Not decided yet: no refined case has finished a complete comparison."
     elif converged:
         head = (f"The drift converges (every refinement changes it by less than "
@@ -528,7 +538,7 @@ def plot(cases: list[dict], path: Path) -> Path | None:
         "mean tip x [m]": {c["name"]: pad([m[0] for m in c["mean_tip_per_cycle"]], 1)
                            for c in rows},
         "mean tip y [m]": {c["name"]: pad([m[1] for m in c["mean_tip_per_cycle"]], 1)
-                           for c in rows}}, path, xlabel="cycle", logx=False)
+                           for c in rows}}, path, xlabel="cycle [-]", logx=False)
 
 
 def main(argv=None):
@@ -565,7 +575,12 @@ def main(argv=None):
     done = {r["name"]: r for r in runs if r["status"] == "finished"}
     comps = comparisons(done)
     ch = [v["drift_max_rel_change"] for v in comps if v["drift_max_rel_change"] is not None]
-    converged = None if not ch else bool(max(ch) < DRIFT_TOL)
+    planned = [f"{d}, {what}" for d in ("channel", "box") for what, _, _ in PAIRS]
+    missing = [p for p in planned
+               if p not in {f"{c['domain']}, {c['refinement']}" for c in comps}]
+    # decided only on every planned refinement: a failing one decides "not converged" early
+    converged = (False if ch and max(ch) >= DRIFT_TOL
+                 else None if missing or not ch else True)
     mech = {"period_s": 1.0 / (R4 * 1e4),
             "drift_tau_s": {d: done[d]["drift_decay"]["tau_s"] for d in ("channel", "box")
                             if d in done},
@@ -576,8 +591,9 @@ def main(argv=None):
     if "channel" in done:
         mech["mean_velocity_channel"] = done["channel"]["mean_velocity_per_cycle"]
     data = {"R4": R4, "quick": bool(a.quick), "cases": runs, "comparisons": comps,
-            "converged": converged, "drift_tol": DRIFT_TOL, "relaxation": relax,
-            "mechanism": mech, "conclusion": conclusion(done, comps, converged, relax),
+            "converged": converged, "drift_tol": DRIFT_TOL, "missing_refinements": missing,
+            "relaxation": relax, "mechanism": mech,
+            "conclusion": conclusion(done, comps, converged, relax, missing),
             "machine_note": MACHINE_NOTE}
     png = plot(runs, path.with_suffix(".png"))
     write_json(path, data)
