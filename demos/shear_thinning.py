@@ -5,7 +5,7 @@ The fluid model is :class:`fsi_cutfem.forms.rheology.Carreau`, eta(gamma_dot) = 
 (eta_0 - eta_inf) (1 + (lambda gamma_dot)^2)^((n - 1) / 2) (the usual form; the module doc of
 ``fsi_cutfem.forms.rheology`` says why not eq. 2.6 as printed).
 
-Studies (positional ``STUDY``; default ``all`` = channel, newton, kappa, cost, scaling):
+Studies (positional ``STUDY``; default ``all`` = channel, newton, kappa, cost, scaling, ch7):
 
 * ``channel``: pressure-driven plane channel flow (the pressure gradient G as a body force,
   walls no-slip, inflow/outflow the exact profile) against the semi-analytic profile of
@@ -37,6 +37,10 @@ Studies (positional ``STUDY``; default ``all`` = channel, newton, kappa, cost, s
   (eta = 1 Pa s, f0 = 4e3): the largest difference of the scaled curves over t f0 L / eta_* <=
   1, relative to the base's largest scaled velocity (the step-force study's collapse measure).
 
+* ``ch7``: the chapter-7 two-stroke result (thesis 7.1, figures 7.4, 7.6) collected from the
+  run folders ``output/ch7/{newtonian,saliva}_f{F1}_band`` (:func:`study_ch7`; the runs take
+  hours each and are made by the command it lists for each missing one).
+
 Usage:
     .venv/bin/python demos/shear_thinning.py [STUDY] [--quick] [--json PATH]
 
@@ -50,16 +54,27 @@ keeps the others):
   of the last iterations}), ``continuation`` ({ratio: stages}), ``cilium`` ({ratio:
   {"iterations" per step, "residuals" [fluid, solid] per iteration and step,
   "retried_iterations" per step (those of a failed first attempt from the predictor's
-  extrapolation, see ``MonolithicFSI.step``), "failed" (the message, if a step failed)}}), ``cilium_line_search`` (the same at 7e4 with the line search).
+  extrapolation, see ``MonolithicFSI.step``), "failed" (the message, if a step failed)}}),
+  ``cilium_line_search`` (the same at 7e4 with the line search).
 * ``kappa``: ``{ratio: {choice: {"factor": [...], "err_u": {h: [...]}, "kappa_range": [min,
   max] of kappa_K over the cut cells}}}``, ``accurate_factor_range`` ({ratio: {choice: [lo,
   hi] of the factors whose error is within 2x of the best of all choices at the finest h}}),
   ``h``.
 * ``cost_ratio`` (Carreau / Newtonian time per step), ``newton_ratio``, ``cost`` ({model:
   {"steps", "newton_per_step", "seconds_per_step", "ranks"}}).
+* ch7 (top level): ``f1`` (the values with a run), ``q_newtonian``, ``q_carreau`` (the net flow
+  [m^2] of the last complete cycle per f1, None without a run), ``efficiency_newtonian``,
+  ``efficiency_carreau`` (of that cycle: net flow / flow moved both ways), ``cycles_to_periodic``
+  ({run: the run's periodic_after_cycle, None while not periodic}), ``runs`` ({run: per-cycle
+  q, efficiency, periodicity change, status, cycles, steps, wall time}), ``missing`` (the
+  commands of the runs not made yet).
 * ``scaling``: ``cases`` (name, eta (the scale eta_*), f0, ``gamma_dot_star``, steps,
-  status, ``u0_scaled``), ``curves`` ({name: {t, tip_u}}), ``collapse_vs_newtonian`` ({name:
-  max relative difference}), ``collapse_spread`` (its largest value), ``u0_scaled_spread``.
+  status, ``u0_scaled``, ``eta_cilium``), ``curves`` ({name: {t, tip_u}}),
+  ``collapse_vs_newtonian`` ({name: max relative difference}), ``collapse_spread`` (its
+  largest value), ``u0_scaled_spread``; the same collapse with the viscosity the cilium sees
+  instead of eta_* (``eta_cilium``: the median over the run of the time series' eta_min, the
+  viscosity at the most sheared point): ``collapse_vs_newtonian_eta_cilium``,
+  ``collapse_spread_eta_cilium``.
 """
 
 from __future__ import annotations
@@ -406,18 +421,93 @@ def study_scaling(quick: bool) -> dict:
     ok = [c for c in cases[1:] if c["status"] == "finished"]
     collapse = {c["name"]: sf._interp_rel(c, base, scaled, 0.0, 1.0) for c in ok}
     u0 = [c["u0_scaled"] for c in ok]
+    # why (not) collapsed: the viscosity the cilium actually sees. eta_min of the time series
+    # is the viscosity at the most sheared point (at the cilium); its median over the run is
+    # a measured scale, against eta_* read at the stress f0 L
+    from fsi_cutfem.io import read_timeseries
+    seen = {}
+    for c in ok:
+        ts = read_timeseries(out_dir / c["name"] / "timeseries.csv")
+        eta_c = float(np.median(ts["eta_min"][1:]))
+        c["eta_cilium"] = eta_c
+        seen[c["name"]] = {**c, "eta": eta_c, "t_visc": eta_c / (c["f0"] * c["L"])}
+    collapse_seen = {n: sf._interp_rel(c, base, scaled, 0.0, 1.0) for n, c in seen.items()}
     return {"model": SCALING_MODEL.parameters, "G": G, "L": L,
             "cases": [{k: v for k, v in c.items() if k not in ("t", "tip_u")} for c in cases],
             "curves": {c["name"]: {"t": c["t"], "tip_u": c["tip_u"]} for c in cases},
             "collapse_vs_newtonian": collapse,
             "collapse_spread": max(collapse.values()) if collapse else None,
+            "eta_cilium": {n: c["eta"] for n, c in seen.items()},
+            "collapse_vs_newtonian_eta_cilium": collapse_seen,
+            "collapse_spread_eta_cilium": (max(collapse_seen.values()) if collapse_seen
+                                           else None),
             "u0_scaled": {c["name"]: c["u0_scaled"] for c in cases},
             "u0_scaled_spread": (max(u0 + [base["u0_scaled"]]) / min(u0 + [base["u0_scaled"]])
                                  - 1.0) if u0 else None}
 
 
+# ---------------------------------------------------------------------------- ch7
+#: the f1 values of figure 7.6 [N m^-3] and the run folders the ch7 study reads
+CH7_F1 = (2e5, 3e5, 4e5, 5e5)
+CH7_FLUIDS = {"newtonian": "ch7_newtonian.toml", "carreau": "ch7_saliva.toml"}
+
+
+def ch7_folder(fluid: str, f1: float) -> Path:
+    name = "saliva" if fluid == "carreau" else fluid
+    return ROOT / "output" / "ch7" / f"{name}_f{f1 / 1e5:g}e5_band"
+
+
+def ch7_command(fluid: str, f1: float, cycles: int = 11) -> str:
+    return (f".venv/bin/python benchmarks/ch7_cost.py --run-band-x 0.00035,0.0007,98 "
+            f"--run-cycles {cycles} --scene scenes/{CH7_FLUIDS[fluid]} --set actuation.f1={f1:g} "
+            f"--out {ch7_folder(fluid, f1).relative_to(ROOT)}")
+
+
+def study_ch7(quick: bool) -> dict:
+    """Thesis 7.1, figures 7.4 and 7.6: net flow per cycle and efficiency of the two-stroke
+    cilium in the Newtonian fluid and in saliva, read from the run folders that
+    :func:`ch7_command` makes (``benchmarks/ch7_cost.py --run-band-x``: the chapter-7 scene on
+    a mesh 3x finer only over the x range the cilium sweeps, measured equal to the shipped
+    mesh to 4e-5 in q over the first cycle: ``results/ch7_cost.json``). A run takes hours
+    (that file), so this study collects, it does not run: a missing or short run is listed
+    with its command. ``quick`` changes nothing."""
+    runs, missing = {}, []
+    for fluid in CH7_FLUIDS:
+        for f1 in CH7_F1:
+            d = ch7_folder(fluid, f1)
+            try:
+                sm = json.loads((d / "summary.json").read_text())
+            except (OSError, ValueError):
+                missing.append(ch7_command(fluid, f1))
+                continue
+            runs[f"{fluid}_f1={f1:g}"] = {
+                "fluid": fluid, "f1": f1, "dir": str(d.relative_to(ROOT)),
+                "status": sm.get("status"), "cycles": sm.get("cycles"),
+                "q_per_cycle": sm.get("q_per_cycle"),
+                "efficiency_per_cycle": sm.get("efficiency"),
+                "periodicity_change": sm.get("periodicity_change"),
+                "periodic_after_cycle": sm.get("periodic_after_cycle"),
+                "steps": sm.get("steps"), "newton_mean": sm.get("newton_iterations_mean"),
+                "wall_time_s": sm.get("wall_time_s"), "dofs": sm.get("dofs")}
+    f1s = sorted({r["f1"] for r in runs.values()})
+
+    def last(fluid, key):
+        out = []
+        for f1 in f1s:
+            r = runs.get(f"{fluid}_f1={f1:g}")
+            out.append(r[key][-1] if r and r.get(key) else None)
+        return out
+    return {"runs": runs, "f1": f1s,
+            "q_newtonian": last("newtonian", "q_per_cycle"),
+            "q_carreau": last("carreau", "q_per_cycle"),
+            "efficiency_newtonian": last("newtonian", "efficiency_per_cycle"),
+            "efficiency_carreau": last("carreau", "efficiency_per_cycle"),
+            "cycles_to_periodic": {n: r["periodic_after_cycle"] for n, r in runs.items()},
+            "missing": missing}
+
+
 STUDIES = {"channel": study_channel, "newton": study_newton, "kappa": study_kappa,
-           "cost": study_cost, "scaling": study_scaling}
+           "cost": study_cost, "scaling": study_scaling, "ch7": study_ch7}
 
 
 def main(argv=None):
@@ -438,7 +528,7 @@ def main(argv=None):
         res = STUDIES[name](a.quick)
         if name == "channel":
             data["channel"] = res
-        elif name == "cost":
+        elif name in ("cost", "ch7"):  # their keys at the top level (issue 19's names)
             data.update(res)
         else:
             data[name] = res
