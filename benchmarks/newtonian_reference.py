@@ -1,8 +1,10 @@
 """Reference states of two Newtonian FSI runs, for the "Newtonian results do not move" test.
 
-Written once on the commit before the fluid-model layer (issue 19) and stored in
+Written on main before the fluid-model layer was merged (commit 6f8c70c: with the cut
+and run-folder fixes of issue 25, without issue 19's fluid models) and stored in
 ``tests/data/newtonian_reference.npz``; ``tests/test_newtonian_reference.py`` recomputes both runs
-with today's code and requires agreement to 1e-12 relative.
+with today's code and requires agreement to 1e-12 relative (the fluid quantities to their
+round-off floor: see the test).
 
 * ``default``: ``scenes/default.toml`` for its first 30 steps (serial): per step t, the tip
   position and the section fluxes Q_left/Q_right; the final solid state vector and the norms
