@@ -415,10 +415,22 @@ def r_shear_thinning(d):
             ["mesh", "h", "err_u", "rate", "angle [deg]"], rows)
     nw = get(d, "newton", default=None)
     if isinstance(nw, dict):
-        rows = [[k, len(v), v[-1] if v else None] for k, v in nw.items()
-                if isinstance(v, list) and all(isinstance(x, (int, float)) for x in v)]
-        text += "\nNewton on the fitted channel, per eta_0 / eta_inf:\n\n" + table(
-            ["eta_0 / eta_inf", "residuals", "last residual"], rows)
+        chn = nw.get("channel") if isinstance(nw.get("channel"), dict) else nw
+        cil = nw.get("cilium") if isinstance(nw.get("cilium"), dict) else {}
+        rows = []
+        for k, v in chn.items():
+            if not (isinstance(v, list) and all(isinstance(x, (int, float)) for x in v)):
+                continue
+            q = get(nw, "quadratic", k, default=None) or []
+            c = cil.get(k) if isinstance(cil.get(k), dict) else {}
+            rows.append([k, len(v), v[-1] if v else None, q[-1] if q else None,
+                         " ".join(str(i) for i in c.get("iterations", [])) or None,
+                         " ".join(str(i) for i in c.get("retried_iterations", [])) or None])
+        text += ("\nNewton per eta_0 / eta_inf: the fitted channel from rest (iterations, "
+                 "last residual, last r_k+1 / r_k^2) and the first steps of the chapter-7 "
+                 "cilium (iterations per step; those of failed starts):\n\n" + table(
+                     ["eta_0 / eta_inf", "channel its", "last residual", "r_k+1 / r_k^2",
+                      "cilium its", "cilium retried"], rows))
     acc = get(d, "kappa", "accurate_factor_range", default=None)
     if isinstance(acc, dict):
         choices = sorted({c for v in acc.values() if isinstance(v, dict) for c in v})
@@ -433,10 +445,25 @@ def r_shear_thinning(d):
             ["model", "steps", "Newton/step", "s/step"], rows)
     pairs = [(k, get(d, k)) for k in ("cost_ratio", "newton_ratio") if k in d]
     if isinstance(get(d, "scaling", default=None), dict):
-        pairs += [("step-force collapse spread", get(d, "scaling", "collapse_spread")),
+        pairs += [("step-force collapse spread (eta at f0 L)",
+                   get(d, "scaling", "collapse_spread")),
+                  ("step-force collapse spread (viscosity seen at the cilium)",
+                   get(d, "scaling", "collapse_spread_eta_cilium")),
                   ("u0_scaled spread", get(d, "scaling", "u0_scaled_spread"))]
     if pairs:
         text += "\n" + kv_table(pairs)
+    runs = get(d, "runs", default=None)
+    if isinstance(runs, dict) and runs:
+        rows = [[n, get(r, "status"), get(r, "cycles"),
+                 " ".join(fmt(x) for x in (get(r, "q_per_cycle", default=[]) or [])),
+                 " ".join(fmt(x) for x in (get(r, "efficiency_per_cycle", default=[]) or [])),
+                 get(r, "periodic_after_cycle")] for n, r in runs.items()]
+        text += ("\nChapter 7 (two-stroke cilium, figures 7.4 and 7.6), per run:\n\n"
+                 + table(["run", "status", "cycles", "q per cycle [m^2]", "efficiency per cycle",
+                          "periodic after cycle"], rows))
+    miss = get(d, "missing", default=None)
+    if isinstance(miss, list) and miss:
+        text += f"\nChapter-7 runs not made yet: {len(miss)} (commands in the file's `missing`).\n"
     return text or generic(d)
 
 
