@@ -290,7 +290,8 @@ def test_saliva_cilium_newton_through_the_start_and_a_stroke_switch():
       retry from the last state, which converges in 2.
     * Step 4, after the switch: from the last state (the forward stroke's flow) Newton
       diverges at any dt (measured down to 8e-8 s on the ch7 scene); from rest it converges
-      in about 5, as the runner starts it after a jump (start="rest")."""
+      in about 5, as the runner starts it after a jump (start="rest"); the step after it
+      starts from the last state (no extrapolation through the jump)."""
     import importlib.util
     import json
     import tempfile
@@ -326,5 +327,8 @@ def test_saliva_cilium_newton_through_the_start_and_a_stroke_switch():
     rep = fsi.step(4e-5, start="rest")
     assert rep.retried_iterations == 0 and rep.iterations <= 10, rep.iterations
     # (converged by the solver's own test: else it raises FSINewtonError)
+    # the next step does not extrapolate through the jump (its predicted start failed)
+    nxt = fsi.step(5e-5)
+    assert nxt.retried_iterations == 0 and nxt.iterations <= 6, nxt.iterations
     # the force reversed (the return stroke along -x): the tip moves back at once
     assert fsi.tip_displacement(X_tip)[0] < x3

@@ -634,6 +634,10 @@ class MonolithicFSI:
                               "extrapolated" if how == "predicted" else how, e, starts[k + 1])
                 continue
             rep.retried_iterations = wasted
+            if how == "rest":
+                # the step's rate holds the jump (the flow reversed within one step): no
+                # extrapolation through it (measured: the next two predicted starts failed)
+                self._rate = self._rate_prev = None
             return rep
 
     def _advance(self, t_new: float, predict: bool, fluid_n=None) -> StepReport:
