@@ -483,8 +483,11 @@ def study_ch7(quick: bool) -> dict:
             runs[f"{fluid}_f1={f1:g}"] = {
                 "fluid": fluid, "f1": f1, "dir": str(d.relative_to(ROOT)),
                 "status": sm.get("status"), "cycles": sm.get("cycles"),
-                "q_per_cycle": sm.get("q_per_cycle"),
-                "efficiency_per_cycle": sm.get("efficiency"),
+                # the backward-Euler steps' reading (the scene file says why: the
+                # trapezoidal one carries an O(dt) remainder of the size of the net flow)
+                "q_per_cycle": sm.get("q_per_cycle_steps", sm.get("q_per_cycle")),
+                "efficiency_per_cycle": sm.get("efficiency_steps", sm.get("efficiency")),
+                "q_per_cycle_trapezoidal": sm.get("q_per_cycle"),
                 "periodicity_change": sm.get("periodicity_change"),
                 "periodic_after_cycle": sm.get("periodic_after_cycle"),
                 "steps": sm.get("steps"), "newton_mean": sm.get("newton_iterations_mean"),
