@@ -19,7 +19,8 @@ The runs are made with the console script, e.g.
 ``.venv/bin/fsi-cutfem run scenes/ch7_newtonian.toml --set time.cycles=1 --out DIR``.
 Wall times depend on the machine's load: ``--note`` records it (the JSON cannot know it).
 
-``--run-band-x`` runs the scene for ``C`` cycles on a cheaper fluid mesh that is fine
+``--run-band-x`` runs the scene for ``C`` cycles (a folder ``--out`` that holds a checkpoint of
+such a run is continued to ``C`` cycles) on a cheaper fluid mesh that is fine
 (3x finer than elsewhere, ``mesh.band_x = [LO, HI, 3]`` with NX cells) only over the x range
 the cilium actually sweeps, a mesh today's validator refuses: its resolution rule assumes the
 cilium can reach x_base +- L, while at the forces of figure 7.6 the tip moves about 0.1 L.
@@ -102,6 +103,16 @@ def run_band_x(lo: float, hi: float, nx: int, cycles: float, out: Path,
     import fsi_cutfem  # noqa: F401  (dolfinx_solver first)
     from fsi_cutfem.scenes.runner import Simulation
     from fsi_cutfem.scenes.schema import _max_cell, _nodes, load_scene
+    out = Path(out)
+    if (out / "checkpoint" / "meta.json").exists():
+        # continue that run to ``cycles`` (the band mesh is refused by the validator, so
+        # the stored, validated scene is used as it is with only its end moved; the
+        # console script's 'resume --cycles' would validate it again)
+        stored = json.loads((out / "scene.json").read_text())
+        stored["time"]["cycles"] = float(cycles)
+        stored["time"]["end"] = float(cycles) * stored["actuation"]["period"]
+        Simulation(stored, out=out).run(resume=True, extended=True)
+        return
     sc = load_scene(Path(scene), [f"time.cycles={cycles!r}", *overrides])
     W, T = sc["domain"]["width"], sc["cilium"][0]["thickness"]
     h = _max_cell(_nodes(W, nx, [lo, hi, 3.0]), lo, hi)
