@@ -83,8 +83,8 @@ class StepReport:
     timings: dict = field(default_factory=dict)
     max_move: float = 0.0  # largest solid node displacement in the step [m]
     factorizations: int = 0
-    # Newton iterations of a failed first attempt from the extrapolated state (the step was
-    # then retried from the last state, see MonolithicFSI.step); 0 when the first attempt held
+    # Newton iterations of the starts that failed before the one that converged (the
+    # predicted one, the last state: see MonolithicFSI.step); 0 when the first start held
     retried_iterations: int = 0
 
 
