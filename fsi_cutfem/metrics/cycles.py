@@ -88,22 +88,30 @@ def _check_period(period: float) -> float:
     return period
 
 
-def _antiderivative(t: np.ndarray, y: np.ndarray, s) -> np.ndarray:
+def _limits(t: np.ndarray, s) -> np.ndarray | None:
+    """The integration limits ``s`` checked against the samples ``t`` and clipped to them
+    (None: a single sample and every limit on it); see :func:`_antiderivative`."""
+    s = np.asarray(s, dtype=float)
+    if t.size < 2:
+        if t.size == 1 and np.all(s == t[0]):
+            return None
+        raise ValueError("integration needs at least two samples")
+    tol = _CYCLE_TOL * (t[-1] - t[0])
+    if np.any(s < t[0] - tol) or np.any(s > t[-1] + tol):
+        raise ValueError(f"integration limits outside the sampled range [{t[0]}, {t[-1]}]")
+    return np.clip(s, t[0], t[-1])
+
+
+def _antiderivative(t: np.ndarray, y: np.ndarray, s_in) -> np.ndarray:
     """F(s) = int_{t[0]}^{s} y dt of the piecewise-linear interpolant (exact), vectorised.
 
     ``s`` may have any shape; the result has shape ``s.shape + y.shape[1:]``. Points outside
     ``[t[0], t[-1]]`` by more than 1e-9 of the time span raise; smaller excursions (cycle ends
     accepted by the round-off tolerance of :func:`cycle_boundaries`) are clipped.
     """
-    s = np.asarray(s, dtype=float)
-    if t.size < 2:
-        if t.size == 1 and np.all(s == t[0]):
-            return np.zeros(s.shape + y.shape[1:])
-        raise ValueError("integration needs at least two samples")
-    tol = _CYCLE_TOL * (t[-1] - t[0])
-    if np.any(s < t[0] - tol) or np.any(s > t[-1] + tol):
-        raise ValueError(f"integration limits outside the sampled range [{t[0]}, {t[-1]}]")
-    s = np.clip(s, t[0], t[-1])
+    s = _limits(t, s_in)
+    if s is None:  # one sample, integrated from it to itself
+        return np.zeros(np.shape(s_in) + y.shape[1:])
     h = np.diff(t)
     hb = h.reshape(h.shape + (1,) * (y.ndim - 1))
     F = np.concatenate([np.zeros((1,) + y.shape[1:]),
@@ -115,18 +123,12 @@ def _antiderivative(t: np.ndarray, y: np.ndarray, s) -> np.ndarray:
     return F[i] + 0.5 * ds * (y[i] + ys)
 
 
-def _antiderivative_steps(t: np.ndarray, y: np.ndarray, s) -> np.ndarray:
+def _antiderivative_steps(t: np.ndarray, y: np.ndarray, s_in) -> np.ndarray:
     """F(s) = int_{t[0]}^{s} y dt with y = y[n] on (t[n-1], t[n]] (y[0] unused), vectorised;
     the same range checks as :func:`_antiderivative`."""
-    s = np.asarray(s, dtype=float)
-    if t.size < 2:
-        if t.size == 1 and np.all(s == t[0]):
-            return np.zeros(s.shape + y.shape[1:])
-        raise ValueError("integration needs at least two samples")
-    tol = _CYCLE_TOL * (t[-1] - t[0])
-    if np.any(s < t[0] - tol) or np.any(s > t[-1] + tol):
-        raise ValueError(f"integration limits outside the sampled range [{t[0]}, {t[-1]}]")
-    s = np.clip(s, t[0], t[-1])
+    s = _limits(t, s_in)
+    if s is None:  # one sample, integrated from it to itself
+        return np.zeros(np.shape(s_in) + y.shape[1:])
     h = np.diff(t)
     hb = h.reshape(h.shape + (1,) * (y.ndim - 1))
     F = np.concatenate([np.zeros((1,) + y.shape[1:]), np.cumsum(hb * y[1:], axis=0)])
