@@ -137,8 +137,24 @@ def _segments_cross(p, q, r, s) -> bool:
     return (d1 * d2 <= 0) and (d3 * d4 <= 0)
 
 
+class _PointBody:
+    """Bounding box and size of a body given by ``points`` (Polygon, ClosedCurve). A spline
+    through the points may bulge beyond their hull; the OpenCASCADE check after the boolean
+    operations catches what this box misses."""
+
+    def bbox(self):
+        P = np.asarray(self.points)
+        return P.min(axis=0), P.max(axis=0)
+
+    @property
+    def size(self) -> float:
+        """Smallest extent of the bounding box (m)."""
+        lo, hi = self.bbox()
+        return float(np.min(hi - lo))
+
+
 @dataclass(frozen=True)
-class Polygon:
+class Polygon(_PointBody):
     """A rigid polygonal obstacle (a hole in the mesh).
 
     Args:
@@ -176,16 +192,6 @@ class Polygon:
         _check_positive(**{f"{what}: h": h})
         return replace(self, points=pts, h=float(h))
 
-    def bbox(self):
-        P = np.asarray(self.points)
-        return P.min(axis=0), P.max(axis=0)
-
-    @property
-    def size(self) -> float:
-        """Smallest extent of the bounding box (m)."""
-        lo, hi = self.bbox()
-        return float(np.min(hi - lo))
-
     def _add(self, occ) -> int:
         tags = [occ.addPoint(x, y, 0.0) for x, y in self.points]
         lines = [occ.addLine(tags[k], tags[(k + 1) % len(tags)]) for k in range(len(tags))]
@@ -193,7 +199,7 @@ class Polygon:
 
 
 @dataclass(frozen=True)
-class ClosedCurve:
+class ClosedCurve(_PointBody):
     """A rigid obstacle bounded by a smooth closed curve: the periodic spline through
     ``points`` (gmsh ``addSpline`` with the first point repeated at the end).
 
@@ -220,17 +226,6 @@ class ClosedCurve:
         h = float(np.sum(sides)) / 32.0 if self.h is None else self.h
         _check_positive(**{f"{what}: h": h})
         return replace(self, points=pts, h=float(h))
-
-    def bbox(self):
-        # a spline through the points may bulge beyond their hull; the OpenCASCADE check
-        # after the boolean operations catches what this box misses
-        P = np.asarray(self.points)
-        return P.min(axis=0), P.max(axis=0)
-
-    @property
-    def size(self) -> float:
-        lo, hi = self.bbox()
-        return float(np.min(hi - lo))
 
     def _add(self, occ) -> int:
         tags = [occ.addPoint(x, y, 0.0) for x, y in self.points]
