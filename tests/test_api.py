@@ -102,6 +102,9 @@ def test_force_on_each_of_several_bodies():
     # Stokes flow is reversible: the two bodies, mirror images about x = 1, feel the same
     # drag (to the mesh's asymmetry, measured below 1e-3)
     assert f[1][0] > 0 and abs(f[1][0] - f[2][0]) < 1e-2 * f[1][0]
+    # an id the boundary does not have would integrate over nothing: refused, with the ids
+    with pytest.raises(ValueError, match=r"solid_id 3 .* \[1, 2\]"):
+        st.interface_force(3)
 
 
 def test_boundary_conditions_by_name():

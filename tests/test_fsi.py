@@ -228,11 +228,13 @@ def test_parallel_equals_serial(comm):
     fsi = make(comm, N=16, rtol=1e-10)
     fsi.step(fsi.dt)
     tip = fsi.tip_displacement([0.5, 0.5])
+    F = fsi.interface_force()  # the coupled force (collective), at the same Newton error
     if comm.size > 1:
         ref = make(MPI.COMM_SELF, N=16, rtol=1e-10)
         ref.step(ref.dt)
         assert np.allclose(tip, ref.tip_displacement([0.5, 0.5]), rtol=0, atol=1e-9 * abs(tip[0]))
-    assert tip[0] > 0
+        assert np.allclose(F, ref.interface_force(), rtol=0, atol=1e-9 * abs(F[0]))
+    assert tip[0] > 0 and F[0] > 0  # pushed downstream by the pressure drop
 
 
 def test_thin_solid_is_refused():

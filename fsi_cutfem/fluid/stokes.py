@@ -888,7 +888,8 @@ class CutStokes:
         else:
             t = ufl.dot(sig, ci.n)
         if solid_id is not None:
-            t = self._body_mask(int(solid_id)) * t
+            solid_id = self.check_solid_id(solid_id)
+            t = self._body_mask(solid_id) * t
         F = np.array([ci.form(t[i] * ci.dGamma, follow=False).assemble_scalar()
                       for i in range(2)])
         if self.method in ("gw_modified", "gw_original"):
@@ -900,6 +901,15 @@ class CutStokes:
         :meth:`interface_force`; collective)."""
         ids = np.unique(self.ci.boundary.solid_id[self.ci.boundary.wet])
         return {int(i): self.interface_force(int(i)) for i in ids}
+
+    def check_solid_id(self, solid_id) -> int:
+        """``solid_id`` as an int if the solid boundary has segments of it; else ValueError
+        naming the ids it has (an unknown id would integrate over nothing: a zero force)."""
+        ids = np.unique(self.ci.boundary.solid_id)
+        if int(solid_id) != solid_id or int(solid_id) not in ids:
+            raise ValueError(f"solid_id {solid_id!r} is not a solid of this boundary; its "
+                             f"solids are {ids.tolist()}")
+        return int(solid_id)
 
     def _body_mask(self, solid_id: int):
         """Point data: 1 at the interface points on segments of ``solid_id``, else 0."""

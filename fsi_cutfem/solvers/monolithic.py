@@ -1078,8 +1078,9 @@ class MonolithicFSI:
         t = ufl.dot(cauchy_stress(self.model, uh, ph, fl.P), ci.n)
         w = self._coupling().gw._wi  # interface quadrature weights (cut cell, point)
         if solid_id is not None:
-            t = fl._body_mask(int(solid_id)) * t
-            w = w * fl._body_point_mask(int(solid_id))
+            solid_id = fl.check_solid_id(solid_id)
+            t = fl._body_mask(solid_id) * t
+            w = w * fl._body_point_mask(solid_id)
         F = np.array([ci.form(t[i] * ci.dGamma, follow=False).assemble_scalar()
                       for i in range(2)])
         S = self.interface_gw_stress()  # 2 kappa (E - D) at the interface points
