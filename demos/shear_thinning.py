@@ -66,7 +66,9 @@ keeps the others):
   [m^2] of the last complete cycle per f1, None without a run), ``efficiency_newtonian``,
   ``efficiency_carreau`` (of that cycle: net flow / flow moved both ways), ``cycles_to_periodic``
   ({run: the run's periodic_after_cycle, None while not periodic}), ``runs`` ({run: per-cycle
-  q, efficiency, periodicity change, status, cycles, steps, wall time}), ``missing`` (the
+  q, efficiency, flow moved both ways (``displaced_per_cycle``, m^2), periodicity change,
+  ``eta_range`` (the smallest and largest viscosity of the run, Pa s; None if Newtonian),
+  status, cycles, steps, wall time}), ``missing`` (the
   commands of the runs not made yet).
 * ``scaling``: ``cases`` (name, eta (the scale eta_*), f0, ``gamma_dot_star``, steps,
   status, ``u0_scaled``, ``eta_cilium``), ``curves`` ({name: {t, tip_u}}),
@@ -463,6 +465,18 @@ def ch7_command(fluid: str, f1: float, cycles: int = 11) -> str:
             f"--out {ch7_folder(fluid, f1).relative_to(ROOT)}")
 
 
+def _eta_range(path: Path):
+    """[min eta_min, max eta_max] over a run's time series [Pa s] (None: Newtonian run)."""
+    from fsi_cutfem.io import read_timeseries
+    try:
+        ts = read_timeseries(path)
+    except (OSError, ValueError):
+        return None
+    if "eta_min" not in ts:
+        return None
+    return [float(np.min(ts["eta_min"][1:])), float(np.max(ts["eta_max"][1:]))]
+
+
 def study_ch7(quick: bool) -> dict:
     """Thesis 7.1, figures 7.4 and 7.6: net flow per cycle and efficiency of the two-stroke
     cilium in the Newtonian fluid and in saliva, read from the run folders that
@@ -488,6 +502,9 @@ def study_ch7(quick: bool) -> dict:
                 "q_per_cycle": sm.get("q_per_cycle_steps", sm.get("q_per_cycle")),
                 "efficiency_per_cycle": sm.get("efficiency_steps", sm.get("efficiency")),
                 "q_per_cycle_trapezoidal": sm.get("q_per_cycle"),
+                "displaced_per_cycle": sm.get("displaced_per_cycle_steps",
+                                              sm.get("displaced_per_cycle")),
+                "eta_range": _eta_range(d / "timeseries.csv"),
                 "periodicity_change": sm.get("periodicity_change"),
                 "periodic_after_cycle": sm.get("periodic_after_cycle"),
                 "steps": sm.get("steps"), "newton_mean": sm.get("newton_iterations_mean"),
