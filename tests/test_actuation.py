@@ -12,6 +12,8 @@ import pytest
 from fsi_cutfem.actuation import PROGRAM_TYPES, SWITCH_RTOL, ForceProgram, force_program
 from fsi_cutfem.timestepping import StepController
 
+from scenes_small import small_scene
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -241,18 +243,12 @@ def test_step_controller_restarts_after_a_switch():
 # a thick short cilium (T = 0.08, L = 0.3) in a unit periodic channel on a 20 x 20 mesh
 # (h = 0.05 < T / 1.5); fixed steps of 4 ms do not divide the forward stroke of 10 ms, so only
 # landing puts a sample on the switch; the run ends 2.5 ms into the return stroke
-TWO_STROKE_SMALL = {
-    "scene": {"name": "two_stroke_small"},
-    "domain": {"kind": "channel", "width": 1.0, "height": 1.0},
-    "mesh": {"n": [20, 20]},
-    "fluid": {"viscosity": 1.0},
-    "cilium": [{"x": 0.5, "length": 0.3, "thickness": 0.08, "modulus": 1e4,
-                "cells_across": 2}],
-    "actuation": {"type": "two_stroke", "f1": 1e3, "dt1": 0.01, "dt2": 0.02},
-    "time": {"end": 0.0125, "dt": 4e-3, "adaptive": False, "dt_max": 4e-3},
-    "output": {"field_interval": 0.0125, "checkpoint_interval": 0.0125, "plots": False,
-               "fields": ["u"]},
-}
+TWO_STROKE_SMALL = small_scene(
+    scene={"name": "two_stroke_small"}, mesh={"n": [20, 20]}, cilium0={"thickness": 0.08},
+    actuation={"type": "two_stroke", "f1": 1e3, "dt1": 0.01, "dt2": 0.02},
+    time={"end": 0.0125, "dt": 4e-3, "adaptive": False, "dt_max": 4e-3},
+    output={"field_interval": 0.0125, "checkpoint_interval": 0.0125, "plots": False,
+            "fields": ["u"]})
 
 
 def test_run_lands_on_the_stroke_switches(tmp_path):

@@ -19,23 +19,18 @@ from fsi_cutfem.scenes.runner import (NumericalFailure, RunFolderError, Simulati
                                       fresh_folder_problem)
 from fsi_cutfem.scenes.schema import SceneError, load_scene
 
+from scenes_small import small_scene
+
 ROOT = Path(__file__).resolve().parents[1]
 EXE = Path(sys.executable).parent / "fsi-cutfem"
 
 # A tiny channel scene (the small scene of test_runner.py without tracking): a thick short
 # cilium on a 32 x 32 mesh, a few adaptive steps to t = 0.004 s, a checkpoint at the end.
-TINY = {
-    "scene": {"name": "tiny"},
-    "domain": {"kind": "channel", "width": 1.0, "height": 1.0},
-    "mesh": {"n": [32, 32]},
-    "fluid": {"viscosity": 1.0},
-    "cilium": [{"x": 0.5, "length": 0.3, "thickness": 0.05, "modulus": 1e4,
-                "cells_across": 2}],
-    "actuation": {"type": "rotating", "f0": 4e3, "omega": 3.0},
-    "time": {"end": 0.004, "dt": 1e-3, "adaptive": True, "tolerance": 0.5, "dt_max": 2e-3},
-    "output": {"field_interval": 0.002, "checkpoint_interval": 0.004, "plots": False,
-               "fields": ["u"]},
-}
+TINY = small_scene(
+    scene={"name": "tiny"},
+    time={"end": 0.004, "dt": 1e-3, "adaptive": True, "tolerance": 0.5, "dt_max": 2e-3},
+    output={"field_interval": 0.002, "checkpoint_interval": 0.004, "plots": False,
+            "fields": ["u"]})
 
 
 def _tiny(**over):

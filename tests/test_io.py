@@ -14,6 +14,8 @@ import dolfinx.fem as fem
 import dolfinx.mesh
 from fsi_cutfem.io import FieldWriter, write_json
 
+from scenes_small import small_scene
+
 FORMATS = ("vtk", "xdmf", "vtx")  # the scene schema's output.format choices
 
 # test extras (pyproject.toml): vtk (VTK's readers, as in ParaView), adios2 (VTX files)
@@ -245,17 +247,9 @@ def test_schema_formats_are_written():
 # ---------------------------------------------------------------- runs and their progress
 # a short channel run (tests/test_runner.py's small scene without tracking): 2 steps of
 # 4e-3 s, frames at t = 0, 0.004, 0.008
-RUN = {
-    "scene": {"name": "small"},
-    "domain": {"kind": "channel", "width": 1.0, "height": 1.0},
-    "mesh": {"n": [32, 32]},
-    "fluid": {"viscosity": 1.0},
-    "cilium": [{"x": 0.5, "length": 0.3, "thickness": 0.05, "modulus": 1e4,
-                "cells_across": 2}],
-    "actuation": {"type": "rotating", "f0": 4e3, "omega": 3.0},
-    "time": {"end": 0.008, "dt": 4e-3, "dt_max": 4e-3, "adaptive": False},
-    "output": {"field_interval": 0.004, "checkpoint_interval": 0.004, "plots": False},
-}
+RUN = small_scene(
+    time={"end": 0.008, "dt": 4e-3, "dt_max": 4e-3, "adaptive": False},
+    output={"field_interval": 0.004, "checkpoint_interval": 0.004, "plots": False})
 
 
 def _run_scene(out, fmt, **kw):

@@ -14,25 +14,19 @@ from fsi_cutfem.io import read_timeseries
 from fsi_cutfem.scenes.runner import Simulation
 from fsi_cutfem.scenes.schema import load_scene
 
+from scenes_small import small_scene
+
 ROOT = Path(__file__).resolve().parents[1]
 
 # A small, fast channel scene: a thick short cilium (T = 0.05, L = 0.3) in a periodic unit
 # channel on a 32 x 32 mesh (h = 0.031 < T / 1.5), rotating force; a few adaptive steps.
-SMALL = {
-    "scene": {"name": "small"},
-    "domain": {"kind": "channel", "width": 1.0, "height": 1.0},
-    "mesh": {"n": [32, 32]},
-    "fluid": {"viscosity": 1.0},
-    "cilium": [{"x": 0.5, "length": 0.3, "thickness": 0.05, "modulus": 1e4,
-                "cells_across": 2}],
-    "actuation": {"type": "rotating", "f0": 4e3, "omega": 3.0},
-    "time": {"end": 0.012, "dt": 1e-3, "adaptive": True, "tolerance": 0.5, "dt_max": 4e-3},
-    "output": {"field_interval": 0.004, "checkpoint_interval": 0.004, "plots": False},
-    "metrics": {"sections": [0.25]},
+SMALL = small_scene(
+    time={"end": 0.012, "dt": 1e-3, "adaptive": True, "tolerance": 0.5, "dt_max": 4e-3},
+    output={"field_interval": 0.004, "checkpoint_interval": 0.004, "plots": False},
+    metrics={"sections": [0.25]},
     # a material line left of the cilium, and a block of 64 tracers of two species
-    "tracking": {"blob": [0.2, 0.6, 0.08], "points": 64, "particles": [0.1, 0.3, 0.75, 0.95],
-                 "particles_n": [8, 8]},
-}
+    tracking={"blob": [0.2, 0.6, 0.08], "points": 64, "particles": [0.1, 0.3, 0.75, 0.95],
+              "particles_n": [8, 8]})
 
 
 # Two cilia in a closed box (mixing geometry, small): the left one soft (G = 1e4 Pa), the right
