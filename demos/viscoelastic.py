@@ -40,9 +40,10 @@ Studies (positional ``STUDY``):
 * ``obstacle``: the confined cylinder (:data:`CYLINDER`: Alves et al. 2001) on cut cells, the
   graded meshes h = 0.2, 0.1, 0.05 R: ``newtonian_K``, ``limits`` (Wi -> 0: G -> 0 against the
   solvent's Newtonian drag, lambda -> 0 at fixed eta_p against the Newtonian drag of eta_0),
-  ``ghost_penalty`` (K at Wi = 0.1 for the conformation ghost penalty 0, 1e-3, 1e-2),
-  ``ladders`` ({formulation: {h: wi, K, newton, supg_updates, seconds, min_eigenvalue,
-  failed_at, failure, wi_max}}), ``convergence`` ({formulation: {Wi: K per h, observed order}}),
+  ``ghost_penalty`` (K at Wi = 0.1 for the conformation ghost penalty 0, 1e-3, 1e-2; h = 0.2,
+  0.1 R), ``ladders`` ({formulation: {h: supg_tol, wi, K, newton, supg_updates, supg_change,
+  seconds, min_eigenvalue, failed_at, failure, wi_max}}; the finest mesh's ladder stops at
+  Wi = 0.5), ``convergence`` ({formulation: {Wi: K per h, observed order}}),
   ``vs_bodyfitted`` (relative difference to the finest body-fitted mesh of
   ``demos/viscoelastic_bodyfitted.py`` per Wi at the finest h).
 * ``refinement``: uniform meshes (h = 0.2, 0.1 R) against meshes refined 1, 2, 3 times in a
@@ -275,20 +276,25 @@ def cylinder_drag(msh, ft, model, p: dict = CYLINDER, **kw) -> tuple[CutStokes, 
     return st, float(st.interface_force()[0]) / (model.zero_shear_viscosity * p["U"])
 
 
-def cylinder_wi_ladder(msh, ft, formulation: str, wis=WI_LADDER, p: dict = CYLINDER) -> dict:
+def cylinder_wi_ladder(msh, ft, formulation: str, wis=WI_LADDER, p: dict = CYLINDER,
+                       supg_tol: float = 1e-8) -> dict:
     """K(Wi) of the Oldroyd-B cylinder by steady solves with continuation in Wi (lambda and G
     = eta_p / lambda changed in place, each solve from the previous state); stops at the first
-    Wi where Newton fails or c loses positive definiteness (reported)."""
+    Wi where Newton fails or c loses positive definiteness (reported). ``supg_tol``: the
+    steady solve's SUPG re-solve tolerance (:class:`CutStokes`; its effect on K is measured
+    by ``benchmarks/supg_resolve_drag.py``)."""
     beta, R, U = p["beta"], p["R"], p["U"]
     lam0 = wis[0] * R / U
     model = OldroydB(eta_s=beta, G=(1.0 - beta) / lam0, lam=lam0, time_scheme="steady",
                      formulation=formulation)
     t0 = time.perf_counter()
-    st = CutStokes(msh, cylinder_boundary(p), model, dirichlet=_cylinder_bcs(ft, p))
-    out = {"formulation": formulation, "setup_s": time.perf_counter() - t0,
+    st = CutStokes(msh, cylinder_boundary(p), model, dirichlet=_cylinder_bcs(ft, p),
+                   supg_tol=supg_tol)
+    out = {"formulation": formulation, "supg_tol": supg_tol,
+           "setup_s": time.perf_counter() - t0,
            "dofs": st.W.dofmap.index_map.size_global, "wi": [], "K": [], "newton": [],
-           "supg_updates": [], "seconds": [], "min_eigenvalue": [], "failed_at": None,
-           "failure": None}
+           "supg_updates": [], "supg_change": [], "seconds": [], "min_eigenvalue": [],
+           "failed_at": None, "failure": None}
     for wi in wis:
         lam = wi * R / U
         st.P["lambda"].value = lam
@@ -306,7 +312,8 @@ def cylinder_wi_ladder(msh, ft, formulation: str, wis=WI_LADDER, p: dict = CYLIN
         lam_min = st.conformation_min_eigenvalue()[0]
         its = r.newton_total if r.newton_total is not None else len(r.newton) - 1
         for k, v in (("wi", wi), ("K", K), ("newton", its), ("supg_updates", r.supg_updates),
-                     ("seconds", time.perf_counter() - t0), ("min_eigenvalue", lam_min)):
+                     ("supg_change", r.supg_change), ("seconds", time.perf_counter() - t0),
+                     ("min_eigenvalue", lam_min)):
             out[k].append(v)
         _log(f"cylinder {formulation} dofs {out['dofs']}: Wi = {wi:g} K = {K:.4f} "
              f"({out['newton'][-1]} Newton, {out['seconds'][-1]:.1f} s, min eig {lam_min:.3f})")
@@ -331,6 +338,13 @@ def study_obstacle(quick: bool, save=None, only_h=None, merge_from=None) -> dict
     wis = WI_LADDER[:3] if quick else WI_LADDER
     wi_cap = {0.05: 0.5}  # the finest mesh's ladder stops there (cost: ~25 Newton
     # iterations of 3e5 dofs per Wi beyond 0.5)
+    # the finest mesh's SUPG re-solves stop at a velocity change of 1e-5 instead of 1e-8:
+    # the lagged SUPG direction contracts by only ~0.6 per re-solve at Wi >= 0.6, while K
+    # moves by ~1e-7 relative below that change (benchmarks/supg_resolve_drag.py)
+    supg_tol = {0.05: 1e-5}
+    # the ghost penalty's effect on K is shown on the two coarser meshes (three more steady
+    # solves of 3e5 dofs on the finest)
+    gp_meshes = (0.2, 0.1)
     out = {"parameters": p, "h": all_hs, "meshes": {}, "newtonian_K": {}, "limits": {}}
     if merge_from is not None:  # the meshes computed before (--h: only some are run now)
         for k in ("meshes", "newtonian_K", "limits", "ghost_penalty", "ladders"):
@@ -356,17 +370,19 @@ def study_obstacle(quick: bool, save=None, only_h=None, merge_from=None) -> dict
                               "rel_diff_G_to_0": abs(KG / Ks - 1.0)}
         # the conformation ghost penalty's effect on the drag (Wi = 0.1)
         gp = {}
-        for g in (0.0, 1e-3, 1e-2):
+        for g in ((0.0, 1e-3, 1e-2) if h in gp_meshes else ()):
             m01 = OldroydB(eta_s=p["beta"], G=(1.0 - p["beta"]) / 0.1, lam=0.1,
                            time_scheme="steady")
             try:
                 gp[f"{g:g}"] = cylinder_drag(msh, ft, m01, ghost_penalty_fields=g)[1]
             except (ConformationError, RuntimeError) as e:
                 gp[f"{g:g}"] = f"failed: {e}"
-        out.setdefault("ghost_penalty", {})[key] = {"wi": 0.1, "K_by_gamma": gp}
+        if gp:
+            out.setdefault("ghost_penalty", {})[key] = {"wi": 0.1, "K_by_gamma": gp}
         for form in ("conformation", "log"):
             lad = cylinder_wi_ladder(msh, ft, form,
-                                     [w for w in wis if w <= wi_cap.get(h, np.inf)])
+                                     [w for w in wis if w <= wi_cap.get(h, np.inf)],
+                                     supg_tol=supg_tol.get(h, 1e-8))
             out.setdefault("ladders", {}).setdefault(form, {})[key] = lad
             if lad["K"]:
                 out["limits"][key][f"rel_diff_lambda_to_0_{form}"] = abs(lad["K"][0] / KN - 1.0)

@@ -294,6 +294,10 @@ class CutStokes:
             raise ValueError(f"ghost_penalty_fields must be a number >= 0, got "
                              f"{ghost_penalty_fields!r}")
         self.supg_tol, self.max_supg_updates = float(supg_tol), int(max_supg_updates)
+        #: called as ``supg_monitor(self, k, change)`` after the k-th solve of a steady
+        #: viscoelastic problem (k = 0: the first), ``change`` the SUPG direction's relative
+        #: change it left (progress of long solves; ``benchmarks/supg_resolve_drag.py``)
+        self.supg_monitor: Callable | None = None
         t0 = time.perf_counter()
         # a nonlinear model's residual and Jacobian must share one quadrature rule on the
         # uncut cells (UFL estimates different degrees for them, and the Jacobian would then
@@ -507,6 +511,8 @@ class CutStokes:
             num = comm.allreduce(float(np.abs(u_new - u_dir).max(initial=0.0)), MPI.MAX)
             den = comm.allreduce(float(np.abs(u_new).max(initial=0.0)), MPI.MAX)
             change = num / max(den, 1e-300)
+            if self.supg_monitor is not None:
+                self.supg_monitor(self, updates, change)
             if change <= self.supg_tol or updates == self.max_supg_updates:
                 break
             self._hist[0].x.array[:] = self.w.x.array
