@@ -9,6 +9,8 @@ with the measures
 * ``ci.dGamma``: the interface Gamma_fs (runtime interface rules on cut cells, id ``IFACE_ID``),
 * ``ci.dS_gp``: interior facets with a cut neighbour and fluid on both sides (ghost penalty,
   id ``GP_ID``),
+* ``ci.dS_active``: every interior facet with fluid on both sides (the convection
+  stabilisation of :mod:`fsi_cutfem.forms.inertia`, id ``ACTIVE_FACETS_ID``),
 
 and with ``ci.n`` (unit normal out of the fluid, per interface point) and further per-point
 data declared by :meth:`CutIntegration.point_data`. :meth:`CutIntegration.form` compiles a
@@ -29,9 +31,10 @@ import dolfinx.mesh
 from fsi_cutfem.cut import CUT, FLUID, Cutter, CutMesh, SolidBoundary
 from fsi_cutfem.quadrature import CutForm, RuntimeRule, point_data
 
-__all__ = ["FLUID_ID", "CUT_ID", "IFACE_ID", "GP_ID", "CutIntegration", "FluidMeasure"]
+__all__ = ["FLUID_ID", "CUT_ID", "IFACE_ID", "GP_ID", "ACTIVE_FACETS_ID", "CutIntegration",
+           "FluidMeasure"]
 
-FLUID_ID, CUT_ID, IFACE_ID, GP_ID = 0, 1, 2, 3
+FLUID_ID, CUT_ID, IFACE_ID, GP_ID, ACTIVE_FACETS_ID = 0, 1, 2, 3, 4
 
 
 class FluidMeasure(MeasureSum):
@@ -91,6 +94,9 @@ class CutIntegration:
         self.dGamma = ufl.Measure("dx", domain=msh, subdomain_id=IFACE_ID)
         self.dS_gp = ufl.Measure("dS", domain=msh, subdomain_id=GP_ID, metadata=(
             {"quadrature_degree": std_degree} if std_degree is not None else {}))
+        self.dS_active = ufl.Measure("dS", domain=msh, subdomain_id=ACTIVE_FACETS_ID,
+                                     metadata=({"quadrature_degree": std_degree}
+                                               if std_degree is not None else {}))
         msh.topology.create_connectivity(1, 2)
         f2c = msh.topology.connectivity(1, 2)
         nf_own = msh.topology.index_map(1).size_local
@@ -160,7 +166,7 @@ class CutIntegration:
         pds = self._used_pd(form)
         cf = CutForm(form, rules, point_data=self._point_values(pds),
                      standard_cells={FLUID_ID: self.fluid_cells}, mesh=self.mesh,
-                     standard_facets={GP_ID: self.ghost_penalty_facets})
+                     standard_facets=self._standard_facets())
         cf._fsi_pd = pds
         if follow:
             self._forms.append(cf)
@@ -181,6 +187,16 @@ class CutIntegration:
         return self._int_facets[sel]
 
     @property
+    def active_interior_facets(self) -> np.ndarray:
+        """Owned interior facets with fluid in both neighbours (uncut or cut)."""
+        cc = self.cut.cell_class[self._int_cells]
+        active = (cc == FLUID) | (cc == CUT)
+        return self._int_facets[active.all(axis=1)]
+
+    def _standard_facets(self) -> dict[int, np.ndarray]:
+        return {GP_ID: self.ghost_penalty_facets, ACTIVE_FACETS_ID: self.active_interior_facets}
+
+    @property
     def cut_cells(self) -> np.ndarray:
         """Owned cut cells (those with runtime rules)."""
         return self.cut.volume.cells
@@ -196,7 +212,7 @@ class CutIntegration:
             cf.update(rules={k: rules[k] for k in cf.rules},
                       point_data=self._point_values(cf._fsi_pd),
                       standard_cells={FLUID_ID: self.fluid_cells},
-                      standard_facets={GP_ID: self.ghost_penalty_facets})
+                      standard_facets=self._standard_facets())
         t2 = time.perf_counter()
         self.timings = {"cut": t1 - t0, "update_forms": t2 - t1, **self.cut.timings}
         return self.cut

@@ -221,6 +221,18 @@ class CutStokes:
             penalty acts on the faces of the cut cells, where the drag is integrated, so a
             larger gamma costs drag accuracy. The drag per gamma is measured by
             ``demos/viscoelastic.py obstacle`` (``ghost_penalty``).
+        density: fluid density rho [kg m^-3] (>= 0). 0 (default): inertialess (Stokes), no
+            inertia term is built. > 0: the Navier-Stokes momentum equation (eq. 3.2,
+            :mod:`fsi_cutfem.forms.inertia`), solved by Newton, advanced in time by
+            :meth:`step` (``inertia_scheme`` ``"steady"``: by :meth:`solve`).
+        inertia_scheme: the acceleration's time scheme, one of
+            :data:`~fsi_cutfem.forms.inertia.TIME_SCHEMES` (default ``"bdf2"``, variable
+            step, backward Euler on the first step unless :meth:`set_initial_velocity`
+            gives a previous state).
+        cip_gamma: the convection stabilisation's constant gamma
+            (:func:`~fsi_cutfem.forms.inertia.convection_cip`, on every interior facet of
+            the fluid; 0 switches it off). Its effect on the error is measured by
+            ``demos/inertia.py manufactured``.
 
     Viscoelastic models (:mod:`fsi_cutfem.forms.viscoelastic`): the unknowns are (u, p, G,
     c) (P2 / P1 / P1 / P1; c is psi = log c for the log formulation), the fluid starts at
@@ -239,7 +251,8 @@ class CutStokes:
                  body_force=None, newton_rtol: float = 1e-10, newton_atol: float = 1e-12,
                  max_newton: int = 30, bcs=None, periodic=None,
                  ghost_penalty_fields: float = 1e-3, supg_tol: float = 1e-8,
-                 max_supg_updates: int = 10):
+                 max_supg_updates: int = 10, density: float = 0.0,
+                 inertia_scheme: str = "bdf2", cip_gamma: float = 0.01):
         if bcs is not None:
             if dirichlet is not None or pressure_bcs is not None or periodic is not None:
                 raise ValueError("give bcs or dirichlet/pressure_bcs/periodic, not both")
@@ -256,6 +269,26 @@ class CutStokes:
         self.model: FluidModel = model
         #: a viscoelastic model: extra fields (G, c), a time-dependent problem (:meth:`step`)
         self.viscoelastic = bool(getattr(model, "viscoelastic", False))
+        from fsi_cutfem.forms.inertia import TIME_SCHEMES
+        if isinstance(density, bool) or not (isinstance(density, (int, float))
+                                             and np.isfinite(density) and density >= 0):
+            raise ValueError(f"density must be a number >= 0 [kg m^-3], got {density!r}")
+        if inertia_scheme not in TIME_SCHEMES:
+            raise ValueError(f"inertia_scheme must be one of {TIME_SCHEMES}, got "
+                             f"{inertia_scheme!r}")
+        if isinstance(cip_gamma, bool) or not (isinstance(cip_gamma, (int, float))
+                                               and np.isfinite(cip_gamma) and cip_gamma >= 0):
+            raise ValueError(f"cip_gamma must be a number >= 0, got {cip_gamma!r}")
+        #: fluid density [kg m^-3]; inertia terms exist only when it is > 0
+        self.density = float(density)
+        self.inertia = self.density > 0.0
+        self.inertia_scheme = inertia_scheme if self.inertia else None
+        self.cip_gamma = float(cip_gamma) if self.inertia else 0.0
+        #: the discrete problem is linear (one solve): a Newtonian fluid without inertia
+        self.linear = model.linear and not self.inertia
+        #: the problem has a time derivative (:meth:`step`)
+        self.time_dependent = self.viscoelastic or (self.inertia
+                                                    and inertia_scheme != "steady")
         self.msh, self.method = msh, method
         self.eta = model.zero_shear_viscosity  # viscosity scale [Pa s] (eta if Newtonian)
         self.kappa = model.kappa_value()  # None: local (per cut cell)
@@ -302,7 +335,7 @@ class CutStokes:
         # a nonlinear model's residual and Jacobian must share one quadrature rule on the
         # uncut cells (UFL estimates different degrees for them, and the Jacobian would then
         # be inconsistent by the quadrature error: linear Newton convergence)
-        self._std_degree = None if model.linear else degree + 2
+        self._std_degree = None if self.linear else degree + 2
         self.ci = CutIntegration(msh, boundary, degree=degree, std_degree=self._std_degree)
         self.timings = {"cut": time.perf_counter() - t0}
         self.W = taylor_hood_space(msh, model)
@@ -318,7 +351,7 @@ class CutStokes:
         # interface_force then refuses, the coupled solver's own force is the right one
         self.coupled_to: str | None = None
         fields = None
-        if model.linear:  # bilinear form a(u, p; v, q) and linear form L(v, q)
+        if self.linear:  # bilinear form a(u, p; v, q) and linear form L(v, q)
             u, p = ufl.TrialFunctions(W)
         else:  # residual F(w; v, q) of the current state
             u, p, *fields = ufl.split(self.w)
@@ -349,6 +382,8 @@ class CutStokes:
         if self.viscoelastic:
             a = a + model.extra_residual(u, fields, v, extra_tests, self.P, ci.dx,
                                          self._viscoelastic_context(dirichlet, periodic))
+        if self.inertia:
+            a = a + self._inertia_forms(u, v)
         L = None
         if method == "gw_modified":
             a = a + consistency_traction(v, sigma, n, ci.dGamma)
@@ -394,7 +429,7 @@ class CutStokes:
                     raise ValueError(f"pressure_bcs[{tag}] must be finite, got {pv}")
                 # -(v, t)_{Gamma_N} with t = -p n moves to the right-hand side as -p (v . n)
                 L = L - fem.Constant(msh, float(pv)) * ufl.dot(v, nn) * ds(tag)
-        if model.linear:
+        if self.linear:
             self.a = ci.form(a)
             self.L = ci.form(L)
         else:
@@ -485,6 +520,68 @@ class CutStokes:
             u_adv=ufl.split(self._hist[0])[0], h=ufl.CellDiameter(msh), ds_inflow=ds_in,
             n_outer=ufl.FacetNormal(msh), first_step=self._first_step)
         return self._ve_ctx
+
+    def _inertia_forms(self, u, v):
+        """rho (du/dt + (grad u) u, v) on the fluid (eq. 3.2) and the convection CIP
+        (:mod:`fsi_cutfem.forms.inertia`); sets up the velocity history of the time scheme
+        (shared with a viscoelastic model's: one list of past states of the whole mixed
+        unknown)."""
+        from fsi_cutfem.forms.inertia import convection_cip, inertia_residual
+        msh = self.msh
+        self.rho = fem.Constant(msh, self.density)
+        weights = None
+        hist = ()
+        if self.inertia_scheme != "steady":
+            need = 2 if self.inertia_scheme == "bdf2" else 1
+            if not hasattr(self, "_hist"):
+                self._hist = []
+                self.dt = fem.Constant(msh, 1.0)
+                self.t = 0.0
+                self.steps = 0
+            while len(self._hist) < need:  # (a viscoelastic model may have made some)
+                h = fem.Function(self.W, name=f"w_n{'m' * len(self._hist)}")
+                h.x.array[:] = self.w.x.array
+                self._hist.append(h)
+            self._bdf = [fem.Constant(msh, a) for a in (1.0, -1.0, 0.0)]
+            self._dt_prev: float | None = None  # the previous step (BDF2's ratio)
+            weights = self._bdf
+            hist = tuple(ufl.split(h)[0] for h in self._hist[:need])
+        form = inertia_residual(self.rho, u, v, self.ci.dx, hist, weights,
+                                self.dt if weights is not None else None)
+        if self.cip_gamma > 0:
+            # |u . n| smoothed at 1e-12 of the velocity unit: a floor far below any flow
+            form = form + convection_cip(self.rho, u, u, v, self.ci.dS_active,
+                                         self.cip_gamma, 1e-12)
+        return form
+
+    def set_initial_velocity(self, u0: Callable, u_prev: Callable | None = None,
+                             dt_prev: float | None = None) -> None:
+        """Start a problem with inertia from the velocity ``u0`` (callable x[2, n] ->
+        values[2, n], interpolated into the P2 space) instead of rest. With ``u_prev`` (the
+        velocity one step ``dt_prev`` [s] earlier) the first BDF2 step is already second
+        order (otherwise it is backward Euler)."""
+        if not (self.inertia and self.inertia_scheme != "steady"):
+            raise TypeError("set_initial_velocity is for a fluid with inertia and a time "
+                            "scheme (density > 0, inertia_scheme != 'steady')")
+        if self.steps:
+            raise RuntimeError("set_initial_velocity must come before the first step")
+        V, vmap = self.W.sub(0).collapse()
+        vmap = np.asarray(vmap).ravel()
+        f = fem.Function(V)
+        f.interpolate(u0)
+        self.w.x.array[vmap] = f.x.array
+        for h in self._hist:
+            h.x.array[:] = self.w.x.array
+        self._dt_prev = None
+        if u_prev is not None:
+            if self.inertia_scheme != "bdf2":
+                raise ValueError("u_prev is for inertia_scheme='bdf2'")
+            if dt_prev is None or not (np.isfinite(dt_prev) and dt_prev > 0):
+                raise ValueError(f"u_prev needs dt_prev > 0 [s], got {dt_prev!r}")
+            f.interpolate(u_prev)
+            # the step moves _hist[0] to _hist[1]: the earlier state goes there now
+            self._hist[0].x.array[vmap] = f.x.array
+            self._dt_prev = float(dt_prev)
 
     def _solve_steady_supg(self) -> StokesResult:
         """A steady viscoelastic solve: Newton with the SUPG direction (and the ghost
@@ -581,6 +678,11 @@ class CutStokes:
             return np.zeros(x.shape)
         return np.asarray(self.u_fs(x), dtype=np.float64)
 
+    def refresh_boundary_data(self) -> None:
+        """Re-evaluate the ``dirichlet`` callables (time-dependent outer data: call before a
+        step whose data changed; collective)."""
+        self._setup_bcs()
+
     def _setup_bcs(self):
         self._outer_bcs = outer_bcs(self.W, self.dirichlet, self.pressure_point)
         self._refresh_inactive()
@@ -643,6 +745,9 @@ class CutStokes:
         """
         gp = (self.ci.ghost_penalty_facets if self.ghost_penalty is not None
               else np.zeros(0, np.int32))
+        if self.cip_gamma > 0:  # the convection CIP couples across every interior facet
+            gp = np.union1d(gp, self.ci._int_facets).astype(np.int32)
+        facet_terms = self.ghost_penalty is not None or self.cip_gamma > 0
         new = np.setdiff1d(gp, self._pattern_facets)
         if self._pattern is not None and self.msh.comm.allreduce(new.size, MPI.SUM) == 0:
             return self._pattern
@@ -655,7 +760,7 @@ class CutStokes:
         # whatever blocks of the mixed element the integrand uses
         form = ufl.inner(u, v) * ufl.dx
         subdomains = {}  # dx: all owned cells (dolfinx's default for the unmarked integral)
-        if self.ghost_penalty is not None:
+        if facet_terms:
             tdim = self.msh.topology.dim
             self.msh.topology.create_connectivity(tdim - 1, tdim)
             ents = fem.compute_integration_domains(fem.IntegralType.interior_facet,
@@ -684,7 +789,7 @@ class CutStokes:
                 object and sparsity from call to call; the caller must not destroy it)
                 instead of a new matrix with this cut's sparsity.
         """
-        if not self.model.linear:
+        if not self.linear:
             raise TypeError(f"the {self.model.name} model is nonlinear: use linearize() (Newton "
                             "Jacobian and residual) or solve()")
         t0 = time.perf_counter()
@@ -804,7 +909,7 @@ class CutStokes:
         right-hand side (linear) or of the loads (nonlinear, computed once), the residual
         scale of a stopping test.
         """
-        if self.model.linear:
+        if self.linear:
             A, b = self.assemble(reuse)
             r = A.createVecLeft()
             A.mult(self.w.x.petsc_vec, r)
@@ -876,7 +981,7 @@ class CutStokes:
         fails from a state without flow, an automatic continuation in the viscosity ratio
         eta_0 / eta_inf (:meth:`solve_with_continuation`) is run and reported.
         """
-        if not self.model.linear:
+        if not self.linear:
             if not (self.viscoelastic and self.model.time_scheme == "steady"):
                 return self.solve_with_continuation()
             w0 = self.w.x.array.copy()
@@ -956,7 +1061,7 @@ class CutStokes:
                     f"Newton did not converge in {self.max_newton} iterations "
                     f"({self.describe_model()}; "
                     f"residuals {hist[0]:.3e} -> {hist[-1]:.3e}, tolerance {tol:.3e}): raise "
-                    "max_newton, or start from a closer state (continuation in eta_0/eta_inf)")
+                    f"max_newton, or start from a closer state ({self._closer_state_hint()})")
             # the Newton direction (with the mean-pressure constraint on the increment)
             if self.pressure_mean is None:
                 K, rhs, isr, extra = J, r.copy(), None, []
@@ -1018,31 +1123,39 @@ class CutStokes:
         return hist
 
     def solve_with_continuation(self, max_stages: int = 40) -> StokesResult:
-        """Newton for a nonlinear model; if it fails, a continuation in eta_0 / eta_inf.
+        """Newton for a nonlinear problem; if it fails, a continuation in a parameter.
 
-        The continuation solves a sequence of models in which only eta_0 changes: the
-        viscosity ratio r = eta_0 / eta_inf rises geometrically from 1 (a Newtonian fluid of
-        viscosity eta_inf) to the model's ratio R, each stage started from the solution of the
-        previous one; the step in log r starts at log R / 4, doubles after a converged stage
-        and halves after a failed one. The ratios of the converged stages are reported in
-        ``StokesResult.continuation`` (empty when plain Newton converged).
+        The parameter is eta_0 / eta_inf for a shear-thinning model (from 1, a Newtonian fluid
+        of viscosity eta_inf, to the model's ratio R), else the density of a steady
+        Navier-Stokes solve (from 1e-3 of its value: a near-Stokes flow, to the value). The
+        stage parameter rises geometrically, each stage started from the solution of the
+        previous one; the step in log starts at a quarter of the whole range, doubles after a
+        converged stage and halves after a failed one. The ratios to the start value of the
+        converged stages are reported in ``StokesResult.continuation`` (empty when plain
+        Newton converged).
         """
         start = self.w.x.array.copy()
         stages: list[float] = []
         try:
             hist = self.newton()
         except FluidNewtonError as first:
-            if "eta_0" not in self.P:
+            if "eta_0" in self.P:
+                const, name = self.P["eta_0"], "eta_0/eta_inf"
+                lo = float(self.P["eta_inf"].value)
+            elif self.inertia and not self.time_dependent:
+                const, name = self.rho, "the density"
+                lo = 1e-3 * float(self.rho.value)
+            else:
                 raise
-            eta0, einf = float(self.P["eta_0"].value), float(self.P["eta_inf"].value)
-            R = eta0 / einf
+            target = float(const.value)
+            R = target / lo
             self.w.x.array[:] = start
             logR = np.log(R)
             done, dlog = 0.0, logR / 4.0
             try:
                 for _ in range(max_stages):
                     trial = min(done + dlog, logR)
-                    self.P["eta_0"].value = einf * np.exp(trial)
+                    const.value = lo * np.exp(trial)
                     keep = self.w.x.array.copy()
                     try:
                         hist = self.newton()
@@ -1058,28 +1171,41 @@ class CutStokes:
                         break
                     dlog *= 2.0
                 else:
-                    raise FluidNewtonError(f"continuation in eta_0/eta_inf did not reach {R:g} "
+                    raise FluidNewtonError(f"continuation in {name} did not reach {R:g} "
                                            f"in {max_stages} stages (reached {np.exp(done):g})")
             except FluidNewtonError as e:
                 raise FluidNewtonError(f"{first}; the continuation failed too: {e}") from e
             finally:
-                self.P["eta_0"].value = eta0
+                const.value = target
         return StokesResult(self.w, dict(self.timings), self.W.dofmap.index_map.size_global, 0,
                             newton=list(hist), continuation=stages)
 
+    def _closer_state_hint(self) -> str:
+        if "eta_0" in self.P:
+            return "continuation in eta_0/eta_inf"
+        if self.inertia and self.time_dependent:
+            return "a smaller time step"
+        if self.inertia:
+            return "continuation in the density"
+        return "continuation"
+
     # ------------------------------------------------------------------ viscoelastic
     def step(self, dt: float) -> StokesResult:
-        """Advance a viscoelastic fluid by one time step dt [s] (collective).
+        """Advance a time-dependent fluid (viscoelastic, or with inertia) by one step dt [s]
+        (collective).
 
-        The history states move back by one step, the time-discrete problem of the model's
-        ``time_scheme`` is solved by Newton's method from the previous state, and the
-        conformation tensor is checked: its smallest eigenvalue over the fluid's nodes must
-        stay positive (a conformation tensor is positive definite). On a failure the state of
-        the last completed step is restored (``self.w``, ``self.t``) and
-        :class:`FluidNewtonError` or :class:`ConformationError` says where and what to change.
+        The history states move back by one step, the time-discrete problem (the model's
+        ``time_scheme``, the acceleration's ``inertia_scheme`` with the BDF2 weights of the
+        step ratio) is solved by Newton's method from the previous state, and a conformation
+        tensor is checked: its smallest eigenvalue over the fluid's nodes must stay positive
+        (a conformation tensor is positive definite). On a failure the state of the last
+        completed step is restored (``self.w``, ``self.t``) and :class:`FluidNewtonError` or
+        :class:`ConformationError` says where and what to change.
         """
-        if not self.viscoelastic:
-            raise TypeError(f"the {self.model.name} model has no time derivative: use solve()")
+        if not self.time_dependent:
+            why = ("inertia_scheme is 'steady'" if self.inertia else
+                   f"the {self.model.name} model has no time derivative and density is 0")
+            raise TypeError(f"this fluid has no time derivative ({why}): use solve()")
         if isinstance(dt, bool) or not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number [s], got {dt!r}")
         saved = [h.x.array.copy() for h in self._hist]
@@ -1087,7 +1213,13 @@ class CutStokes:
             self._hist[k].x.array[:] = self._hist[k - 1].x.array
         self._hist[0].x.array[:] = self.w.x.array
         self.dt.value = float(dt)
-        self._first_step.value = 1.0 if self.steps == 0 else 0.0
+        if self.viscoelastic:
+            self._first_step.value = 1.0 if self.steps == 0 else 0.0
+        if self.inertia and self.inertia_scheme != "steady":
+            from fsi_cutfem.forms.inertia import bdf_weights
+            for c, a in zip(self._bdf, bdf_weights(self.inertia_scheme, float(dt),
+                                                   self._dt_prev)):
+                c.value = a
         t_new = self.t + float(dt)
 
         def restore():
@@ -1103,23 +1235,26 @@ class CutStokes:
             res = self.solve()
         except FluidNewtonError as e:
             restore()
+            hint = "formulation='log'" if self.viscoelastic else "inertia_scheme='backward_euler'"
             raise FluidNewtonError(
                 f"{self.describe_model()}: step {self.steps + 1} to t = {t_new:.6g} s "
                 f"(dt = {dt:.3g} s) failed: {e}. Reduce dt, refine the mesh, or use "
-                f"formulation='log'; the state of t = {self.t:.6g} s is kept") from e
+                f"{hint}; the state of t = {self.t:.6g} s is kept") from e
         finally:
             self._min_newton = 0
-        try:
-            lam = check_positive_definite(
-                *self.conformation_min_eigenvalue(),
-                f"{self.describe_model()}, step {self.steps + 1} to t = {t_new:.6g} s "
-                f"(dt = {dt:.3g} s)")
-        except ConformationError:
-            restore()
-            raise
+        if self.viscoelastic:
+            try:
+                lam = check_positive_definite(
+                    *self.conformation_min_eigenvalue(),
+                    f"{self.describe_model()}, step {self.steps + 1} to t = {t_new:.6g} s "
+                    f"(dt = {dt:.3g} s)")
+            except ConformationError:
+                restore()
+                raise
+            self.min_eigenvalue_history.append((t_new, lam))
         self.t = t_new
         self.steps += 1
-        self.min_eigenvalue_history.append((self.t, lam))
+        self._dt_prev = float(dt)
         return res
 
     def _conformation_maps(self):

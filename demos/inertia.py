@@ -1,0 +1,299 @@
+"""Fluid inertia on cut domains: the studies of issue 22 that need no moving interface
+(thesis eq. 3.2, appendix A; :mod:`fsi_cutfem.forms.inertia`, ``CutStokes(density=...)``).
+
+Studies (positional ``STUDY``):
+
+* ``manufactured``: the steady Navier-Stokes equations around the cut cylinder of
+  ``demos/cylinder.py`` (eq. 4.57: an exact Stokes flow in [-1, 1]^2 around a disk of radius
+  0.2; with the body force f = rho (grad u) u it is an exact Navier-Stokes flow too), for
+  several densities (the Reynolds number Re = rho U L / eta with U = 1, L = 2, eta = 1) with
+  the convection CIP on (gamma = 0.01, the default) and off, on n x n meshes. JSON: ``cases``
+  ([{rho, Re, cip_gamma, n: [..], h: [..], cell_re: [..], err_u: [..], err_p: [..],
+  newton: [..] (summed over the density ramp above rho = 100), seconds: [..], rates_u,
+  rates_p (successive halvings), rate_u, rate_p (the two finest meshes), failure}]),
+  ``cip_cost`` (the largest relative increase of err_u by the CIP over the cases).
+* ``stokes-layer``: Stokes' second problem on a cut wall: the fluid above a wall line tilted
+  by 20 degrees through the box [0, 1]^2 (solid below, cut), the wall oscillating along itself
+  at U cos(omega t). The exact solution is the Stokes layer u = Re(U e^(i omega t)
+  e^(-k eta)) t_wall (eta the distance from the wall) with k^2 = i omega / nu; for a time
+  scheme the same form with i omega replaced by the scheme's symbol sigma(omega dt)
+  (backward Euler: (1 - e^(-i omega dt)) / dt; BDF2: (3/2 - 2 e^(-i omega dt) + e^(-2 i omega
+  dt) / 2) / dt) solves the time-discrete problem exactly, so the error against it is the
+  spatial error alone. Runs start from that solution (two states for BDF2), impose it on the
+  box sides and run one period. JSON: ``parameters``, ``spatial`` ({scheme: {n: [..], h:
+  [..], err_u: [..] (relative L2 at t = T against the time-discrete solution), rates: [..],
+  rate}}), ``temporal`` ({scheme: {n, steps_per_period: [..], err_u: [..] (against the
+  continuous Stokes layer on the n = 32 mesh), rates}}).
+
+Usage:
+    .venv/bin/python demos/inertia.py STUDY [--quick] [--json PATH]
+
+JSON default: ``results/inertia_<study>.json`` (``--quick``: ``output/inertia_<study>_quick.json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import ufl
+from mpi4py import MPI
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "demos"))
+
+import fsi_cutfem  # noqa: E402,F401  (orders MPI before dolfinx)
+import dolfinx.fem as fem  # noqa: E402
+from fsi_cutfem.cut import SolidBoundary  # noqa: E402
+from fsi_cutfem.fluid import CutStokes  # noqa: E402
+from fsi_cutfem.forms.inertia import cell_reynolds_number, reynolds_number  # noqa: E402
+from fsi_cutfem.geometry import BOTTOM, LEFT, RIGHT, TOP, box_mesh  # noqa: E402
+from fsi_cutfem.io import write_json  # noqa: E402
+
+
+def _log(msg: str) -> None:
+    if MPI.COMM_WORLD.rank == 0:
+        print(f"[inertia] {msg}", flush=True)
+
+
+def _rate(h, e) -> float:
+    return float(np.log(e[-2] / e[-1]) / np.log(h[-2] / h[-1]))
+
+
+# ---------------------------------------------------------------------------- manufactured
+def manufactured_run(n: int, rho: float, cip_gamma: float = 0.01, comm=MPI.COMM_WORLD,
+                     ramp: float = 100.0) -> dict:
+    """The steady Navier-Stokes cylinder flow (module doc) on the n x n mesh: errors, Newton.
+
+    Above rho = ``ramp`` the solve climbs to rho from rho = ramp in steps of sqrt(10),
+    each from the previous solution (the manufactured source scales with rho, so the
+    solver's own continuation in the density, which keeps the source, does not apply)."""
+    import cylinder as cyl  # demos/cylinder.py: the exact flow (4.57)
+    msh, ft = box_mesh((-1, -1), (1, 1), (n, n), comm=comm)
+    x = ufl.SpatialCoordinate(msh)
+    ue, pe = cyl.exact_ufl(x)
+
+    def g(x):
+        return cyl.exact_np(x)[0]
+    t0 = time.perf_counter()
+    rho_f = fem.Constant(msh, float(rho))  # the source's density
+    st = CutStokes(msh, SolidBoundary.circle((0.0, 0.0), cyl.R), cyl.ETA,
+                   dirichlet=(ft, {t: g for t in (LEFT, RIGHT, BOTTOM, TOP)}), pressure_mean=0.0,
+                   density=rho, inertia_scheme="steady", cip_gamma=cip_gamma,
+                   body_force=rho_f * ufl.grad(ue) * ue)
+    ci = st.ci
+    # the mean pressure of the exact solution over Omega_f (the same cut rules)
+    st.pressure_mean = (ci.form(pe * ci.dx, follow=False).assemble_scalar()
+                        / ci.form(fem.Constant(msh, 1.0) * ci.dx, follow=False).assemble_scalar())
+    ladder = [rho]
+    while ladder[0] > ramp * (1 + 1e-12):
+        ladder.insert(0, max(ladder[0] / np.sqrt(10.0), ramp))
+    newton = 0
+    for r_k in ladder:
+        rho_f.value = st.rho.value = r_k
+        res = st.solve()
+        newton += len(res.newton) - 1
+    eu, ep = st.l2_errors(ue, pe)
+    return {"err_u": eu, "err_p": ep, "newton": newton, "ramp": ladder,
+            "seconds": time.perf_counter() - t0, "dofs": res.dofs}
+
+
+def study_manufactured(quick: bool) -> dict:
+    ns = [8, 16] if quick else [8, 16, 32, 64]
+    rhos = [100.0] if quick else [1.0, 100.0, 1000.0]
+    cases = []
+    for rho in rhos:
+        for gamma in (0.01, 0.0):
+            c = {"rho": rho, "Re": reynolds_number(rho, 1.0, 2.0, 1.0), "cip_gamma": gamma,
+                 "n": [], "h": [], "cell_re": [], "err_u": [], "err_p": [], "newton": [],
+                 "seconds": [], "dofs": [], "failure": None}
+            for n in ns:
+                h = 2.0 / n
+                try:
+                    r = manufactured_run(n, rho, gamma)
+                except RuntimeError as e:  # FluidNewtonError
+                    c["failure"] = f"n = {n}: {e}"
+                    _log(f"manufactured rho {rho:g} gamma {gamma:g} n {n}: failed: {e}")
+                    break
+                for k, v in (("n", n), ("h", h), ("cell_re", cell_reynolds_number(rho, 1.0, h,
+                                                                                   1.0)),
+                             ("err_u", r["err_u"]), ("err_p", r["err_p"]),
+                             ("newton", r["newton"]), ("seconds", r["seconds"]),
+                             ("dofs", r["dofs"])):
+                    c[k].append(v)
+                _log(f"manufactured rho {rho:g} gamma {gamma:g} n {n}: err_u {r['err_u']:.3e} "
+                     f"err_p {r['err_p']:.3e} Newton {r['newton']} ({r['seconds']:.1f} s)")
+            if len(c["h"]) >= 2:
+                for f in ("u", "p"):
+                    e = c[f"err_{f}"]
+                    c[f"rates_{f}"] = [_rate(c["h"][i:i + 2], e[i:i + 2])
+                                       for i in range(len(e) - 1)]
+                    c[f"rate_{f}"] = c[f"rates_{f}"][-1]
+            cases.append(c)
+    incr = []
+    for on in (c for c in cases if c["cip_gamma"] > 0):
+        off = next(c for c in cases if c["rho"] == on["rho"] and c["cip_gamma"] == 0)
+        m = min(len(on["err_u"]), len(off["err_u"]))
+        incr += [on["err_u"][i] / off["err_u"][i] - 1.0 for i in range(m)]
+    return {"exact": "demos/cylinder.py (4.57), f = rho (grad u) u", "U": 1.0, "L": 2.0,
+            "eta": 1.0, "cases": cases, "cip_cost": max(incr) if incr else None}
+
+
+# ---------------------------------------------------------------------------- stokes layer
+#: the oscillating tilted cut wall: angle, a point of the wall line, the layer thickness
+#: delta = sqrt(2 nu / omega), the wall speed amplitude, viscosity and density (nu = 1)
+LAYER = {"angle_deg": 20.0, "p0": (0.5, 0.3), "delta": 0.25, "U": 1.0, "eta": 1.0, "rho": 1.0,
+         "steps_per_period": 20}
+
+
+def symbol(scheme: str, omega: float, dt: float | None) -> complex:
+    """The time derivative of e^(i omega t) under the scheme (None: exact, i omega)."""
+    if scheme is None or dt is None:
+        return 1j * omega
+    z = np.exp(-1j * omega * dt)
+    if scheme == "backward_euler":
+        return (1.0 - z) / dt
+    if scheme == "bdf2":
+        return (1.5 - 2.0 * z + 0.5 * z * z) / dt
+    raise ValueError(scheme)
+
+
+class StokesLayer:
+    """u(x, t) = Re(U e^(i omega t) e^(-k eta)) t_wall, eta = (x - p0) . m the distance from the
+    wall, k = sqrt(sigma / nu) with Re k > 0. Beyond the wall (eta < 0) the same formula
+    continues the layer smoothly (the box-side data of cut cells there must be smooth, else
+    their interpolation error is O(h)), cut off at eta = -delta, deep in the solid."""
+
+    def __init__(self, p=LAYER, scheme=None, dt=None):
+        th = np.deg2rad(p["angle_deg"])
+        self.t_wall = np.array([np.cos(th), np.sin(th)])
+        self.m = np.array([-np.sin(th), np.cos(th)])
+        self.p0 = np.asarray(p["p0"], float)
+        nu = p["eta"] / p["rho"]
+        self.omega = 2.0 * nu / p["delta"] ** 2
+        self.U, self.delta = p["U"], p["delta"]
+        k = np.sqrt(symbol(scheme, self.omega, dt) / nu)
+        self.k = k if k.real > 0 else -k
+
+    def __call__(self, x, t):
+        eta = np.maximum((x[0] - self.p0[0]) * self.m[0] + (x[1] - self.p0[1]) * self.m[1],
+                         -self.delta)
+        a = np.real(self.U * np.exp(1j * self.omega * t - self.k * eta))
+        return np.vstack([a * self.t_wall[0], a * self.t_wall[1]])
+
+    def ufl(self, x, t):
+        eta = ufl.max_value((x[0] - self.p0[0]) * self.m[0] + (x[1] - self.p0[1]) * self.m[1],
+                            0.0)
+        kr, ki = self.k.real, self.k.imag
+        a = self.U * ufl.exp(-kr * eta) * ufl.cos(self.omega * t - ki * eta)
+        return ufl.as_vector([a * self.t_wall[0], a * self.t_wall[1]])
+
+
+def _wall_solid(p=LAYER) -> SolidBoundary:
+    th = np.deg2rad(p["angle_deg"])
+    t = np.array([np.cos(th), np.sin(th)])
+    m = np.array([-np.sin(th), np.cos(th)])
+    p0, Lb = np.asarray(p["p0"], float), 3.0
+    P = np.array([p0 - Lb * t, p0 - Lb * t - Lb * m, p0 + Lb * t - Lb * m, p0 + Lb * t])
+    area = 0.5 * np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1])
+    return SolidBoundary.polygon(P if area > 0 else P[::-1])
+
+
+def stokes_layer_run(n: int, scheme: str, steps: int, p=LAYER, comm=MPI.COMM_WORLD,
+                     discrete: bool = True) -> dict:
+    """One period of the oscillating wall on the n x n mesh with ``steps`` steps; the error
+    at t = T against the time-discrete (``discrete``) or the continuous Stokes layer."""
+    msh, ft = box_mesh((0, 0), (1, 1), (n, n), comm=comm)
+    probe = StokesLayer(p)
+    T = 2.0 * np.pi / probe.omega
+    dt = T / steps
+    ex = StokesLayer(p, scheme if discrete else None, dt if discrete else None)
+    clock = {"t": 0.0}
+    wall = ex.t_wall
+
+    def u_fs(x):  # the wall velocity at the current time (GW: read at every assembly)
+        a = p["U"] * np.cos(ex.omega * clock["t"])
+        return np.broadcast_to(a * wall, np.asarray(x).shape).copy()
+
+    def side(x):
+        return ex(x, clock["t"])
+    t0 = time.perf_counter()
+    st = CutStokes(msh, _wall_solid(p), p["eta"], u_fs=u_fs,
+                   dirichlet=(ft, {tg: side for tg in (LEFT, RIGHT, BOTTOM, TOP)}),
+                   density=p["rho"], inertia_scheme=scheme)
+    st.set_initial_velocity(lambda x: ex(x, 0.0),
+                            (lambda x: ex(x, -dt)) if scheme == "bdf2" else None,
+                            dt if scheme == "bdf2" else None)
+    newton = []
+    for k in range(steps):
+        clock["t"] = (k + 1) * dt
+        st.refresh_boundary_data()
+        r = st.step(dt)
+        newton.append(len(r.newton) - 1)
+    x = ufl.SpatialCoordinate(msh)
+    ue = ex.ufl(x, clock["t"])
+    uh = ufl.split(st.w)[0]
+    ci = st.ci
+    num = ci.form(ufl.inner(uh - ue, uh - ue) * ci.dx, follow=False).assemble_scalar()
+    den = ci.form(ufl.inner(ue, ue) * ci.dx, follow=False).assemble_scalar()
+    return {"err_u": float(np.sqrt(num / den)), "newton_per_step": float(np.mean(newton)),
+            "seconds": time.perf_counter() - t0, "dofs": st.W.dofmap.index_map.size_global,
+            "T": T, "dt": dt}
+
+
+def study_stokes_layer(quick: bool) -> dict:
+    ns = [8, 16] if quick else [8, 16, 32, 64]
+    out = {"parameters": {**LAYER, "omega": StokesLayer().omega}, "spatial": {},
+           "temporal": {}}
+    for scheme in ("backward_euler", "bdf2"):
+        s = {"n": [], "h": [], "err_u": [], "newton_per_step": [], "seconds": []}
+        for n in ns:
+            r = stokes_layer_run(n, scheme, LAYER["steps_per_period"])
+            for k, v in (("n", n), ("h", 1.0 / n), ("err_u", r["err_u"]),
+                         ("newton_per_step", r["newton_per_step"]), ("seconds", r["seconds"])):
+                s[k].append(v)
+            _log(f"stokes layer {scheme} n {n}: err_u {r['err_u']:.3e} ({r['seconds']:.1f} s)")
+        s["rates"] = [_rate(s["h"][i:i + 2], s["err_u"][i:i + 2]) for i in range(len(ns) - 1)]
+        s["rate"] = s["rates"][-1]
+        out["spatial"][scheme] = s
+        steps = [10, 20] if quick else [10, 20, 40, 80]
+        n_t = ns[-1] if quick else 32  # the temporal errors stay above this mesh's floor
+        tm = {"n": n_t, "steps_per_period": [], "err_u": []}
+        for m in steps:
+            r = stokes_layer_run(n_t, scheme, m, discrete=False)
+            tm["steps_per_period"].append(m)
+            tm["err_u"].append(r["err_u"])
+            _log(f"stokes layer {scheme} continuous, {m} steps: err_u {r['err_u']:.3e}")
+        tm["rates"] = [float(np.log2(tm["err_u"][i] / tm["err_u"][i + 1]))
+                       for i in range(len(steps) - 1)]
+        out["temporal"][scheme] = tm
+    return out
+
+
+STUDIES = {"manufactured": study_manufactured, "stokes-layer": study_stokes_layer}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("study", choices=sorted(STUDIES))
+    ap.add_argument("--quick", action="store_true", help="coarse meshes only (a smoke run)")
+    ap.add_argument("--json", type=Path, default=None)
+    a = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    out = STUDIES[a.study](a.quick)
+    out["quick"] = a.quick
+    out["ranks"] = MPI.COMM_WORLD.size
+    out["seconds"] = time.perf_counter() - t0
+    name = a.study.replace("-", "_")
+    path = a.json or (ROOT / (f"output/inertia_{name}_quick.json" if a.quick
+                              else f"results/inertia_{name}.json"))
+    write_json(path, out)
+    _log(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
