@@ -631,6 +631,53 @@ def r_fsi_system_cost(d):
                      ("Jacobian + residual [s] (min)", get(d, "system_s", "min"))])
 
 
+def r_inertia_manufactured(d):
+    rows = []
+    for c in get(d, "cases", default=[]) or []:
+        if not isinstance(c, dict):
+            continue
+        for i, n in enumerate(c.get("n", [])):
+            rows.append([c.get("Re"), c.get("cip_gamma"), n, get(c, "cell_re", i),
+                         get(c, "err_u", i), get(c, "err_p", i), get(c, "newton", i)])
+    text = table(["Re", "CIP gamma", "n", "cell Re", "err_u", "err_p", "Newton"], rows)
+    text += "\n" + table(["Re", "CIP gamma", "rates u", "rates p"],
+                         [[c.get("Re"), c.get("cip_gamma"),
+                           " ".join(fmt(r, 3) for r in c.get("rates_u", [])),
+                           " ".join(fmt(r, 3) for r in c.get("rates_p", []))]
+                          for c in get(d, "cases", default=[]) or [] if isinstance(c, dict)])
+    return text + "\n" + kv_table([("largest error increase by the CIP", get(d, "cip_cost"))])
+
+
+def r_inertia_stokes_layer(d):
+    rows = []
+    for scheme, s in (get(d, "spatial", default={}) or {}).items():
+        if isinstance(s, dict):
+            rows.append([scheme, " ".join(str(n) for n in s.get("n", [])),
+                         " ".join(fmt(e, 3) for e in s.get("err_u", [])),
+                         " ".join(fmt(r, 3) for r in s.get("rates", []))])
+    text = ("Spatial error at t = T against the time-discrete Stokes layer:\n\n"
+            + table(["scheme", "n", "err_u", "rates"], rows))
+    rows = []
+    for scheme, s in (get(d, "temporal", default={}) or {}).items():
+        if isinstance(s, dict):
+            rows.append([scheme, s.get("n"),
+                         " ".join(str(m) for m in s.get("steps_per_period", [])),
+                         " ".join(fmt(e, 3) for e in s.get("err_u", [])),
+                         " ".join(fmt(r, 3) for r in s.get("rates", []))])
+    return text + ("\nError against the continuous Stokes layer (fixed wall):\n\n"
+                   + table(["scheme", "n", "steps per period", "err_u", "rates"], rows))
+
+
+def r_supg_resolve_drag(d):
+    rows = [[get(r, "wi"), len(get(r, "resolves", default=[]) or []), get(r, "contraction"),
+             get(r, "K_err_at_change", "1e-4"), get(r, "K_err_at_change", "1e-5"),
+             get(r, "K_err_at_change", "1e-6")]
+            for r in get(d, "runs", default=[]) or [] if isinstance(r, dict)]
+    return (f"Mesh h = {fmt(get(d, 'h'))} R, {fmt(get(d, 'formulation'))} formulation.\n\n"
+            + table(["Wi", "solves", "contraction", "K error at change 1e-4", "at 1e-5",
+                     "at 1e-6"], rows))
+
+
 PY = ".venv/bin/python"
 NP2 = ".venv/bin/mpiexec -n 2 .venv/bin/python"
 
@@ -733,6 +780,17 @@ STUDIES = [
     Study("viscoelastic_obstacle", "Viscoelastic: the confined cylinder on cut cells",
           "Drag K(Wi) of the Oldroyd-B cylinder per mesh and formulation, the Wi -> 0 limits, "
           "the largest Wi reached.", f"{PY} demos/viscoelastic.py obstacle", r_ve_obstacle),
+    Study("supg_resolve_drag", "Viscoelastic: drag against the SUPG re-solve tolerance",
+          "The cylinder drag after every SUPG re-solve of a steady solve: the drag error left "
+          "at a given direction change.", f"{PY} benchmarks/supg_resolve_drag.py",
+          r_supg_resolve_drag),
+    Study("inertia_manufactured", "Inertia: steady Navier-Stokes around the cut cylinder",
+          "Errors and rates of the exact Navier-Stokes flow (4.57 with f = rho (grad u) u) "
+          "with and without the convection CIP.", f"{PY} demos/inertia.py manufactured",
+          r_inertia_manufactured),
+    Study("inertia_stokes_layer", "Inertia: Stokes' second problem on a tilted cut wall",
+          "Spatial rates against the time-discrete Stokes layer; time errors against the "
+          "continuous one.", f"{PY} demos/inertia.py stokes-layer", r_inertia_stokes_layer),
     Study("viscoelastic_refinement", "Viscoelastic: band refinement against uniform meshes",
           "Drag error and wall time of uniform and band-refined meshes; time ratio at equal "
           "error.", f"{PY} demos/viscoelastic.py refinement", r_ve_refinement),

@@ -152,3 +152,26 @@ def test_inertia_parallel_equals_serial(comm):
         ref = demo.stokes_layer_run(12, "bdf2", 20, comm=MPI.COMM_SELF)["err_u"]
         assert abs(e - ref) <= 1e-9 * ref
     assert 1e-5 < e < 1e-1
+
+
+def test_steady_navier_stokes_continues_in_the_density():
+    """A lid-driven cavity around a cut disk at Re = 2000 (rho = 2000, eta = 1, lid speed
+    <= 1, 12 x 12 cells): Newton from rest diverges, the continuation in the density (from
+    1e-3 of it) reaches the steady flow (measured stages 5.6, 178, 422, 1000 of rho / 1e-3)."""
+    msh, ft = box_mesh((0, 0), (1, 1), (12, 12), comm=MPI.COMM_SELF)
+
+    def lid(x):
+        return np.vstack([16 * x[0] ** 2 * (1 - x[0]) ** 2, 0 * x[0]])
+
+    def zero(x):
+        return np.zeros((2, x.shape[1]))
+    st = CutStokes(msh, SolidBoundary.circle((0.5, 0.45), 0.15), 1.0,
+                   dirichlet=(ft, {TOP: lid, BOTTOM: zero, LEFT: zero, RIGHT: zero}),
+                   density=2000.0, inertia_scheme="steady")
+    r = st.solve()
+    assert r.continuation and r.continuation[-1] == pytest.approx(1000.0)
+    assert float(st.rho.value) == 2000.0  # the density is back at its value
+    # converged at the full density: the residual is at the Newton tolerance
+    J, res = st.linearize()
+    st._with_multiplier(res)  # the mean-pressure multiplier's share, as Newton counts it
+    assert st._residual_norm(res) <= 1e-8 * r.newton[0] + 1e-10
