@@ -274,7 +274,112 @@ def study_stokes_layer(quick: bool) -> dict:
     return out
 
 
-STUDIES = {"manufactured": study_manufactured, "stokes-layer": study_stokes_layer}
+# ---------------------------------------------------------------------------- temporal order
+#: the rigid disk crossing a channel: box [0, L] x [0, H], disk radius, its centre x0 and its
+#: path y_c(t) = y0 + a s(t), s = (1 - cos(omega t))^2 / 4 (at rest with zero acceleration
+#: at t = 0, so the flow is smooth in time), viscosity, density, end time (s = 1: across),
+#: cells per unit length, extension layers (BDF2's two steps must stay inside the band)
+DISK = {"L": 2.0, "H": 1.0, "R": 0.15, "x0": 1.0, "y0": 0.35, "a": 0.3, "omega": 2 * np.pi,
+        "eta": 1.0, "rho": 10.0, "t_end": 0.5, "n": 16, "extension_layers": 2}
+
+
+def disk_center(t: float, p=DISK) -> tuple[float, float]:
+    s = (1.0 - np.cos(p["omega"] * t)) ** 2 / 4.0
+    return p["x0"], p["y0"] + p["a"] * s
+
+
+def disk_velocity(t: float, p=DISK) -> np.ndarray:
+    w = p["omega"]
+    ds = (1.0 - np.cos(w * t)) * np.sin(w * t) * w / 2.0
+    return np.array([0.0, p["a"] * ds])
+
+
+def disk_run(scheme: str, steps: int, p=DISK, comm=MPI.COMM_WORLD, msh=None) -> dict:
+    """The disk of :data:`DISK` moved along its path to t_end in ``steps`` steps (re-cut
+    before every step, the wall velocity the disk's); stress-free ends, no-slip walls."""
+    if msh is None:
+        msh, ft = box_mesh((0, 0), (p["L"], p["H"]), (int(p["n"] * p["L"]), int(p["n"] * p["H"])),
+                           comm=comm)
+    else:
+        msh, ft = msh
+    dt = p["t_end"] / steps
+    clock = {"t": 0.0}
+
+    def u_fs(x):
+        v = disk_velocity(clock["t"], p)
+        return np.broadcast_to(v, np.asarray(x).shape).copy()
+
+    def zero(x):
+        return np.zeros((2, x.shape[1]))
+
+    def disk(t):
+        return SolidBoundary.circle(disk_center(t, p), p["R"], nseg=32)
+    t0 = time.perf_counter()
+    st = CutStokes(msh, disk(0.0), p["eta"], u_fs=u_fs, dirichlet=(ft, {BOTTOM: zero, TOP: zero}),
+                   density=p["rho"], inertia_scheme=scheme,
+                   extension_layers=p["extension_layers"])
+    newton, cut_s = [], 0.0
+    for k in range(steps):
+        clock["t"] = (k + 1) * dt
+        tc = time.perf_counter()
+        st.recut(disk(clock["t"]))
+        cut_s += time.perf_counter() - tc
+        r = st.step(dt)
+        newton.append(len(r.newton) - 1)
+    return {"solver": st, "newton_per_step": float(np.mean(newton)), "cut_s": cut_s,
+            "seconds": time.perf_counter() - t0, "dofs": st.W.dofmap.index_map.size_global}
+
+
+def _disk_speed_max(p=DISK) -> float:
+    return float(max(abs(disk_velocity(t, p)[1]) for t in np.linspace(0, p["t_end"], 2001)))
+
+
+def _velocity_l2_diff(st, ref_array) -> float:
+    """||u - u_ref|| / ||u_ref|| over the fluid of st's (the common final) cut."""
+    ref = fem.Function(st.W)
+    ref.x.array[:] = ref_array
+    u, ur = ufl.split(st.w)[0], ufl.split(ref)[0]
+    ci = st.ci
+    num = ci.form(ufl.inner(u - ur, u - ur) * ci.dx, follow=False).assemble_scalar()
+    den = ci.form(ufl.inner(ur, ur) * ci.dx, follow=False).assemble_scalar()
+    return float(np.sqrt(num / den))
+
+
+def study_temporal_order(quick: bool) -> dict:
+    p = dict(DISK)
+    if quick:
+        p["n"] = 8
+    steps = [10, 20] if quick else [10, 20, 40]
+    ref_factor = 8
+    out = {"parameters": p, "steps": steps, "reference_steps": steps[-1] * ref_factor,
+           "Re": reynolds_number(p["rho"], _disk_speed_max(p), 2 * p["R"], p["eta"]),
+           "schemes": {}}
+    msh = box_mesh((0, 0), (p["L"], p["H"]), (int(p["n"] * p["L"]), int(p["n"] * p["H"])))
+    for scheme in ("backward_euler", "bdf2"):
+        ref = disk_run(scheme, steps[-1] * ref_factor, p, msh=msh)
+        ref_arr = ref["solver"].w.x.array.copy()
+        _log(f"disk {scheme}: reference {steps[-1] * ref_factor} steps, "
+             f"{ref['seconds']:.1f} s")
+        rows = {"err_u": [], "newton_per_step": [], "seconds": [], "cut_s": []}
+        for m in steps:
+            r = disk_run(scheme, m, p, msh=msh)
+            e = _velocity_l2_diff(r["solver"], ref_arr)
+            for k, v in (("err_u", e), ("newton_per_step", r["newton_per_step"]),
+                         ("seconds", r["seconds"]), ("cut_s", r["cut_s"])):
+                rows[k].append(v)
+            _log(f"disk {scheme} {m} steps: err_u {e:.3e} ({r['seconds']:.1f} s)")
+        rows["rates"] = [float(np.log2(rows["err_u"][i] / rows["err_u"][i + 1]))
+                         for i in range(len(steps) - 1)]
+        rows["rate"] = rows["rates"][-1]
+        rows["reference_seconds"] = ref["seconds"]
+        out["schemes"][scheme] = rows
+    out["rate_be"] = out["schemes"]["backward_euler"]["rate"]
+    out["rate_bdf2"] = out["schemes"]["bdf2"]["rate"]
+    return out
+
+
+STUDIES = {"manufactured": study_manufactured, "stokes-layer": study_stokes_layer,
+           "temporal-order": study_temporal_order}
 
 
 def main(argv=None):

@@ -175,3 +175,119 @@ def test_steady_navier_stokes_continues_in_the_density():
     J, res = st.linearize()
     st._with_multiplier(res)  # the mean-pressure multiplier's share, as Newton counts it
     assert st._residual_norm(res) <= 1e-8 * r.newton[0] + 1e-10
+
+
+# ------------------------------------------------------------------ moving interface
+def _band_cylinder(n, layers, R=0.2):
+    import cylinder as cyl
+    msh, ft = box_mesh((-1, -1), (1, 1), (n, n), comm=MPI.COMM_SELF)
+    return CutStokes(msh, SolidBoundary.circle((0.0, 0.0), R), 1.0,
+                     dirichlet=(ft, {t: (lambda x: cyl.exact_np(x)[0])
+                                     for t in (LEFT, RIGHT, BOTTOM, TOP)}),
+                     pressure_mean=0.0, extension_layers=layers)
+
+
+def test_extension_band_cells_facets_and_dofs():
+    """extension_layers = 1: the band is the solid cells sharing a facet with a cut cell;
+    their facets join the ghost-penalty set and their dofs stay active, while the cells
+    that carry fluid (and so the volume integrals) are unchanged."""
+    from fsi_cutfem.cut import CUT, SOLID
+    a, b = _band_cylinder(16, 0, R=0.4), _band_cylinder(16, 1, R=0.4)
+    cc = b.ci.cell_class
+    band = b.ci.extension_cells
+    assert band.any() and np.all(cc[band] == SOLID) and (cc[~band] == SOLID).any()
+    msh = b.msh
+    msh.topology.create_connectivity(2, 1)
+    c2f, f2c = msh.topology.connectivity(2, 1), msh.topology.connectivity(1, 2)
+    for c in np.flatnonzero(cc == SOLID):
+        nbrs = {int(n) for f in c2f.links(c) for n in f2c.links(f)} - {int(c)}
+        assert band[c] == any(cc[n] == CUT for n in nbrs)
+    assert set(a.ci.ghost_penalty_facets) < set(b.ci.ghost_penalty_facets)
+    assert b.inactive.size < a.inactive.size
+    assert np.array_equal(a.ci.fluid_cells, b.ci.fluid_cells)
+    with pytest.raises(ValueError, match="extension_layers"):
+        _cylinder_stokes(extension_layers=-1)
+    with pytest.raises(ValueError, match="ghost_penalty"):
+        _cylinder_stokes(extension_layers=1, ghost_penalty=None)
+
+
+def test_extension_band_keeps_the_steady_accuracy():
+    """The band's penalty facets lie outside the fluid, so the Stokes cylinder converges as
+    without: with one layer err_u falls at rate > 2.7 from n = 16 to 32 (measured 2.93;
+    2.79 without) and is within 10 % of the band-free error at n = 32 (measured +2.5 %,
+    +13 % at n = 16)."""
+    import cylinder as cyl
+    import dolfinx.fem as fem
+    errs = {}
+    for n, layers in ((16, 1), (32, 1), (32, 0)):
+        st = _band_cylinder(n, layers)
+        x = ufl.SpatialCoordinate(st.msh)
+        ue, pe = cyl.exact_ufl(x)
+        ci = st.ci
+        st.pressure_mean = (ci.form(pe * ci.dx, follow=False).assemble_scalar()
+                            / ci.form(fem.Constant(st.msh, 1.0) * ci.dx,
+                                      follow=False).assemble_scalar())
+        st.solve()
+        errs[n, layers] = st.l2_errors(ue, pe)[0]
+    assert np.log2(errs[16, 1] / errs[32, 1]) > 2.7, errs
+    assert errs[32, 1] < 1.1 * errs[32, 0], errs
+
+
+def test_moving_solid_beyond_the_band_fails_loudly():
+    """A disk large enough to cover whole cells jumps by two cells: without an extension
+    band the uncovered dofs have no previous state, so step refuses, names the fix, and
+    keeps the last state and time; with a band of two layers the same step runs."""
+    def make(layers):
+        msh, ft = box_mesh((0, 0), (2.0, 1.0), (16, 8), comm=MPI.COMM_SELF)
+        st = CutStokes(msh, SolidBoundary.circle((1.0, 0.45), 0.3), 1.0,
+                       dirichlet=(ft, {BOTTOM: lambda x: 0 * x[:2], TOP: lambda x: 0 * x[:2]}),
+                       density=10.0, inertia_scheme="backward_euler", extension_layers=layers)
+        st.step(0.01)
+        st.recut(SolidBoundary.circle((1.0, 0.55), 0.3))  # 0.1 = 0.8 h up
+        return st
+    st = make(0)
+    keep = st.w.x.array.copy()
+    with pytest.raises(RuntimeError, match="extension_layers"):
+        st.step(0.01)
+    assert st.steps == 1 and st.t == pytest.approx(0.01)
+    assert np.array_equal(st.w.x.array, keep)
+    st = make(2)
+    st.step(0.01)
+    assert st.steps == 2
+
+
+def test_temporal_order_with_a_moving_disk():
+    """The rigid disk crossing the channel (demos/inertia.py temporal-order --quick: 16 x 8
+    cells, cells covered and uncovered every step) against a dt / 8 reference: backward Euler
+    converges at rate >= 0.9 and BDF2 at >= 1.8 (the issue's thresholds; measured 1.05 and
+    1.92)."""
+    r = demo.study_temporal_order(quick=True)
+    assert r["rate_be"] >= 0.9, r["schemes"]
+    assert r["rate_bdf2"] >= 1.8, r["schemes"]
+    be, bdf2 = r["schemes"]["backward_euler"], r["schemes"]["bdf2"]
+    assert bdf2["err_u"][-1] < be["err_u"][-1]
+
+
+@pytest.mark.mpi
+def test_moving_disk_parallel_equals_serial(comm):
+    """Six BDF2 steps of the crossing disk (re-cut every step, extension band of two layers)
+    on 2 ranks: the velocity difference to the serial run is <= 1e-9 of its norm."""
+    p = dict(demo.DISK, n=8, t_end=0.15)
+
+    def run(c):
+        msh = box_mesh((0, 0), (p["L"], p["H"]), (16, 8), comm=c)
+        st = demo.disk_run("bdf2", 6, p, comm=c, msh=msh)["solver"]
+        V, vmap = st.W.sub(0).collapse()
+        vals = st.w.x.array[np.asarray(vmap).ravel()].reshape(-1, 2)
+        X = V.tabulate_dof_coordinates()
+        nown = V.dofmap.index_map.size_local
+        g = c.allgather((vals[:nown], X[:nown]))
+        vals = np.concatenate([a for a, _ in g])
+        X = np.concatenate([b for _, b in g])
+        order = np.lexsort((X[:, 1].round(12), X[:, 0].round(12)))
+        return vals[order]
+    v = run(comm)
+    assert np.abs(v).max() > 1e-3  # the fluid moves
+    if comm.size > 1:
+        ref = run(MPI.COMM_SELF)
+        assert np.abs(v - ref).max() <= 1e-9 * np.abs(ref).max()

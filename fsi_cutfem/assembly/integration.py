@@ -82,10 +82,22 @@ class CutIntegration:
             UFL's estimate). Nonlinear integrands need a fixed degree, so that a residual and
             its Jacobian (whose estimated degrees differ) use one rule.
         interface_degree: degree along interface pieces (default 2 * degree + 2).
+        extension_layers: solid cells within this many facet layers of a cut cell form the
+            *extension band* (:attr:`extension_cells`): the ghost penalty acts on their facets
+            too and their dofs stay active, so the discrete solution is extended into the
+            solid by the penalty alone (no volume integral there). A moving interface needs
+            it: the previous state must be defined where the fluid will be after the step
+            (the ghost-penalty extension of Burman, Frei & Massing 2022). Default 0.
     """
 
     def __init__(self, msh: dolfinx.mesh.Mesh, boundary: SolidBoundary, degree: int = 4,
-                 std_degree: int | None = None, interface_degree: int | None = None):
+                 std_degree: int | None = None, interface_degree: int | None = None,
+                 extension_layers: int = 0):
+        if isinstance(extension_layers, bool) or not (isinstance(extension_layers, int)
+                                                      and extension_layers >= 0):
+            raise ValueError(f"extension_layers must be an integer >= 0, got "
+                             f"{extension_layers!r}")
+        self.extension_layers = int(extension_layers)
         self.mesh = msh
         self.cutter = Cutter(msh)
         self.degree = degree
@@ -104,6 +116,11 @@ class CutIntegration:
         interior = np.flatnonzero(np.diff(off) == 2).astype(np.int32)
         self._int_facets = interior
         self._int_cells = np.stack([f2c.array[off[interior]], f2c.array[off[interior] + 1]], 1)
+        # every local facet between two local cells (the extension band's growth)
+        offa = f2c.offsets
+        two = np.flatnonzero(np.diff(offa) == 2)
+        self._adjacent = np.stack([f2c.array[offa[two]], f2c.array[offa[two] + 1]], 1)
+        self.extension_cells = np.zeros(0, bool)
         self.n = point_data(msh, (2,), "n_fs")
         self._pd_fns: dict = {}  # PointData -> callable(x, n, seg, t) -> values
         self._forms: list[CutForm] = []
@@ -180,11 +197,35 @@ class CutIntegration:
 
     @property
     def ghost_penalty_facets(self) -> np.ndarray:
-        """Owned interior facets with a cut neighbour and fluid in both neighbours."""
+        """Owned interior facets with a cut neighbour and fluid in both neighbours; with an
+        extension band, also those with a band cell and both neighbours fluid, cut or band."""
         cc = self.cut.cell_class[self._int_cells]
-        active = (cc == FLUID) | (cc == CUT)
-        sel = active.all(axis=1) & (cc == CUT).any(axis=1)
+        ext = self.extension_cells[self._int_cells]
+        active = (cc == FLUID) | (cc == CUT) | ext
+        sel = active.all(axis=1) & ((cc == CUT) | ext).any(axis=1)
         return self._int_facets[sel]
+
+    def _extension_band(self) -> np.ndarray:
+        """Mask of the local cells of the extension band: SOLID cells within
+        ``extension_layers`` facet layers of a CUT cell (owners decide, ghosts are told)."""
+        cc = self.cut.cell_class
+        band = np.zeros(cc.size, bool)
+        if self.extension_layers == 0:
+            return band
+        import dolfinx.la
+        imap = self.mesh.topology.index_map(self.mesh.topology.dim)
+        nown = imap.size_local
+        marked = dolfinx.la.vector(imap, 1, dtype=np.float64)
+        marked.array[:] = (cc == CUT).astype(float)
+        a, b = self._adjacent[:, 0], self._adjacent[:, 1]
+        for _ in range(self.extension_layers):
+            m = marked.array > 0.5
+            grow = m.copy()
+            grow[b[m[a]]] = True
+            grow[a[m[b]]] = True
+            marked.array[:nown] = grow[:nown].astype(float)
+            marked.scatter_forward()
+        return (marked.array > 0.5) & (cc != FLUID) & (cc != CUT)
 
     @property
     def active_interior_facets(self) -> np.ndarray:
@@ -206,6 +247,7 @@ class CutIntegration:
         t0 = time.perf_counter()
         self.cut = self.cutter.cut(boundary, self.degree, self.interface_degree)
         self.boundary = boundary
+        self.extension_cells = self._extension_band()
         t1 = time.perf_counter()
         rules = self._rules()
         for cf in self._forms:
@@ -224,6 +266,13 @@ class CutIntegration:
     def active_cell_mask(self) -> np.ndarray:
         cc = self.cut.cell_class
         return (cc == FLUID) | (cc == CUT)
+
+    def dof_cell_class(self) -> np.ndarray:
+        """The cell classes that decide which dofs are active: the cut's, with the extension
+        band's cells counted as fluid-carrying (their dofs are extended by the penalty)."""
+        cc = self.cut.cell_class.copy()
+        cc[self.extension_cells] = CUT
+        return cc
 
 
 def name_of(pd) -> str:

@@ -233,6 +233,11 @@ class CutStokes:
             (:func:`~fsi_cutfem.forms.inertia.convection_cip`, on every interior facet of
             the fluid; 0 switches it off). Its effect on the error is measured by
             ``demos/inertia.py manufactured``.
+        extension_layers: layers of solid cells next to the cut cells into which the ghost
+            penalty extends the solution (:class:`~fsi_cutfem.assembly.integration.
+            CutIntegration`). A time-dependent fluid whose solid moves (:meth:`recut` between
+            steps) needs >= 1: a step may only uncover fluid where the previous states
+            (one for backward Euler, two for BDF2) were defined, which :meth:`step` checks.
 
     Viscoelastic models (:mod:`fsi_cutfem.forms.viscoelastic`): the unknowns are (u, p, G,
     c) (P2 / P1 / P1 / P1; c is psi = log c for the log formulation), the fluid starts at
@@ -252,7 +257,8 @@ class CutStokes:
                  max_newton: int = 30, bcs=None, periodic=None,
                  ghost_penalty_fields: float = 1e-3, supg_tol: float = 1e-8,
                  max_supg_updates: int = 10, density: float = 0.0,
-                 inertia_scheme: str = "bdf2", cip_gamma: float = 0.01):
+                 inertia_scheme: str = "bdf2", cip_gamma: float = 0.01,
+                 extension_layers: int = 0):
         if bcs is not None:
             if dirichlet is not None or pressure_bcs is not None or periodic is not None:
                 raise ValueError("give bcs or dirichlet/pressure_bcs/periodic, not both")
@@ -336,7 +342,11 @@ class CutStokes:
         # uncut cells (UFL estimates different degrees for them, and the Jacobian would then
         # be inconsistent by the quadrature error: linear Newton convergence)
         self._std_degree = None if self.linear else degree + 2
-        self.ci = CutIntegration(msh, boundary, degree=degree, std_degree=self._std_degree)
+        if extension_layers and ghost_penalty is None:
+            raise ValueError("extension_layers extends the solution by the ghost penalty: "
+                             "it needs ghost_penalty (not None)")
+        self.ci = CutIntegration(msh, boundary, degree=degree, std_degree=self._std_degree,
+                                 extension_layers=extension_layers)
         self.timings = {"cut": time.perf_counter() - t0}
         self.W = taylor_hood_space(msh, model)
         self.w = fem.Function(self.W, name="w")
@@ -688,7 +698,12 @@ class CutStokes:
         self._refresh_inactive()
 
     def _refresh_inactive(self):
-        self.inactive = inactive_dofs(self.W, self.ci.cell_class)
+        self.inactive = inactive_dofs(self.W, self.ci.dof_cell_class())
+        # the dofs of the cells with fluid (without the extension band): where a time step
+        # needs its history
+        nl = self.W.dofmap.index_map.size_local + self.W.dofmap.index_map.num_ghosts
+        self._fluid_dofs = np.ones(nl, bool)
+        self._fluid_dofs[inactive_dofs(self.W, self.ci.cell_class)] = False
         # dofs without fluid take their constrained value 0 now: a dof that the solid covered
         # between two Newton iterations still held its velocity (about the solid's), and its
         # constraint row showed that as a fluid residual of its size (7.5 at one iteration
@@ -1209,9 +1224,20 @@ class CutStokes:
         if isinstance(dt, bool) or not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number [s], got {dt!r}")
         saved = [h.x.array.copy() for h in self._hist]
+        valid = self._history_valid()
+        saved_valid = list(valid)
         for k in range(len(self._hist) - 1, 0, -1):
             self._hist[k].x.array[:] = self._hist[k - 1].x.array
+            valid[k] = valid[k - 1]
         self._hist[0].x.array[:] = self.w.x.array
+        valid[0] = self._state_valid
+        try:
+            self._check_history_covers_fluid(valid, float(dt))
+        except FluidNewtonError:
+            for h, a in zip(self._hist, saved):
+                h.x.array[:] = a
+            valid[:] = saved_valid
+            raise
         self.dt.value = float(dt)
         if self.viscoelastic:
             self._first_step.value = 1.0 if self.steps == 0 else 0.0
@@ -1226,6 +1252,7 @@ class CutStokes:
             self.w.x.array[:] = self._hist[0].x.array
             for h, a in zip(self._hist, saved):
                 h.x.array[:] = a
+            valid[:] = saved_valid
 
         # a time step always solves once: its start residual (the change over the step) may
         # be below the absolute tolerance while the state still has to move (a decaying
@@ -1255,7 +1282,49 @@ class CutStokes:
         self.t = t_new
         self.steps += 1
         self._dt_prev = float(dt)
+        # the new state holds values on the dofs active in this cut (fluid and band)
+        self._state_valid = self._active_mask()
         return res
+
+    def _active_mask(self) -> np.ndarray:
+        m = np.ones(self.w.x.array.size, bool)
+        m[self.inactive] = False
+        return m
+
+    def _history_valid(self) -> list:
+        """Per history state, the mask of the dofs where it holds values (all, at the start:
+        rest or an initial velocity is defined everywhere)."""
+        if getattr(self, "_valid", None) is None:
+            n = self.w.x.array.size
+            self._valid = [np.ones(n, bool) for _ in self._hist]
+            self._state_valid = np.ones(n, bool)
+        return self._valid
+
+    def _check_history_covers_fluid(self, valid: list, dt: float) -> None:
+        """Every dof of the fluid of the new cut must hold a value in every history state the
+        step uses: else the solid uncovered fluid there during the step faster than the
+        extension band reaches (collective; raises FluidNewtonError)."""
+        for k, m in enumerate(valid):
+            missing = np.flatnonzero(self._fluid_dofs & ~m)
+            nmiss = self.msh.comm.allreduce(int(missing.size), MPI.SUM)
+            if nmiss == 0:
+                continue
+            where = ""
+            if missing.size:
+                V, vmap = self.W.sub(0).collapse()
+                vmap = np.asarray(vmap).ravel()
+                X = V.tabulate_dof_coordinates()
+                pos = {int(d): j // 2 for j, d in enumerate(vmap)}
+                hit = [pos[int(d)] for d in missing if int(d) in pos]
+                if hit:
+                    x = X[hit[0]]
+                    where = f" (e.g. at x = ({x[0]:.6g}, {x[1]:.6g}) on rank {self.msh.comm.rank})"
+            raise FluidNewtonError(
+                f"step to t = {self.t + dt:.6g} s (dt = {dt:.3g} s): the solid moved off {nmiss} "
+                f"fluid dofs{where} where the state {k + 1} step(s) back is not defined: the "
+                f"interface moved farther than the extension band (extension_layers = "
+                f"{self.ci.extension_layers} cell layers) in the step(s) the time scheme uses. "
+                "Reduce dt or raise extension_layers")
 
     def _conformation_maps(self):
         if getattr(self, "_cnodes", None) is None:
