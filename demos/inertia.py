@@ -278,9 +278,11 @@ def study_stokes_layer(quick: bool) -> dict:
 #: the rigid disk crossing a channel: box [0, L] x [0, H], disk radius, its centre x0 and its
 #: path y_c(t) = y0 + a s(t), s = (1 - cos(omega t))^2 / 4 (at rest with zero acceleration
 #: at t = 0, so the flow is smooth in time), viscosity, density, end time (s = 1: across),
-#: cells per unit length, extension layers (BDF2's two steps must stay inside the band)
+#: cells per unit length, extension layers (BDF2's two steps must stay inside the band: at
+#: 10 steps on n = 16 the disk moves up to 1 cell per step, and 2 layers were measured too
+#: few, the step refused)
 DISK = {"L": 2.0, "H": 1.0, "R": 0.15, "x0": 1.0, "y0": 0.35, "a": 0.3, "omega": 2 * np.pi,
-        "eta": 1.0, "rho": 10.0, "t_end": 0.5, "n": 16, "extension_layers": 2}
+        "eta": 1.0, "rho": 10.0, "t_end": 0.5, "n": 16, "extension_layers": 3}
 
 
 def disk_center(t: float, p=DISK) -> tuple[float, float]:

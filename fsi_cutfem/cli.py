@@ -372,6 +372,8 @@ def _cmd_info(a) -> int:
             "solid_cells": int(sim.sp.num_cells()), "dofs": sim.dofs, "ranks": comm.size,
             "setup_s": sim.setup_time, "newton_iteration_s": it_cost,
             "end_time_s": tm["end"], "period_s": sim.period,
+            "fluid_density": float(scene["fluid"]["density"]),
+            "reynolds_per_tip_speed_s_per_m": sim.reynolds_scale(),
             "steps_estimate_min": est["steps"],
             "cost_estimate_s": est["seconds"],
             "note": "cost estimate = steps x 4 Newton iterations x measured iteration cost; "

@@ -1217,27 +1217,55 @@ class CutStokes:
         completed step is restored (``self.w``, ``self.t``) and :class:`FluidNewtonError` or
         :class:`ConformationError` says where and what to change.
         """
+        snap = self.begin_step(dt)
+        t_new = self.t + float(dt)
+        try:
+            self.check_history(dt)
+        except FluidNewtonError:
+            self.abort_step(snap)
+            raise
+        # a time step always solves once: its start residual (the change over the step) may
+        # be below the absolute tolerance while the state still has to move (a decaying
+        # disturbance would freeze)
+        self._min_newton = 1
+        try:
+            res = self.solve()
+        except FluidNewtonError as e:
+            self.abort_step(snap)
+            hint = "formulation='log'" if self.viscoelastic else "inertia_scheme='backward_euler'"
+            raise FluidNewtonError(
+                f"{self.describe_model()}: step {self.steps + 1} to t = {t_new:.6g} s "
+                f"(dt = {dt:.3g} s) failed: {e}. Reduce dt, refine the mesh, or use "
+                f"{hint}; the state of t = {self.t:.6g} s is kept") from e
+        finally:
+            self._min_newton = 0
+        try:
+            self.end_step(dt)
+        except ConformationError:
+            self.abort_step(snap)
+            raise
+        return res
+
+    # the pieces of a time step (also driven by a coupled solver that owns the Newton loop)
+    def begin_step(self, dt: float, state: np.ndarray | None = None) -> dict:
+        """Move the history back by one step (the newest becomes ``state``, default the
+        current state) and set the step's dt and BDF weights; returns what
+        :meth:`abort_step` needs to undo it."""
         if not self.time_dependent:
             why = ("inertia_scheme is 'steady'" if self.inertia else
                    f"the {self.model.name} model has no time derivative and density is 0")
             raise TypeError(f"this fluid has no time derivative ({why}): use solve()")
         if isinstance(dt, bool) or not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number [s], got {dt!r}")
-        saved = [h.x.array.copy() for h in self._hist]
-        valid = self._history_valid()
-        saved_valid = list(valid)
+        snap = {"w": self.w.x.array.copy() if state is None else np.array(state),
+                "hist": [h.x.array.copy() for h in self._hist],
+                "valid": list(self._history_valid())}
+        valid = self._valid
         for k in range(len(self._hist) - 1, 0, -1):
             self._hist[k].x.array[:] = self._hist[k - 1].x.array
             valid[k] = valid[k - 1]
-        self._hist[0].x.array[:] = self.w.x.array
+        self._hist[0].x.array[:] = snap["w"]
         valid[0] = self._state_valid
-        try:
-            self._check_history_covers_fluid(valid, float(dt))
-        except FluidNewtonError:
-            for h, a in zip(self._hist, saved):
-                h.x.array[:] = a
-            valid[:] = saved_valid
-            raise
         self.dt.value = float(dt)
         if self.viscoelastic:
             self._first_step.value = 1.0 if self.steps == 0 else 0.0
@@ -1246,45 +1274,59 @@ class CutStokes:
             for c, a in zip(self._bdf, bdf_weights(self.inertia_scheme, float(dt),
                                                    self._dt_prev)):
                 c.value = a
+        return snap
+
+    def check_history(self, dt: float) -> None:
+        """The history states the step uses hold values on every dof of the current cut's
+        fluid (:class:`FluidNewtonError` if the solid uncovered fluid beyond the extension
+        band during the step)."""
+        self._check_history_covers_fluid(self._valid, float(dt))
+
+    def end_step(self, dt: float) -> None:
+        """Accept the solved step: check a conformation tensor (ConformationError), advance
+        t and the step count, and note where the new state holds values."""
         t_new = self.t + float(dt)
-
-        def restore():
-            self.w.x.array[:] = self._hist[0].x.array
-            for h, a in zip(self._hist, saved):
-                h.x.array[:] = a
-            valid[:] = saved_valid
-
-        # a time step always solves once: its start residual (the change over the step) may
-        # be below the absolute tolerance while the state still has to move (a decaying
-        # disturbance would freeze)
-        self._min_newton = 1
-        try:
-            res = self.solve()
-        except FluidNewtonError as e:
-            restore()
-            hint = "formulation='log'" if self.viscoelastic else "inertia_scheme='backward_euler'"
-            raise FluidNewtonError(
-                f"{self.describe_model()}: step {self.steps + 1} to t = {t_new:.6g} s "
-                f"(dt = {dt:.3g} s) failed: {e}. Reduce dt, refine the mesh, or use "
-                f"{hint}; the state of t = {self.t:.6g} s is kept") from e
-        finally:
-            self._min_newton = 0
         if self.viscoelastic:
-            try:
-                lam = check_positive_definite(
-                    *self.conformation_min_eigenvalue(),
-                    f"{self.describe_model()}, step {self.steps + 1} to t = {t_new:.6g} s "
-                    f"(dt = {dt:.3g} s)")
-            except ConformationError:
-                restore()
-                raise
+            lam = check_positive_definite(
+                *self.conformation_min_eigenvalue(),
+                f"{self.describe_model()}, step {self.steps + 1} to t = {t_new:.6g} s "
+                f"(dt = {dt:.3g} s)")
             self.min_eigenvalue_history.append((t_new, lam))
         self.t = t_new
         self.steps += 1
         self._dt_prev = float(dt)
         # the new state holds values on the dofs active in this cut (fluid and band)
         self._state_valid = self._active_mask()
-        return res
+
+    def abort_step(self, snap: dict, restore_state: bool = True) -> None:
+        """Undo :meth:`begin_step`: the history (and, with ``restore_state``, the state) of
+        before the step."""
+        if restore_state:
+            self.w.x.array[:] = snap["w"]
+        for h, a in zip(self._hist, snap["hist"]):
+            h.x.array[:] = a
+        self._valid[:] = snap["valid"]
+
+    def time_state(self) -> dict:
+        """The history of a time-dependent fluid as arrays (checkpoints, step rejection):
+        ``hist`` (states x dofs), ``valid`` (where each holds values), ``state_valid``,
+        ``dt_prev`` (nan: none) and ``steps``."""
+        valid = self._history_valid()
+        return {"hist": np.array([h.x.array for h in self._hist]),
+                "valid": np.array(valid), "state_valid": self._state_valid.copy(),
+                "dt_prev": np.nan if getattr(self, "_dt_prev", None) is None else self._dt_prev,
+                "steps": self.steps, "t": self.t}
+
+    def set_time_state(self, st: dict) -> None:
+        """Restore :meth:`time_state`."""
+        self._history_valid()
+        for h, a in zip(self._hist, st["hist"]):
+            h.x.array[:] = a
+        self._valid[:] = [np.asarray(v, bool) for v in st["valid"]]
+        self._state_valid = np.asarray(st["state_valid"], bool).copy()
+        dtp = float(st["dt_prev"])
+        self._dt_prev = None if not np.isfinite(dtp) else dtp
+        self.steps, self.t = int(st["steps"]), float(st["t"])
 
     def _active_mask(self) -> np.ndarray:
         m = np.ones(self.w.x.array.size, bool)

@@ -32,7 +32,9 @@ A run from t = 0 refuses a folder that already holds a run (:class:`RunFolderErr
 asked to overwrite it, which empties the folder first; a non-empty folder that holds no run is
 always refused.
 
-Physics built (only what the scene asks for): inertialess Stokes on the cut background mesh,
+Physics built (only what the scene asks for): inertialess Stokes on the cut background mesh
+(Navier-Stokes when ``fluid.density`` > 0: :class:`~fsi_cutfem.solvers.monolithic.
+MonolithicFSI` ``fluid_density``),
 incompressible neo-Hookean / Mooney-Rivlin cilium, monolithic coupling
 (:class:`fsi_cutfem.solvers.monolithic.MonolithicFSI`); a ``channel`` is periodic in x with
 no-slip top and bottom and the pressure pinned at the top-wall vertex nearest x = W/2; a
@@ -384,7 +386,8 @@ class Simulation:
             degree=int(mesh["quadrature_degree"]), rtol=float(tm["newton_rtol"]),
             max_iterations=int(tm["max_newton"]), max_split_cells=4 * len(cil),
             gcl=fl["interface_scheme"] == "conservative",
-            interface_continuity=fl["interface_scheme"] == "conservative")
+            interface_continuity=fl["interface_scheme"] == "conservative",
+            fluid_density=float(fl["density"]), inertia_scheme=fl["inertia_scheme"])
         self.period = sc["actuation"].get("period")
         self.t_end = float(tm["end"])
         self.ctrl = StepController(
@@ -559,6 +562,19 @@ class Simulation:
         lo = self.comm.allreduce(float(v.min()) if v.size else np.inf, MPI.MIN)
         hi = self.comm.allreduce(float(v.max()) if v.size else -np.inf, MPI.MAX)
         return float(10.0 ** lo), float(10.0 ** hi)
+
+    def reynolds_scale(self) -> float:
+        """rho L / eta [s m^-1]: the Reynolds number per unit tip speed (L the first cilium's
+        length, eta the fluid's viscosity scale; 0 without inertia)."""
+        rho = float(self.scene["fluid"]["density"])
+        return rho * float(self.cilia[0]["length"]) / float(self.fsi.eta) if rho else 0.0
+
+    def _reynolds_summary(self, ts) -> dict:
+        """Re = rho U L / eta with U the largest tip speed of the run (cilium 0)."""
+        speed = np.sqrt(np.asarray(ts["tip_u"]) ** 2 + np.asarray(ts["tip_v"]) ** 2)
+        U = float(speed.max()) if speed.size else 0.0
+        return {"fluid_density": float(self.scene["fluid"]["density"]),
+                "max_tip_speed": U, "reynolds": self.reynolds_scale() * U}
 
     def _row(self, step, dt, rep, wall, tip_prev):
         tips = self.X_tips + self.sp.evaluate_displacement(self.X_tips)  # one search, all tips
@@ -1016,6 +1032,7 @@ class Simulation:
                 "flux_steps_solid_between": between,
                 "flux_mismatch_all_rel": flux_all,
                 "max_split_cells": int(np.max(ts["split_cells"])),
+                **self._reynolds_summary(ts),
                 **self._tracking_summary(ts),
                 "tip_final": [float(ts["tip_x"][-1]), float(ts["tip_y"][-1])],
                 "tips_final": [[float(ts["tip_x"][-1]), float(ts["tip_y"][-1])]]

@@ -258,7 +258,8 @@ SCHEMA: tuple[Table, ...] = (
         Field("quadrature_degree", "int", doc="quadrature degree of the cut-cell rules",
               default=4, range="[2, 10]"),
     )),
-    Table("fluid", "the fluid (inertialess Stokes) and its constitutive model", fields=(
+    Table("fluid", "the fluid (inertialess Stokes, or Navier-Stokes with a density) and its "
+          "constitutive model", fields=(
         Field("model", "choice", doc="rheology: \"newtonian\" (sigma = 2 eta D - p I, eq. 2.5) "
               "or \"carreau\" (generalised Newtonian, eta(gamma_dot) = eta_inf + (eta_0 - "
               "eta_inf) (1 + (lambda gamma_dot)^2)^((n - 1)/2), eqs. 2.6/6.2 in the usual "
@@ -288,8 +289,16 @@ SCHEMA: tuple[Table, ...] = (
               "(carreau): \"local\" eta(gamma_dot) per cut cell, \"zero_shear\" eta_0, "
               "\"infinite_shear\" eta_inf (measured by demos/shear_thinning.py kappa)",
               default="zero_shear", choices=("local", "zero_shear", "infinite_shear")),
-        Field("inertia", "bool", doc="Navier-Stokes inertia", default=False,
-              unsupported={True: "not implemented: inertialess Stokes only"}),
+        Field("density", "float", "kg m^-3", "fluid density rho: 0 is inertialess Stokes "
+              "(no inertia term is built); > 0 adds rho (du/dt + u . grad u) (eq. 3.2), the "
+              "history extended into the solid by the ghost penalty "
+              "(fsi_cutfem.forms.inertia)", default=0.0, range="[0, inf)"),
+        Field("inertia_scheme", "choice", doc="time scheme of the fluid acceleration: "
+              "\"bdf2\" (variable step, second order) or \"backward_euler\"",
+              default="bdf2", choices=("bdf2", "backward_euler"), note="density > 0 only"),
+        Field("inertia", "bool", doc="(replaced by density)", default=False,
+              unsupported={True: "fluid.inertia is replaced by fluid.density: give the "
+                                 "density [kg m^-3] (> 0 switches inertia on)"}),
         Field("interface_scheme", "choice", doc="\"conservative\": geometrically conservative "
               "interface velocity and the interface term in the continuity equation (the "
               "fluid volume is conserved across the moving cilia to the Newton tolerance); "

@@ -58,7 +58,7 @@ from fsi_cutfem.assembly.gerstenberger_wall import (SYM_BASIS, GWLocal, add_cell
 from fsi_cutfem.cut import SolidBoundary
 from fsi_cutfem.cut.cutter import DegenerateCutError
 from fsi_cutfem.fluid.models import as_model, stress_and_tangent
-from fsi_cutfem.fluid.stokes import CutStokes
+from fsi_cutfem.fluid.stokes import CutStokes, FluidNewtonError
 from fsi_cutfem.linalg import DirectSolver, block_values, nest_to_aij
 from fsi_cutfem.logging import get_logger
 
@@ -130,7 +130,8 @@ def _sum_groups(agg, v: np.ndarray) -> np.ndarray:
 
 
 class MonolithicFSI:
-    """Inertialess FSI: cut-cell Stokes fluid + incompressible hyperelastic solid.
+    """FSI: cut-cell fluid (Stokes, or Navier-Stokes with ``fluid_density`` > 0) +
+    incompressible hyperelastic solid, one Newton system per step.
 
     Args:
         fluid_mesh: background mesh (affine triangles, distributed).
@@ -194,6 +195,13 @@ class MonolithicFSI:
             balance uses u_s* instead of the weakly imposed trace. Default True; False is
             the thesis' eq. 4.36. With both, the fluid flux through sections on either side
             of an incompressible solid agrees to the Newton tolerance at every step.
+        fluid_density: rho_f [kg m^-3] (default 0: inertialess, no inertia term is built).
+            > 0: the fluid's acceleration rho (du/dt + u . grad u) (eq. 3.2) with the
+            ``inertia_scheme`` of :class:`CutStokes` (``"bdf2"``, variable step, or
+            ``"backward_euler"``). The previous fluid states live on the fixed background
+            mesh, extended into the solid by the ghost penalty over ``extension_layers``
+            cell layers (default 2: BDF2 looks two steps back); a step whose solid uncovers
+            fluid beyond that band fails (reduce dt: the adaptive control does).
     """
 
     def __init__(self, fluid_mesh, solid, fluid, dt: float, kappa=None,
@@ -204,7 +212,8 @@ class MonolithicFSI:
                  chord_ratio: float = 0.2,
                  final_correction: bool = True,
                  gcl: bool = True, interface_continuity: bool = True, bcs=None,
-                 line_search: bool = False):
+                 line_search: bool = False, fluid_density: float = 0.0,
+                 inertia_scheme: str = "bdf2", extension_layers: int | None = None):
         if bcs is not None:
             if dirichlet is not None or pressure_bcs is not None or periodic is not None:
                 raise ValueError("give bcs or dirichlet/pressure_bcs/periodic, not both")
@@ -233,10 +242,17 @@ class MonolithicFSI:
         self._cell_of = np.argsort(np.asarray(solid.mesh.topology.original_cell_index))
         t0 = time.perf_counter()
         b = self._boundary()
+        if fluid_density and inertia_scheme == "steady":
+            raise ValueError("the coupled problem is time-dependent: inertia_scheme must be "
+                             "'bdf2' or 'backward_euler'")
+        if extension_layers is None:
+            extension_layers = 2 if fluid_density else 0
         self.fluid = CutStokes(fluid_mesh, b, model, method="gw_modified", kappa=kappa,
                                dirichlet=dirichlet, pressure_bcs=pressure_bcs, degree=degree,
                                ghost_penalty=ghost_penalty, pressure_point=pressure_point,
-                               interface_continuity=self.interface_continuity)
+                               interface_continuity=self.interface_continuity,
+                               density=fluid_density, inertia_scheme=inertia_scheme,
+                               extension_layers=extension_layers)
         self.fluid.coupled_to = "MonolithicFSI"
         self.model = self.fluid.model
         # the backtracking line search: off by default (plain Newton, as the thesis); see
@@ -646,6 +662,29 @@ class MonolithicFSI:
             return rep
 
     def _advance(self, t_new: float, predict: bool, fluid_n=None) -> StepReport:
+        """One Newton solve of the step to ``t_new`` (:meth:`_newton_step`); a fluid with a
+        time derivative first moves its history back by one step (undone if the step fails),
+        and the step is accepted only if that history covers the new fluid domain."""
+        fl = self.fluid
+        if not fl.time_dependent:
+            return self._newton_step(t_new, predict, fluid_n)
+        dt = float(t_new - self.t)
+        if not (dt > 0 and np.isfinite(dt)):
+            raise ValueError(f"step must advance in time: t = {self.t}, t_new = {t_new}")
+        snap = fl.begin_step(dt, state=fl.w.x.array.copy() if fluid_n is None else fluid_n)
+        try:
+            rep = self._newton_step(t_new, predict, fluid_n)
+            fl.check_history(dt)
+        except FluidNewtonError as e:
+            fl.abort_step(snap, restore_state=False)
+            raise FSINewtonError(str(e)) from e
+        except BaseException:
+            fl.abort_step(snap, restore_state=False)
+            raise
+        fl.end_step(dt)
+        return rep
+
+    def _newton_step(self, t_new: float, predict: bool, fluid_n=None) -> StepReport:
         """One Newton solve of the step to ``t_new``, from the extrapolated state when
         ``predict`` (see :meth:`step`), else from the current one; ``fluid_n``: the last
         fluid state when the current one is not it (the rest start), for the step's rate."""
@@ -911,7 +950,9 @@ class MonolithicFSI:
                 "rate_solid": None if self._rate is None else self._rate[1].copy(),
                 "rate_prev_fluid": None if self._rate_prev is None else self._rate_prev[0].copy(),
                 "rate_prev_solid": None if self._rate_prev is None else self._rate_prev[1].copy(),
-                "h": self._h, "h_prev": self._h_prev}
+                "h": self._h, "h_prev": self._h_prev,
+                **({f"fluid_{k}": np.asarray(v) for k, v in self.fluid.time_state().items()}
+                   if self.fluid.time_dependent else {})}
 
     def set_state(self, st: dict) -> None:
         """Restore a state from :meth:`get_state` (re-cuts the fluid mesh)."""
@@ -927,6 +968,10 @@ class MonolithicFSI:
         self._rate_prev = None if prev is None else (prev.copy(), st["rate_prev_solid"].copy())
         self._h, self._h_prev = st.get("h", self.dt), st.get("h_prev")
         self.solid.set_time(self.t)
+        if self.fluid.time_dependent and "fluid_hist" in st:
+            self.fluid.set_time_state({k: st[f"fluid_{k}"] for k in
+                                       ("hist", "valid", "state_valid", "dt_prev", "steps",
+                                        "t")})
         self.fluid.recut(self._boundary())
         self._check_thin()
 

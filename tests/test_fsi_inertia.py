@@ -1,0 +1,98 @@
+"""Fluid inertia in the monolithic FSI and the scenes (issue 22): the coupled Jacobian with
+the inertia terms, rho -> 0, step rejection restores the history, the scene keys, the
+Reynolds number in the summary, 2 ranks = serial."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from fsi_cutfem.scenes.runner import Simulation
+from fsi_cutfem.scenes.schema import SceneError, load_scene
+
+from scenes_small import small_scene
+from test_fsi import fd_jacobian_error, make
+
+
+def test_coupled_jacobian_with_inertia():
+    """Beam channel of tests/test_fsi.py with rho = 10 after two BDF2 steps: the monolithic
+    Jacobian (UFL's inertia and CIP blocks, the hand-written coupling) equals central
+    differences of the residual to 1e-6 (measured 1.1e-9; the bound of test_fsi)."""
+    fsi = make(fluid_density=10.0, comm=MPI.COMM_SELF)
+    assert fsi.fluid.inertia and fsi.fluid.ci.extension_layers == 2
+    for _ in range(2):
+        fsi.step(fsi.t + fsi.dt)
+    assert fsi.fluid.steps == 2 and fsi.fluid.t == pytest.approx(fsi.t)
+    assert fd_jacobian_error(fsi) < 1e-6
+
+
+def test_vanishing_density_approaches_the_inertialess_run():
+    """rho = 1e-6 against rho = 0 on the same discretisation (extension band of two layers in
+    both): three steps agree in the tip to 1e-6 relative (the inertia term is rho / dt ~ 1e-4
+    against eta / h^2 ~ 600). Without a density no inertia is built."""
+    a = make(fluid_density=0.0, extension_layers=2, comm=MPI.COMM_SELF)
+    b = make(fluid_density=1e-6, comm=MPI.COMM_SELF)
+    assert not a.fluid.inertia and not hasattr(a.fluid, "rho")
+    for f in (a, b):
+        for _ in range(3):
+            f.step(f.t + f.dt)
+    ta, tb = a.tip_displacement([0.5, 0.5]), b.tip_displacement([0.5, 0.5])
+    assert np.abs(ta - tb).max() <= 1e-6 * np.abs(ta).max(), (ta, tb)
+
+
+def test_rejected_step_restores_the_history():
+    """get_state / set_state carry the fluid history: a step repeated after restoring the
+    state before it gives the same state to round-off."""
+    fsi = make(fluid_density=10.0, comm=MPI.COMM_SELF)
+    fsi.step(fsi.t + fsi.dt)
+    st = fsi.get_state()
+    fsi.step(fsi.t + fsi.dt)
+    once = (fsi.fluid.w.x.array.copy(), fsi.solid.w.x.array.copy())
+    fsi.set_state(st)
+    assert fsi.fluid.steps == 1
+    fsi.step(fsi.t + fsi.dt)
+    assert np.allclose(fsi.fluid.w.x.array, once[0], rtol=0, atol=1e-12 * np.abs(once[0]).max())
+    assert np.allclose(fsi.solid.w.x.array, once[1], rtol=0, atol=1e-12 * np.abs(once[1]).max())
+
+
+def test_scene_density_keys():
+    def sc(**kw):
+        return small_scene(time={"end": 0.01, "dt": 1e-3}, **kw)
+    scene = load_scene(sc())
+    assert scene["fluid"]["density"] == 0.0 and scene["fluid"]["inertia_scheme"] == "bdf2"
+    with pytest.raises(SceneError, match="density"):
+        load_scene(sc(fluid={"viscosity": 1.0, "inertia": True}))
+    with pytest.raises(SceneError, match="density"):
+        load_scene(sc(fluid={"viscosity": 1.0, "density": -1.0}))
+    with pytest.raises(SceneError, match="inertia_scheme"):
+        load_scene(sc(fluid={"viscosity": 1.0, "density": 1.0,
+                             "inertia_scheme": "crank_nicolson"}))
+
+
+@pytest.mark.mpi
+def test_scene_with_inertia_runs_and_reports_reynolds(tmp_path_shared, comm):
+    """The small cilium scene with rho = 1e3 (water-like, Re ~ 1 at its tip speeds): a few
+    adaptive steps finish; the summary reports the density, the largest tip speed and
+    Re = rho U L / eta; on 2 ranks the tip equals serial's to 1e-9."""
+    scene = small_scene(fluid={"viscosity": 1.0, "density": 1e3},
+                        time={"end": 0.006, "dt": 1e-3, "adaptive": True, "tolerance": 0.5,
+                              "dt_max": 2e-3},
+                        output={"plots": False, "field_interval": 1.0})
+    out = Path(tmp_path_shared) / "inertia"
+    s = Simulation(load_scene(scene), out=out, progress=False).run()
+    assert s["status"] == "finished"
+    assert s["fluid_density"] == 1e3 and s["max_tip_speed"] > 0
+    assert s["reynolds"] == pytest.approx(1e3 * 0.3 / 1.0 * s["max_tip_speed"], rel=1e-12)
+    ref = json.loads((out / "summary.json").read_text())
+    assert ref["reynolds"] == pytest.approx(s["reynolds"], rel=1e-14)
+    if comm.size > 1:
+        out1 = Path(tmp_path_shared) / "inertia_serial"
+        s1 = None
+        if comm.rank == 0:
+            s1 = Simulation(load_scene(scene), out=out1, progress=False,
+                            comm=MPI.COMM_SELF).run()
+        s1 = comm.bcast(s1, root=0)
+        assert np.allclose(s["tip_final"], s1["tip_final"], rtol=0,
+                           atol=1e-9 * np.abs(s1["tip_final"]).max())
