@@ -102,7 +102,8 @@ BAD = [
     ("carreau-n", ["fluid.n=1.5"], "fluid.n", "must be in (0, 1]"),
     ("carreau-preset", ['fluid.preset="honey"'], "fluid.preset", "must be one of"),
     ("inertia", ["fluid.inertia=true"], "fluid.inertia",
-     "not implemented: inertialess Stokes only"),
+     "fluid.inertia is replaced by fluid.density"),
+    ("density", ["fluid.density=-1.0"], "fluid.density", "must be >= 0 (kg m^-3)"),
     ("rigid", ["cilium.0.rigid=true"], "cilium[0].rigid", "not implemented yet"),
     # 1. cilium outside the box
     ("cilium-outside", ["cilium.0.x=0.005", "mesh.grading_x=[0.0, 4.0]"], "cilium[0].x",
@@ -332,6 +333,7 @@ def test_defaults_filled():
     assert s["mesh"]["quadrature_degree"] == 4
     assert s["fluid"] == {"model": "newtonian", "viscosity": 1.0, "kappa": 1.0,
                           "kappa_viscosity": "zero_shear", "inertia": False,
+                          "density": 0.0, "inertia_scheme": "bdf2",
                           "interface_scheme": "conservative"}
     c = s["cilium"][0]
     assert c["tip_radius"] == 0.01 and c["model"] == "neo_hookean" and c["modulus_II"] == 0.0

@@ -229,8 +229,8 @@ class MonolithicFSI:
         model = as_model(fluid)
         if getattr(model, "viscoelastic", False):
             raise ValueError(f"the {model.name} fluid is not available in the monolithic FSI "
-                             "yet (its conformation tensor needs the history transport of the "
-                             "moving cut domain); CutStokes solves it with fixed walls and "
+                             "yet (the polymer stress is not in the coupled interface traction "
+                             "and its tangent); CutStokes solves it with fixed walls and "
                              "obstacles")
         self.dt = float(dt)
         self.rtol, self.max_iterations = float(rtol), int(max_iterations)
