@@ -1,4 +1,4 @@
-"""Fluid inertia on cut domains: the studies of issue 22 that need no moving interface
+"""Fluid inertia on cut domains: the studies of issue 22 on fixed and moving rigid walls
 (thesis eq. 3.2, appendix A; :mod:`fsi_cutfem.forms.inertia`, ``CutStokes(density=...)``).
 
 Studies (positional ``STUDY``):
@@ -24,6 +24,20 @@ Studies (positional ``STUDY``):
   [..], err_u: [..] (relative L2 at t = T against the time-discrete solution), rates: [..],
   rate}}), ``temporal`` ({scheme: {n, steps_per_period: [..], err_u: [..] (against the
   continuous Stokes layer on the n = 32 mesh), rates}}).
+
+* ``temporal-order``: a rigid disk (:data:`DISK`) crossing a channel with inertia, so cells
+  are covered and uncovered every step (the history extended into the solid over an
+  extension band): backward Euler and BDF2 with 10, 20, 40 steps against 8x the finest.
+  JSON: ``parameters``, ``steps``, ``reference_steps``, ``Re`` (largest disk speed, its
+  diameter), ``schemes`` ({scheme: {err_u: [..] (relative L2 at t_end over the fluid),
+  rates, rate, newton_per_step, seconds, cut_s, reference_seconds}}), ``rate_be``,
+  ``rate_bdf2``.
+* ``galilean``: a disk translating with the walls of a periodic channel (:data:`GALILEAN`),
+  BDF2 from the body frame's steady flow + U; at t_end the lab-frame flow against the body
+  frame's steady flow + U (the steady Navier-Stokes solve on the same cut mesh, disk at its
+  end position), RMS over sample points of the fluid. JSON: ``lab_vs_body``,
+  ``spatial_error_scale`` (the body frame's n against 2n), ``ratio``, ``points``, ``steps``,
+  ``newton_per_step``, ``lab_seconds``, ``reference``.
 
 Usage:
     .venv/bin/python demos/inertia.py STUDY [--quick] [--json PATH]
@@ -380,8 +394,122 @@ def study_temporal_order(quick: bool) -> dict:
     return out
 
 
+# ---------------------------------------------------------------------------- galilean
+#: a disk translating at U along a periodic channel [0, L] x [0, H] whose walls move at U, the
+#: flow driven by a body force G (Poiseuille centre speed G H^2 / (8 eta) = 1 without the
+#: disk); in the disk's frame walls and disk rest and the flow is steady. Start x0, travel
+#: U t_end (the disk stays off the periodic sides), BDF2 steps dt, n cells per unit length
+GALILEAN = {"L": 2.0, "H": 1.0, "R": 0.2, "x0": 0.6, "U": 1.0, "G": 8.0, "eta": 1.0,
+            "rho": 10.0, "t_end": 0.5, "dt": 0.02, "n": 16, "extension_layers": 2}
+
+
+def _channel(p, n, comm):
+    return box_mesh((0, 0), (p["L"], p["H"]), (int(n * p["L"]), int(n * p["H"])), comm=comm)
+
+
+def galilean_body_frame(p, n: int, xc: float, comm=MPI.COMM_WORLD) -> CutStokes:
+    """The steady flow in the disk's frame (walls and disk at rest) on the n mesh, the disk
+    at x = xc: steady Navier-Stokes on the cut channel, periodic in x."""
+    msh, ft = _channel(p, n, comm)
+
+    def zero(x):
+        return np.zeros((2, x.shape[1]))
+    st = CutStokes(msh, SolidBoundary.circle((xc, 0.5 * p["H"]), p["R"], nseg=32), p["eta"],
+                   dirichlet=(ft, {BOTTOM: zero, TOP: zero}), periodic=ft,
+                   pressure_point=((0.5 * p["L"], p["H"]), 0.0), body_force=(p["G"], 0.0),
+                   density=p["rho"], inertia_scheme="steady")
+    st.solve()
+    return st
+
+
+def galilean_lab_frame(p, n: int, comm=MPI.COMM_WORLD) -> dict:
+    """The lab frame: walls and disk at U, BDF2 from the body-frame solution + U at t = 0
+    (both start states from the steady solutions of the disk at x0 and x0 - U dt), the disk
+    re-cut at x0 + U t every step."""
+    msh, ft = _channel(p, n, comm)
+    U = p["U"]
+
+    def wall(x):
+        return np.vstack([np.full(x.shape[1], U), np.zeros(x.shape[1])])
+
+    def u_fs(x):
+        return np.broadcast_to(np.array([U, 0.0]), np.asarray(x).shape).copy()
+
+    def disk(t):
+        return SolidBoundary.circle((p["x0"] + U * t, 0.5 * p["H"]), p["R"], nseg=32)
+    st = CutStokes(msh, disk(0.0), p["eta"], u_fs=u_fs, dirichlet=(ft, {BOTTOM: wall, TOP: wall}),
+                   periodic=ft, pressure_point=((0.5 * p["L"], p["H"]), 0.0),
+                   body_force=(p["G"], 0.0), density=p["rho"], inertia_scheme="bdf2",
+                   extension_layers=p["extension_layers"])
+    dt = p["dt"]
+    starts = []
+    for xc in (p["x0"], p["x0"] - U * dt):
+        b = galilean_body_frame(p, n, xc, comm)
+        V, vmap = b.W.sub(0).collapse()
+        vals = b.w.x.array[np.asarray(vmap).ravel()].copy()
+        vals[0::2] += U
+        starts.append(vals)
+    st.set_initial_velocity(starts[0], starts[1], dt)
+    steps = int(round(p["t_end"] / dt))
+    t0 = time.perf_counter()
+    newton = []
+    for k in range(steps):
+        st.recut(disk((k + 1) * dt))
+        newton.append(len(st.step(dt).newton) - 1)
+    return {"solver": st, "steps": steps, "newton_per_step": float(np.mean(newton)),
+            "seconds": time.perf_counter() - t0}
+
+
+def _sample(st, pts) -> np.ndarray:
+    """The velocity of a solver at points (serial)."""
+    import dolfinx.geometry as geo
+    from fsi_cutfem.fluid.sampling import evaluate_taylor_hood, reference_coordinates
+    msh = st.msh
+    tree = geo.bb_tree(msh, 2)
+    coll = geo.compute_colliding_cells(msh, geo.compute_collisions_points(tree, pts), pts)
+    cells = np.array([coll.links(i)[0] for i in range(pts.shape[0])], np.int32)
+    ref = reference_coordinates(msh, cells, pts[:, :2])
+    return evaluate_taylor_hood(st.w, cells, ref)[0]
+
+
+def study_galilean(quick: bool) -> dict:
+    """Lab frame at t_end against the body frame's steady flow + U (disk at the end position),
+    at the sample points of the fluid 0.05 away from the disk and the walls; the spatial
+    error scale is the body-frame difference between the n and 2n meshes there."""
+    if MPI.COMM_WORLD.size != 1:
+        raise SystemExit("the galilean study samples points serially: run it on one rank")
+    p = dict(GALILEAN)
+    if quick:
+        p.update(n=8, t_end=0.2, dt=0.04)
+    n = p["n"]
+    lab = galilean_lab_frame(p, n)
+    xe = p["x0"] + p["U"] * p["t_end"]
+    body = galilean_body_frame(p, n, xe)
+    body2 = galilean_body_frame(p, 2 * n, xe)
+    g = np.linspace(0.0, 1.0, 81)
+    X, Y = np.meshgrid(g * p["L"], 0.05 + g * (p["H"] - 0.1))
+    pts = np.stack([X.ravel(), Y.ravel(), 0 * X.ravel()], 1)
+    keep = np.hypot(pts[:, 0] - xe, pts[:, 1] - 0.5 * p["H"]) > p["R"] + 0.05
+    pts = pts[keep]
+    u_lab = _sample(lab["solver"], pts)
+    u_body = _sample(body, pts)
+    u_body2 = _sample(body2, pts)
+    u_body[:, 0] += p["U"]
+    u_body2[:, 0] += p["U"]
+    rms = lambda a: float(np.sqrt(np.mean(np.sum(a * a, axis=1))))  # noqa: E731
+    scale = rms(u_body - np.array([p["U"], 0.0]))  # the body-frame flow's size
+    diff = rms(u_lab - u_body) / scale
+    spatial = rms(u_body - u_body2) / scale
+    return {"parameters": p, "points": int(pts.shape[0]), "lab_vs_body": diff,
+            "spatial_error_scale": spatial, "ratio": diff / spatial,
+            "newton_per_step": lab["newton_per_step"], "steps": lab["steps"],
+            "lab_seconds": lab["seconds"],
+            "reference": "the body-frame steady flow on the same cut mesh (CutStokes, "
+                         "steady Navier-Stokes) + U; spatial scale: n against 2n"}
+
+
 STUDIES = {"manufactured": study_manufactured, "stokes-layer": study_stokes_layer,
-           "temporal-order": study_temporal_order}
+           "temporal-order": study_temporal_order, "galilean": study_galilean}
 
 
 def main(argv=None):

@@ -668,6 +668,26 @@ def r_inertia_stokes_layer(d):
                    + table(["scheme", "n", "steps per period", "err_u", "rates"], rows))
 
 
+def r_inertia_temporal_order(d):
+    rows = []
+    for scheme, s in (get(d, "schemes", default={}) or {}).items():
+        if isinstance(s, dict):
+            rows.append([scheme, " ".join(fmt(e, 3) for e in s.get("err_u", [])),
+                         " ".join(fmt(r, 3) for r in s.get("rates", [])),
+                         " ".join(fmt(v, 3) for v in s.get("newton_per_step", []))])
+    return (f"Steps {fmt(get(d, 'steps'))} against {fmt(get(d, 'reference_steps'))}; "
+            f"Re = {fmt(get(d, 'Re'))}.\n\n"
+            + table(["scheme", "err_u", "rates", "Newton per step"], rows))
+
+
+def r_inertia_galilean(d):
+    return kv_table([("lab frame against body frame + U", get(d, "lab_vs_body")),
+                     ("spatial error scale (n against 2n)", get(d, "spatial_error_scale")),
+                     ("ratio", get(d, "ratio")), ("steps", get(d, "steps")),
+                     ("Newton per step", get(d, "newton_per_step")),
+                     ("reference", get(d, "reference"))])
+
+
 def r_supg_resolve_drag(d):
     rows = [[get(r, "wi"), len(get(r, "resolves", default=[]) or []), get(r, "contraction"),
              get(r, "K_err_at_change", "1e-4"), get(r, "K_err_at_change", "1e-5"),
@@ -791,6 +811,13 @@ STUDIES = [
     Study("inertia_stokes_layer", "Inertia: Stokes' second problem on a tilted cut wall",
           "Spatial rates against the time-discrete Stokes layer; time errors against the "
           "continuous one.", f"{PY} demos/inertia.py stokes-layer", r_inertia_stokes_layer),
+    Study("inertia_temporal_order", "Inertia: order in time with a moving disk",
+          "A rigid disk crossing a channel (cells covered and uncovered every step) against a "
+          "dt / 8 reference.", f"{PY} demos/inertia.py temporal-order",
+          r_inertia_temporal_order),
+    Study("inertia_galilean", "Inertia: Galilean check through uncovered cells",
+          "A disk translating with the walls of a periodic channel against the body frame's "
+          "steady flow.", f"{PY} demos/inertia.py galilean", r_inertia_galilean),
     Study("viscoelastic_refinement", "Viscoelastic: band refinement against uniform meshes",
           "Drag error and wall time of uniform and band-refined meshes; time ratio at equal "
           "error.", f"{PY} demos/viscoelastic.py refinement", r_ve_refinement),

@@ -291,3 +291,13 @@ def test_moving_disk_parallel_equals_serial(comm):
     if comm.size > 1:
         ref = run(MPI.COMM_SELF)
         assert np.abs(v - ref).max() <= 1e-9 * np.abs(ref).max()
+
+
+def test_galilean_invariance_through_uncovered_cells():
+    """A disk translating with the walls of a periodic channel (demos/inertia.py galilean
+    --quick, 16 x 8 cells, 5 BDF2 steps of 0.3 cells): the lab-frame flow equals the
+    body frame's steady flow + U to within the mesh's spatial error (ratio < 1; measured
+    0.58 here and 0.65 at twice the resolution, where both errors are 7x smaller)."""
+    r = demo.study_galilean(quick=True)
+    assert r["ratio"] < 1.0, r
+    assert r["lab_vs_body"] < 1e-2  # measured 5.9e-3 of the body-frame flow

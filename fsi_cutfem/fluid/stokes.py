@@ -564,12 +564,12 @@ class CutStokes:
                                          self.cip_gamma, 1e-12)
         return form
 
-    def set_initial_velocity(self, u0: Callable, u_prev: Callable | None = None,
-                             dt_prev: float | None = None) -> None:
-        """Start a problem with inertia from the velocity ``u0`` (callable x[2, n] ->
-        values[2, n], interpolated into the P2 space) instead of rest. With ``u_prev`` (the
-        velocity one step ``dt_prev`` [s] earlier) the first BDF2 step is already second
-        order (otherwise it is backward Euler)."""
+    def set_initial_velocity(self, u0, u_prev=None, dt_prev: float | None = None) -> None:
+        """Start a problem with inertia from the velocity ``u0`` instead of rest: a callable
+        x[2, n] -> values[2, n] (interpolated into the P2 space) or an array of the collapsed
+        velocity space's values (``W.sub(0).collapse()``: another solution on this mesh).
+        With ``u_prev`` (the velocity one step ``dt_prev`` [s] earlier, same forms) the first
+        BDF2 step is already second order (otherwise it is backward Euler)."""
         if not (self.inertia and self.inertia_scheme != "steady"):
             raise TypeError("set_initial_velocity is for a fluid with inertia and a time "
                             "scheme (density > 0, inertia_scheme != 'steady')")
@@ -578,7 +578,13 @@ class CutStokes:
         V, vmap = self.W.sub(0).collapse()
         vmap = np.asarray(vmap).ravel()
         f = fem.Function(V)
-        f.interpolate(u0)
+
+        def put(g):
+            if callable(g):
+                f.interpolate(g)
+            else:
+                f.x.array[:] = np.asarray(g, float)
+        put(u0)
         self.w.x.array[vmap] = f.x.array
         for h in self._hist:
             h.x.array[:] = self.w.x.array
@@ -588,7 +594,7 @@ class CutStokes:
                 raise ValueError("u_prev is for inertia_scheme='bdf2'")
             if dt_prev is None or not (np.isfinite(dt_prev) and dt_prev > 0):
                 raise ValueError(f"u_prev needs dt_prev > 0 [s], got {dt_prev!r}")
-            f.interpolate(u_prev)
+            put(u_prev)
             # the step moves _hist[0] to _hist[1]: the earlier state goes there now
             self._hist[0].x.array[vmap] = f.x.array
             self._dt_prev = float(dt_prev)
