@@ -39,6 +39,15 @@ Studies (positional ``STUDY``):
   ``spatial_error_scale`` (the body frame's n against 2n), ``ratio``, ``points``, ``steps``,
   ``newton_per_step``, ``lab_seconds``, ``reference``.
 
+* ``reynolds``: the default rotating-force scene (``scenes/default.toml``) at Re = 0, 0.1,
+  1, 10 (2 cycles) and at the extremes 0.01 and 100 (half a cycle): the density for a
+  target Re from the inertialess run's largest tip speed U0 (rho = Re eta / (U0 L)). JSON:
+  ``U0``,
+  ``cases`` ([{Re_target, density, Re (measured), max_tip_speed, q_per_cycle, q_last,
+  q_rel_to_stokes, steps, rejected_steps, newton_mean, newton_max, dt_min, dt_median, dt_max,
+  wall_time_s, status}]), ``extremes`` (the same without q). Run folders:
+  ``output/inertia_reynolds/Re_*``.
+
 Usage:
     .venv/bin/python demos/inertia.py STUDY [--quick] [--json PATH]
 
@@ -508,8 +517,82 @@ def study_galilean(quick: bool) -> dict:
                          "steady Navier-Stokes) + U; spatial scale: n against 2n"}
 
 
+# ---------------------------------------------------------------------------- reynolds
+#: Reynolds numbers of the default rotating-force scene: the science runs (2 cycles, q of the
+#: second) and the extremes (half a cycle: convergence and step sizes only)
+RE_SCIENCE = (0.1, 1.0, 10.0)
+RE_EXTREMES = (0.01, 100.0)
+
+
+def _scene_run(overrides: list[str], out: Path) -> dict:
+    """The default scene (scenes/default.toml) with overrides, run to its end; the summary and
+    the step sizes the adaptive control chose."""
+    from fsi_cutfem.io import read_timeseries
+    from fsi_cutfem.scenes.runner import Simulation
+    from fsi_cutfem.scenes.schema import load_scene
+    scene = load_scene(ROOT / "scenes" / "default.toml",
+                       overrides + ["output.plots=false", "output.field_interval=1e3"])
+    if out.exists():
+        import shutil
+        shutil.rmtree(out)
+    s = Simulation(scene, out=out, progress=False).run()
+    ts = read_timeseries(out / "timeseries.csv")
+    dt = np.asarray(ts["dt"])[1:]
+    return {"summary": s, "dt_min": float(dt.min()), "dt_max": float(dt.max()),
+            "dt_median": float(np.median(dt)), "newton_max": int(np.max(ts["newton"]))}
+
+
+def study_reynolds(quick: bool) -> dict:
+    """q per cycle of the default scene at Re = 0 and RE_SCIENCE (2 cycles), and the extremes
+    RE_EXTREMES (half a cycle). The density of a target Re uses the largest tip speed U0 of the
+    inertialess run: rho = Re eta / (U0 L); the measured Re (the run's own largest tip
+    speed) is reported beside it."""
+    root = ROOT / "output" / ("inertia_reynolds_quick" if quick else "inertia_reynolds")
+    cyc = ["time.cycles=0.25"] if quick else []
+    eta, L = 1.0, 0.5  # scenes/default.toml
+    cases = []
+
+    def case(re_target, rho, cycles_over):
+        t0 = time.perf_counter()
+        try:
+            r = _scene_run(cyc + cycles_over + [f"fluid.density={rho!r}"],
+                           root / f"Re_{re_target:g}")
+        except Exception as e:  # a failed run is a result of the extremes study
+            c = {"Re_target": re_target, "density": rho, "status": f"failed: {e}"}
+            _log(f"reynolds {re_target:g}: failed: {e}")
+            return c
+        sm = r["summary"]
+        c = {"Re_target": re_target, "density": rho, "status": sm["status"],
+             "Re": sm["reynolds"], "max_tip_speed": sm["max_tip_speed"],
+             "q_per_cycle": sm.get("q_per_cycle"), "steps": sm["steps"],
+             "rejected_steps": sm["rejected_steps"],
+             "newton_mean": sm["newton_iterations_mean"], "newton_max": r["newton_max"],
+             "dt_min": r["dt_min"], "dt_median": r["dt_median"], "dt_max": r["dt_max"],
+             "wall_time_s": time.perf_counter() - t0}
+        _log(f"reynolds {re_target:g} (rho {rho:.4g}): Re {c['Re']:.4g}, q {c['q_per_cycle']}, "
+             f"Newton {c['newton_mean']:.2f}, {c['wall_time_s']:.0f} s")
+        return c
+    base = case(0.0, 0.0, [])
+    cases.append(base)
+    U0 = base["max_tip_speed"]
+    for re_t in ((1.0,) if quick else RE_SCIENCE):
+        cases.append(case(re_t, re_t * eta / (U0 * L), []))
+    extremes = []
+    if not quick:
+        for re_t in RE_EXTREMES:
+            extremes.append(case(re_t, re_t * eta / (U0 * L), ["time.cycles=0.5"]))
+    q0 = base["q_per_cycle"][-1] if base.get("q_per_cycle") else None
+    for c in cases:
+        q = c.get("q_per_cycle") or []
+        c["q_last"] = q[-1] if q else None
+        c["q_rel_to_stokes"] = (c["q_last"] / q0) if (q and q0) else None
+    return {"scene": "scenes/default.toml", "U0": U0, "L": L, "eta": eta, "cases": cases,
+            "extremes": extremes}
+
+
 STUDIES = {"manufactured": study_manufactured, "stokes-layer": study_stokes_layer,
-           "temporal-order": study_temporal_order, "galilean": study_galilean}
+           "temporal-order": study_temporal_order, "galilean": study_galilean,
+           "reynolds": study_reynolds}
 
 
 def main(argv=None):

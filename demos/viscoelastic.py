@@ -42,8 +42,8 @@ Studies (positional ``STUDY``):
   solvent's Newtonian drag, lambda -> 0 at fixed eta_p against the Newtonian drag of eta_0),
   ``ghost_penalty`` (K at Wi = 0.1 for the conformation ghost penalty 0, 1e-3, 1e-2; h = 0.2,
   0.1 R), ``ladders`` ({formulation: {h: supg_tol, wi, K, newton, supg_updates, supg_change,
-  seconds, min_eigenvalue, failed_at, failure, wi_max}}; the finest mesh's ladder stops at
-  Wi = 0.5), ``convergence`` ({formulation: {Wi: K per h, observed order}}),
+  seconds, min_eigenvalue, failed_at, failure, wi_max}}), ``convergence`` ({formulation:
+  {Wi: K per h, observed order}}),
   ``vs_bodyfitted`` (relative difference to the finest body-fitted mesh of
   ``demos/viscoelastic_bodyfitted.py`` per Wi at the finest h).
 * ``refinement``: uniform meshes (h = 0.2, 0.1 R) against meshes refined 1, 2, 3 times in a
@@ -328,16 +328,17 @@ def _rates(Ks: list[float]) -> float | None:
     return math.log2(abs(Ks[0] - Ks[1]) / abs(Ks[1] - Ks[2]))
 
 
-def study_obstacle(quick: bool, save=None, only_h=None, merge_from=None) -> dict:
+def study_obstacle(quick: bool, save=None, only_h=None, merge_from=None,
+                   only_ladders: bool = False) -> dict:
     """The cut-cell confined cylinder (module doc of :data:`CYLINDER`): module doc. ``save``
     (a callable taking the results so far) is called after every ladder, so an interrupted
-    study keeps what it computed."""
+    study keeps what it computed. ``only_h`` / ``merge_from``: run only these meshes and
+    keep the others' results; ``only_ladders``: on them, run the Wi ladders only (their
+    Newtonian drag and limits kept from ``merge_from``)."""
     p = CYLINDER
     all_hs = [0.2] if quick else [0.2, 0.1, 0.05]
     hs = all_hs if only_h is None else [h for h in all_hs if f"{h:g}" in only_h]
     wis = WI_LADDER[:3] if quick else WI_LADDER
-    wi_cap = {0.05: 0.5}  # the finest mesh's ladder stops there (cost: ~25 Newton
-    # iterations of 3e5 dofs per Wi beyond 0.5)
     # the finest mesh's SUPG re-solves stop at a velocity change of 1e-5 instead of 1e-8:
     # the lagged SUPG direction contracts by only ~0.6 per re-solve at Wi >= 0.6, while K
     # moves by ~1e-7 relative below that change (benchmarks/supg_resolve_drag.py)
@@ -353,6 +354,9 @@ def study_obstacle(quick: bool, save=None, only_h=None, merge_from=None) -> dict
     for h in hs:
         msh, ft, desc = cylinder_mesh(h)
         key = f"{h:g}"
+        if only_ladders and key in out["newtonian_K"] and key in out["limits"]:
+            _run_ladders(out, msh, ft, h, wis, supg_tol.get(h, 1e-8), save)
+            continue
         t0 = time.perf_counter()
         st, KN = cylinder_drag(msh, ft, Newtonian(1.0))
         out["newtonian_K"][key] = KN
@@ -379,15 +383,7 @@ def study_obstacle(quick: bool, save=None, only_h=None, merge_from=None) -> dict
                 gp[f"{g:g}"] = f"failed: {e}"
         if gp:
             out.setdefault("ghost_penalty", {})[key] = {"wi": 0.1, "K_by_gamma": gp}
-        for form in ("conformation", "log"):
-            lad = cylinder_wi_ladder(msh, ft, form,
-                                     [w for w in wis if w <= wi_cap.get(h, np.inf)],
-                                     supg_tol=supg_tol.get(h, 1e-8))
-            out.setdefault("ladders", {}).setdefault(form, {})[key] = lad
-            if lad["K"]:
-                out["limits"][key][f"rel_diff_lambda_to_0_{form}"] = abs(lad["K"][0] / KN - 1.0)
-            if save is not None:
-                save(out)
+        _run_ladders(out, msh, ft, h, wis, supg_tol.get(h, 1e-8), save)
     # convergence of K(Wi) where all meshes reached Wi
     hs = [h for h in all_hs if all(f"{h:g}" in by_h for by_h in out.get("ladders", {}).values())]
     conv = {}
@@ -415,6 +411,19 @@ def study_obstacle(quick: bool, save=None, only_h=None, merge_from=None) -> dict
             "reference": ref["source"], "h": float(hmin), "rel_diff": cmp_,
             "max_rel_diff": max(cmp_.values()) if cmp_ else None}
     return out
+
+
+def _run_ladders(out: dict, msh, ft, h: float, wis, supg_tol: float, save) -> None:
+    """The Wi ladders of both formulations on one mesh into ``out`` (saved after each)."""
+    key = f"{h:g}"
+    KN = out["newtonian_K"][key]
+    for form in ("conformation", "log"):
+        lad = cylinder_wi_ladder(msh, ft, form, wis, supg_tol=supg_tol)
+        out.setdefault("ladders", {}).setdefault(form, {})[key] = lad
+        if lad["K"]:
+            out["limits"][key][f"rel_diff_lambda_to_0_{form}"] = abs(lad["K"][0] / KN - 1.0)
+        if save is not None:
+            save(out)
 
 
 def bodyfitted_reference(formulation: str = "log") -> dict | None:
@@ -737,6 +746,8 @@ def main(argv=None):
                     "viscoelastic_<study>.json; --quick: output/...)")
     ap.add_argument("--h", default=None, help="obstacle: comma-separated cell sizes to run "
                     "(e.g. 0.05); the other meshes are taken from the existing results file")
+    ap.add_argument("--ladders-only", action="store_true", help="obstacle with --h: run the "
+                    "Wi ladders only (the Newtonian drag and limits of those meshes are kept)")
     ap.add_argument("--refit", action="store_true", help="stability: recompute the decay "
                     "rates of the stored results with the current fit window (no new run)")
     a = ap.parse_args(argv)
@@ -764,7 +775,8 @@ def main(argv=None):
         if a.study != "obstacle":
             ap.error("--h is for the obstacle study")
         prev = json.loads(path.read_text()) if path.exists() else None
-        res = fn(a.quick, save, only_h=set(a.h.split(",")), merge_from=prev)
+        res = fn(a.quick, save, only_h=set(a.h.split(",")), merge_from=prev,
+                 only_ladders=a.ladders_only)
     else:
         res = fn(a.quick, save) if "save" in inspect.signature(fn).parameters else fn(a.quick)
     res["wall_time_s"] = time.perf_counter() - t0

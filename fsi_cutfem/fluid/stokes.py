@@ -1210,7 +1210,7 @@ class CutStokes:
             return "continuation in the density"
         return "continuation"
 
-    # ------------------------------------------------------------------ viscoelastic
+    # ------------------------------------------------------------------ time stepping
     def step(self, dt: float) -> StokesResult:
         """Advance a time-dependent fluid (viscoelastic, or with inertia) by one step dt [s]
         (collective).
@@ -1352,8 +1352,9 @@ class CutStokes:
         """Every dof of the fluid of the new cut must hold a value in every history state the
         step uses: else the solid uncovered fluid there during the step faster than the
         extension band reaches (collective; raises FluidNewtonError)."""
+        nown = self.W.dofmap.index_map.size_local
         for k, m in enumerate(valid):
-            missing = np.flatnonzero(self._fluid_dofs & ~m)
+            missing = np.flatnonzero(self._fluid_dofs[:nown] & ~m[:nown])
             nmiss = self.msh.comm.allreduce(int(missing.size), MPI.SUM)
             if nmiss == 0:
                 continue
