@@ -566,6 +566,26 @@ def r_ve_obstacle(d):
             [[h, get(v, "rel_diff_G_to_0"), get(v, "rel_diff_lambda_to_0_conformation"),
               get(v, "rel_diff_lambda_to_0_log")] for h, v in lim.items()
              if isinstance(v, dict)])
+    conv = get(d, "convergence", default={}) or {}
+    rows = []
+    for form, by_wi in conv.items():
+        if not isinstance(by_wi, dict):
+            continue
+        for wi, c in by_wi.items():
+            if wi != "wi_max" and isinstance(c, dict):
+                rows.append([form, wi, " ".join(fmt(k, 6) for k in c.get("K", [])),
+                             c.get("rate")])
+    if rows:
+        text += ("\nConvergence of K on the meshes h = " + ", ".join(
+            str(h) for h in get(d, "h", default=[]) or []) + " R (observed order):\n\n"
+                 + table(["formulation", "Wi", "K per h", "order"], rows))
+    vb = get(d, "vs_bodyfitted", default={}) or {}
+    rows = [[form, v.get("h"), " ".join(f"{w}:{fmt(r, 3)}" for w, r in
+                                         (v.get("rel_diff") or {}).items()),
+             v.get("max_rel_diff")] for form, v in vb.items() if isinstance(v, dict)]
+    if rows:
+        text += ("\nAgainst the finest body-fitted mesh (relative drag difference):\n\n"
+                 + table(["formulation", "cut h", "per Wi", "largest"], rows))
     return text
 
 

@@ -96,3 +96,40 @@ def test_scene_with_inertia_runs_and_reports_reynolds(tmp_path_shared, comm):
         s1 = comm.bcast(s1, root=0)
         assert np.allclose(s["tip_final"], s1["tip_final"], rtol=0,
                            atol=1e-9 * np.abs(s1["tip_final"]).max())
+
+
+def test_dense_solid_history_in_the_coupled_solver():
+    """A solid with density in the monolithic FSI: after each step its Newmark history is
+    updated (d_n is the new displacement, v_n the Newmark velocity), it survives get_state /
+    set_state, and a heavy beam (rho_s = 1e4, start-up time sqrt(rho_s L^2 / G) ~ 1.6 s
+    against the 0.03 s run) lags the quasi-static one."""
+    from fsi_cutfem.geometry import rounded_cilium
+    from fsi_cutfem.solid import SolidProblem
+
+    from fsi_cutfem.geometry import BOTTOM, LEFT, RIGHT, TOP, box_mesh
+    from fsi_cutfem.solvers.monolithic import MonolithicFSI
+
+    def run(rho_s):  # the beam channel of tests/test_fsi.py, solid density rho_s
+        sm = rounded_cilium(0.5, 0.15, base=(0.5, 0.0), h=0.075, comm=MPI.COMM_SELF)
+        sp = SolidProblem(sm, G_I=1e3, density=rho_s, dt=1e-2)
+        msh, ft = box_mesh((0, 0), (1, 1), (24, 24), comm=MPI.COMM_SELF)
+
+        def zero(x):
+            return np.zeros((2, x.shape[1]))
+        fsi = MonolithicFSI(msh, sp, 1.0, dt=1e-2, dirichlet=(ft, {BOTTOM: zero, TOP: zero}),
+                            pressure_bcs=(ft, {LEFT: 20.0, RIGHT: 0.0}))
+        for _ in range(3):
+            fsi.step(fsi.t + fsi.dt)
+        return fsi
+    heavy, light = run(1e4), run(0.0)
+    sp = heavy.solid
+    d = sp.w.x.array[sp._V_to_W].ravel()
+    assert np.array_equal(sp.d_n.x.array, d)
+    assert np.abs(sp.v_n.x.array).max() > 0
+    st = heavy.get_state()
+    v = sp.v_n.x.array.copy()
+    sp.v_n.x.array[:] = 0.0
+    heavy.set_state(st)
+    assert np.array_equal(sp.v_n.x.array, v)
+    th, tl = heavy.tip_displacement([0.5, 0.5]), light.tip_displacement([0.5, 0.5])
+    assert 0 < th[0] < 0.5 * tl[0], (th, tl)

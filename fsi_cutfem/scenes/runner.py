@@ -690,6 +690,9 @@ class Simulation:
         if meta.get("has_rate_prev"):
             st["rate_prev_fluid"] = data["rate_prev_fluid"]
             st["rate_prev_solid"] = data["rate_prev_solid"]
+        # the solid's history and a fluid's with a time derivative (newer checkpoints)
+        st.update({k: data[k] for k in data.files
+                   if k.startswith(("solid_", "fluid_")) and not k.startswith("rate")})
         self.fsi.set_state(st)
         self.ctrl.load(meta["controller"])
         if self.tracking is not None:

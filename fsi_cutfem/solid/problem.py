@@ -467,6 +467,13 @@ class SolidProblem:
         self._check(dt=(dt, 0.0, True))
         self.dt.value = dt
         rep = self.solve(t_new)
+        self.accept_step(dt)
+        return rep
+
+    def accept_step(self, dt: float) -> None:
+        """Update the history after a converged step of size dt (also called by a coupled
+        solver that solved the step itself): d_n = d, and the Newmark velocity and
+        acceleration (inertial) or the backward-Euler velocity (quasi-static)."""
         d = self.w.x.array[self._V_to_W]
         dn, vn, an = self.d_n.x.array, self.v_n.x.array, self.a_n.x.array
         if self.density > 0:
@@ -477,7 +484,15 @@ class SolidProblem:
         else:
             self.v_n.x.array[:] = (d - dn) / dt
         self.d_n.x.array[:] = d
-        return rep
+
+    def history_state(self) -> dict:
+        """d_n, v_n, a_n (copies; checkpoints and step rejection of a coupled solver)."""
+        return {"d_n": self.d_n.x.array.copy(), "v_n": self.v_n.x.array.copy(),
+                "a_n": self.a_n.x.array.copy()}
+
+    def set_history_state(self, st: dict) -> None:
+        for k in ("d_n", "v_n", "a_n"):
+            getattr(self, k).x.array[:] = st[k]
 
     def velocity(self) -> fem.Function:
         """Solid velocity d' (m s^-1) at the current time level on ``V`` (a copy; set by

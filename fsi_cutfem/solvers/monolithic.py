@@ -666,9 +666,11 @@ class MonolithicFSI:
         time derivative first moves its history back by one step (undone if the step fails),
         and the step is accepted only if that history covers the new fluid domain."""
         fl = self.fluid
-        if not fl.time_dependent:
-            return self._newton_step(t_new, predict, fluid_n)
         dt = float(t_new - self.t)
+        if not fl.time_dependent:
+            rep = self._newton_step(t_new, predict, fluid_n)
+            self.solid.accept_step(dt)  # the solid's history (Newmark for a dense solid)
+            return rep
         if not (dt > 0 and np.isfinite(dt)):
             raise ValueError(f"step must advance in time: t = {self.t}, t_new = {t_new}")
         snap = fl.begin_step(dt, state=fl.w.x.array.copy() if fluid_n is None else fluid_n)
@@ -682,6 +684,7 @@ class MonolithicFSI:
             fl.abort_step(snap, restore_state=False)
             raise
         fl.end_step(dt)
+        self.solid.accept_step(dt)
         return rep
 
     def _newton_step(self, t_new: float, predict: bool, fluid_n=None) -> StepReport:
@@ -952,7 +955,8 @@ class MonolithicFSI:
                 "rate_prev_solid": None if self._rate_prev is None else self._rate_prev[1].copy(),
                 "h": self._h, "h_prev": self._h_prev,
                 **({f"fluid_{k}": np.asarray(v) for k, v in self.fluid.time_state().items()}
-                   if self.fluid.time_dependent else {})}
+                   if self.fluid.time_dependent else {}),
+                **{f"solid_{k}": v for k, v in self.solid.history_state().items()}}
 
     def set_state(self, st: dict) -> None:
         """Restore a state from :meth:`get_state` (re-cuts the fluid mesh)."""
@@ -968,6 +972,10 @@ class MonolithicFSI:
         self._rate_prev = None if prev is None else (prev.copy(), st["rate_prev_solid"].copy())
         self._h, self._h_prev = st.get("h", self.dt), st.get("h_prev")
         self.solid.set_time(self.t)
+        if "solid_d_n" in st:
+            self.solid.set_history_state({k: st[f"solid_{k}"] for k in ("d_n", "v_n", "a_n")})
+        else:  # a state without the solid's history (older checkpoints): quasi-static one
+            self.solid.d_n.x.array[:] = st["solid"][self.solid._V_to_W]
         if self.fluid.time_dependent and "fluid_hist" in st:
             self.fluid.set_time_state({k: st[f"fluid_{k}"] for k in
                                        ("hist", "valid", "state_valid", "dt_prev", "steps",
