@@ -133,3 +133,24 @@ def test_dense_solid_history_in_the_coupled_solver():
     assert np.array_equal(sp.v_n.x.array, v)
     th, tl = heavy.tip_displacement([0.5, 0.5]), light.tip_displacement([0.5, 0.5])
     assert 0 < th[0] < 0.5 * tl[0], (th, tl)
+
+
+def test_inertia_off_leaves_the_default_scene_unchanged(tmp_path):
+    """The default scene's first 30 steps without a density equal those computed before fluid
+    inertia existed (commit 8057f24, tests/data/default_scene_30_steps_8057f24.json) to 1e-12
+    relative (measured: bitwise equal), and its fluid builds no inertia term."""
+    from fsi_cutfem.io import read_timeseries
+    ROOT = Path(__file__).resolve().parents[1]
+    ref = json.loads((ROOT / "tests/data/default_scene_30_steps_8057f24.json").read_text())
+    scene = load_scene(ROOT / "scenes" / "default.toml",
+                       ["output.plots=false", "output.field_interval=1e3"])
+    sim = Simulation(scene, out=tmp_path / "run", progress=False, comm=MPI.COMM_SELF,
+                     stop_after=30)
+    assert not sim.fsi.fluid.inertia and not hasattr(sim.fsi.fluid, "rho")
+    assert sim.fsi.fluid.ci.extension_layers == 0
+    sim.run()
+    ts = read_timeseries(tmp_path / "run" / "timeseries.csv")
+    for k in ("t", "tip_x", "tip_y", "Q_right", "newton"):
+        a, b = np.asarray(ts[k], float), np.asarray(ref[k], float)
+        assert a.shape == b.shape, k
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max(), k
