@@ -26,7 +26,7 @@ from fsi_cutfem.forms.rheology import FluidModel, Newtonian
 __all__ = ["as_model", "model_constants", "viscosity_and_slope", "stress_and_tangent",
            "interface_kappa", "local_viscosity_range", "min_eigenvalue_sym2",
            "exp_sym2_values", "smallest_eigenvalue_and_place", "ConformationError",
-           "check_positive_definite"]
+           "check_positive_definite", "supg_fixed_point"]
 
 #: complex-step size relative to 1 + gamma_dot^2: the derivative has no cancellation error,
 #: its truncation error is O(h^2) relative
@@ -167,3 +167,37 @@ def check_positive_definite(lam: float, x, where: str) -> float:
             "formulation='log' (positive definite by construction). The last good state is "
             "kept")
     return float(lam)
+
+
+def supg_fixed_point(solve, velocity, direction, take_direction, comm, tol: float,
+                     max_updates: int, monitor=None, what: str = "steady solve"):
+    """The steady SUPG fixed point u_supg = u shared by the cut and the body-fitted solvers.
+
+    ``solve()`` solves with the current SUPG direction; ``velocity()`` and ``direction()``
+    give the rank-local owned velocity values of the solution and of the direction;
+    ``take_direction()`` sets the direction to the solution's velocity. After the first solve
+    the direction is re-taken and the problem re-solved while max|u - u_supg| > tol max|u|
+    (collective), at most ``max_updates`` times (then a warning). ``monitor(k, change)`` is
+    called after every solve. Returns (re-solves made, the last relative change)."""
+    import logging
+    from mpi4py import MPI
+    solve()
+    updates = 0
+    while True:
+        u, d = velocity(), direction()
+        du = comm.allreduce(float(np.max(np.abs(u - d), initial=0.0)), MPI.MAX)
+        un = comm.allreduce(float(np.max(np.abs(u), initial=0.0)), MPI.MAX)
+        change = du / un if un > 0 else 0.0
+        if monitor is not None:
+            monitor(updates, change)
+        if change <= tol:
+            break
+        if updates == max_updates:
+            logging.getLogger(__name__).warning(
+                "%s: the SUPG direction changed by %.2e (> supg_tol %.1e) after %d re-solves",
+                what, change, tol, updates)
+            break
+        take_direction()
+        solve()
+        updates += 1
+    return updates, change

@@ -607,36 +607,36 @@ class CutStokes:
         ``supg_change``). Differentiating the direction instead (a full Newton) is singular
         from rest, where tau u = h u / (2 ``|u|``) has no derivative. The first solve takes the
         direction of the start state (none from rest: u = 0 makes tau u vanish)."""
+        from fsi_cutfem.fluid.models import supg_fixed_point
         Vu_dofs = self._velocity_dofs()
-        total = 0
-        change = None
-        self._hist[0].x.array[:] = self.w.x.array
-        res = self.solve_with_continuation()
-        total += len(res.newton) - 1
-        # the re-solves start close to their solution: their stopping test keeps the first
-        # solve's residual scale (relative to their own small r_0 it is below round-off)
-        self._newton_ref = res.newton[0] if res.newton else 0.0
-        updates = 0
-        for updates in range(self.max_supg_updates + 1):
-            u_new = self.w.x.array[Vu_dofs]
-            u_dir = self._hist[0].x.array[Vu_dofs]
-            comm = self.msh.comm
-            num = comm.allreduce(float(np.abs(u_new - u_dir).max(initial=0.0)), MPI.MAX)
-            den = comm.allreduce(float(np.abs(u_new).max(initial=0.0)), MPI.MAX)
-            change = num / max(den, 1e-300)
-            if self.supg_monitor is not None:
-                self.supg_monitor(self, updates, change)
-            if change <= self.supg_tol or updates == self.max_supg_updates:
-                break
-            self._hist[0].x.array[:] = self.w.x.array
+        nown = self.W.dofmap.index_map.size_local
+        Vu_dofs = Vu_dofs[Vu_dofs < nown]
+        state = {"total": 0, "res": None}
+
+        def solve():
             res = self.solve_with_continuation()
-            total += len(res.newton) - 1
-        self._newton_ref = 0.0
-        if change > self.supg_tol:
-            _log.warning("steady %s: the SUPG direction changed by %.2e (> supg_tol %.1e) "
-                         "after %d re-solves", self.describe_model(), change, self.supg_tol,
-                         updates)
-        res.supg_updates, res.supg_change, res.newton_total = updates, change, total
+            state["total"] += len(res.newton) - 1
+            if state["res"] is None:
+                # the re-solves start close to their solution: their stopping test keeps the
+                # first solve's residual scale (relative to their own small r_0 it is below
+                # round-off)
+                self._newton_ref = res.newton[0] if res.newton else 0.0
+            state["res"] = res
+
+        def take_direction():
+            self._hist[0].x.array[:] = self.w.x.array
+        take_direction()
+        monitor = None if self.supg_monitor is None else (
+            lambda k, change: self.supg_monitor(self, k, change))
+        try:
+            updates, change = supg_fixed_point(
+                solve, lambda: self.w.x.array[Vu_dofs], lambda: self._hist[0].x.array[Vu_dofs],
+                take_direction, self.msh.comm, self.supg_tol, self.max_supg_updates, monitor,
+                f"steady {self.describe_model()}")
+        finally:
+            self._newton_ref = 0.0
+        res = state["res"]
+        res.supg_updates, res.supg_change, res.newton_total = updates, change, state["total"]
         return res
 
     def _velocity_dofs(self) -> np.ndarray:

@@ -1181,28 +1181,27 @@ class MBFMSolver:
         iu = self._map["u"]
         nown = self.W.dofmap.index_map.size_local
         iu = iu[iu < nown]
-        iterations, updates, change = 0, 0, None
+        from fsi_cutfem.fluid.models import supg_fixed_point
+        state = {"iterations": 0, "rep": None}
+        updates, change = 0, None
+
+        def solve():
+            state["rep"] = self._newton(self.t)
+            state["iterations"] += state["rep"].iterations
+
+        def take_direction():
+            self._w_adv.x.array[:] = self.w.x.array
         try:
-            while True:
-                self._w_adv.x.array[:] = self.w.x.array
-                rep = self._newton(self.t)
-                iterations += rep.iterations
-                if not self.model.supg:
-                    break
-                a = self.w.x.array[iu]
-                du = float(np.max(np.abs(a - self._w_adv.x.array[iu]), initial=0.0))
-                un = float(np.max(np.abs(a), initial=0.0))
-                du = self.comm.allreduce(du, MPI.MAX)
-                un = self.comm.allreduce(un, MPI.MAX)
-                change = du / un if un > 0 else 0.0
-                if change <= self.supg_tol:
-                    break
-                if updates == self.max_supg_updates:
-                    log.warning("MBFM steady viscoelastic solve: the SUPG direction still "
-                                "changes by %.2e (> supg_tol %.1e) after %d updates", change,
-                                self.supg_tol, updates)
-                    break
-                updates += 1
+            take_direction()
+            if self.model.supg:
+                updates, change = supg_fixed_point(
+                    solve, lambda: self.w.x.array[iu], lambda: self._w_adv.x.array[iu],
+                    take_direction, self.comm, self.supg_tol, self.max_supg_updates,
+                    what="MBFM steady viscoelastic solve")
+            else:
+                solve()
+            rep = state["rep"]
+            iterations = state["iterations"]
             rep.min_eigenvalue = self._check_conformation(
                 f"the steady solve at t = {self.t:.6g} s")
         except (MBFMNewtonError, ConformationError):
