@@ -524,25 +524,38 @@ RE_SCIENCE = (0.1, 1.0, 10.0)
 RE_EXTREMES = (0.01, 100.0)
 
 
-def _scene_run(overrides: list[str], out: Path) -> dict:
+def _scene_run(overrides: list[str], out: Path, collect: bool = False) -> dict:
     """The default scene (scenes/default.toml) with overrides, run to its end; the summary and
-    the step sizes the adaptive control chose."""
+    the step sizes the adaptive control chose. A finished run of the same scene in ``out``
+    is reused; with ``collect`` nothing new is run (a missing run raises FileNotFoundError)."""
+    import json
     from fsi_cutfem.io import read_timeseries
     from fsi_cutfem.scenes.runner import Simulation
     from fsi_cutfem.scenes.schema import load_scene
     scene = load_scene(ROOT / "scenes" / "default.toml",
                        overrides + ["output.plots=false", "output.field_interval=1e3"])
-    if out.exists():
-        import shutil
-        shutil.rmtree(out)
-    s = Simulation(scene, out=out, progress=False).run()
+    s = None
+    try:
+        old = json.loads((out / "summary.json").read_text())
+        same = json.loads((out / "scene.json").read_text()) == json.loads(json.dumps(scene))
+        if old.get("status") == "finished" and same:
+            s = old
+    except (OSError, ValueError):
+        pass
+    if s is None:
+        if collect:
+            raise FileNotFoundError(f"no finished run of this case in {out}")
+        if out.exists():
+            import shutil
+            shutil.rmtree(out)
+        s = Simulation(scene, out=out, progress=False).run()
     ts = read_timeseries(out / "timeseries.csv")
     dt = np.asarray(ts["dt"])[1:]
     return {"summary": s, "dt_min": float(dt.min()), "dt_max": float(dt.max()),
             "dt_median": float(np.median(dt)), "newton_max": int(np.max(ts["newton"]))}
 
 
-def study_reynolds(quick: bool) -> dict:
+def study_reynolds(quick: bool, collect: bool = False) -> dict:
     """q per cycle of the default scene at Re = 0 and RE_SCIENCE (2 cycles), and the extremes
     RE_EXTREMES (half a cycle). The density of a target Re uses the largest tip speed U0 of the
     inertialess run: rho = Re eta / (U0 L); the measured Re (the run's own largest tip
@@ -556,7 +569,9 @@ def study_reynolds(quick: bool) -> dict:
         t0 = time.perf_counter()
         try:
             r = _scene_run(cyc + cycles_over + [f"fluid.density={rho!r}"],
-                           root / f"Re_{re_target:g}")
+                           root / f"Re_{re_target:g}", collect)
+        except FileNotFoundError as e:  # --collect: not run (yet)
+            return {"Re_target": re_target, "density": rho, "status": f"not run: {e}"}
         except Exception as e:  # a failed run is a result of the extremes study
             c = {"Re_target": re_target, "density": rho, "status": f"failed: {e}"}
             _log(f"reynolds {re_target:g}: failed: {e}")
@@ -568,7 +583,7 @@ def study_reynolds(quick: bool) -> dict:
              "rejected_steps": sm["rejected_steps"],
              "newton_mean": sm["newton_iterations_mean"], "newton_max": r["newton_max"],
              "dt_min": r["dt_min"], "dt_median": r["dt_median"], "dt_max": r["dt_max"],
-             "wall_time_s": time.perf_counter() - t0}
+             "wall_time_s": sm["wall_time_s"]}
         _log(f"reynolds {re_target:g} (rho {rho:.4g}): Re {c['Re']:.4g}, q {c['q_per_cycle']}, "
              f"Newton {c['newton_mean']:.2f}, {c['wall_time_s']:.0f} s")
         return c
@@ -600,9 +615,15 @@ def main(argv=None):
     ap.add_argument("study", choices=sorted(STUDIES))
     ap.add_argument("--quick", action="store_true", help="coarse meshes only (a smoke run)")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--collect", action="store_true", help="reynolds: only collect the "
+                    "finished runs in output/inertia_reynolds (the others are reported as "
+                    "not run)")
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
-    out = STUDIES[a.study](a.quick)
+    if a.collect and a.study != "reynolds":
+        ap.error("--collect is for the reynolds study")
+    out = (STUDIES[a.study](a.quick, collect=True) if a.collect
+           else STUDIES[a.study](a.quick))
     out["quick"] = a.quick
     out["ranks"] = MPI.COMM_WORLD.size
     out["seconds"] = time.perf_counter() - t0
