@@ -45,7 +45,9 @@ Studies (positional ``STUDY``):
   seconds, min_eigenvalue, failed_at, failure, wi_max}}), ``convergence`` ({formulation:
   {Wi: K per h, observed order}}),
   ``vs_bodyfitted`` (relative difference to the finest body-fitted mesh of
-  ``demos/viscoelastic_bodyfitted.py`` per Wi at the finest h).
+  ``demos/viscoelastic_bodyfitted.py`` per Wi at the finest h), ``errors_vs_bodyfitted``
+  ({formulation: {h, by_wi: {Wi: rel_err per h, rates}}}); ``--refit`` recomputes these
+  derived keys from the stored ladders.
 * ``refinement``: uniform meshes (h = 0.2, 0.1 R) against meshes refined 1, 2, 3 times in a
   band of 1 R around the cylinder (:func:`cylinder_mesh` ``band``) on the Wi ladder up to 0.3:
   ``cases`` (cells, dofs, wall time, K, ``rel_err`` against the body-fitted reference),
@@ -384,7 +386,16 @@ def study_obstacle(quick: bool, save=None, only_h=None, merge_from=None,
         if gp:
             out.setdefault("ghost_penalty", {})[key] = {"wi": 0.1, "K_by_gamma": gp}
         _run_ladders(out, msh, ft, h, wis, supg_tol.get(h, 1e-8), save)
-    # convergence of K(Wi) where all meshes reached Wi
+    return obstacle_derived(out, wis)
+
+
+def obstacle_derived(out: dict, wis=WI_LADDER) -> dict:
+    """The obstacle study's derived keys from its ladders (also for a stored study:
+    ``--refit``): ``convergence`` (K per mesh where all meshes reached Wi, the observed order
+    of three), ``min_eigenvalue``, ``vs_bodyfitted`` (the finest cut mesh against the finest
+    body-fitted one) and ``errors_vs_bodyfitted`` (every mesh against it, and the rates of
+    those errors)."""
+    all_hs = out["h"]
     hs = [h for h in all_hs if all(f"{h:g}" in by_h for by_h in out.get("ladders", {}).values())]
     conv = {}
     for form, by_h in out.get("ladders", {}).items():
@@ -399,10 +410,11 @@ def study_obstacle(quick: bool, save=None, only_h=None, merge_from=None,
             for m in lad["min_eigenvalue"]]
     out["min_eigenvalue"] = min(lams) if lams else None
     # against the finest body-fitted mesh (demos/viscoelastic_bodyfitted.py), per formulation
+    ref = bodyfitted_reference("log")
     hmin = f"{min(hs):g}"
     for form in ("conformation", "log"):
-        ref = bodyfitted_reference("log")
-        lad = out.get("ladders", {}).get(form, {}).get(hmin)
+        by_h = out.get("ladders", {}).get(form, {})
+        lad = by_h.get(hmin)
         if ref is None or not lad:
             continue
         cmp_ = {f"{w:g}": abs(K / _ref_K(ref, w) - 1.0) for w, K in zip(lad["wi"], lad["K"])
@@ -410,6 +422,17 @@ def study_obstacle(quick: bool, save=None, only_h=None, merge_from=None,
         out.setdefault("vs_bodyfitted", {})[form] = {
             "reference": ref["source"], "h": float(hmin), "rel_diff": cmp_,
             "max_rel_diff": max(cmp_.values()) if cmp_ else None}
+        errs = {}
+        for w in ref["wi"]:
+            e = []
+            for h in hs:
+                lh = by_h.get(f"{h:g}", {})
+                K = dict(zip(lh.get("wi", []), lh.get("K", []))).get(w)
+                e.append(None if K is None else abs(K / _ref_K(ref, w) - 1.0))
+            if any(v is not None for v in e):
+                rates = [math.log2(a / b) if (a and b) else None for a, b in zip(e, e[1:])]
+                errs[f"{w:g}"] = {"rel_err": e, "rates": rates}
+        out.setdefault("errors_vs_bodyfitted", {})[form] = {"h": hs, "by_wi": errs}
     return out
 
 
@@ -749,14 +772,21 @@ def main(argv=None):
     ap.add_argument("--ladders-only", action="store_true", help="obstacle with --h: run the "
                     "Wi ladders only (the Newtonian drag and limits of those meshes are kept)")
     ap.add_argument("--refit", action="store_true", help="stability: recompute the decay "
-                    "rates of the stored results with the current fit window (no new run)")
+                    "rates of the stored results with the current fit window; obstacle: the "
+                    "derived keys of the stored ladders (no new run)")
     a = ap.parse_args(argv)
     stem = f"viscoelastic_{a.study.replace('-', '_')}"
     path = Path(a.json) if a.json else (ROOT / (f"output/{stem}_quick.json" if a.quick
                                                 else f"results/{stem}.json"))
+    if a.refit and a.study == "obstacle":  # the derived keys of the stored ladders
+        import json
+        res = obstacle_derived(json.loads(path.read_text()))
+        write_json(path, res)
+        _log(f"refitted {path}")
+        return res
     if a.refit:
         if a.study != "stability":
-            ap.error("--refit is for the stability study")
+            ap.error("--refit is for the stability and obstacle studies")
         res = refit_stability(path)
         write_json(path, res)
         if MPI.COMM_WORLD.rank == 0:

@@ -586,6 +586,15 @@ def r_ve_obstacle(d):
     if rows:
         text += ("\nAgainst the finest body-fitted mesh (relative drag difference):\n\n"
                  + table(["formulation", "cut h", "per Wi", "largest"], rows))
+    ev = get(d, "errors_vs_bodyfitted", default={}) or {}
+    rows = []
+    for form, v in ev.items():
+        for wi, e in ((v or {}).get("by_wi") or {}).items():
+            rows.append([form, wi, " ".join(fmt(x, 3) for x in e.get("rel_err", [])),
+                         " ".join(fmt(x, 3) for x in e.get("rates", []))])
+    if rows:
+        text += ("\nError of every mesh against the body-fitted reference and its rate:\n\n"
+                 + table(["formulation", "Wi", "error per h", "rates"], rows))
     return text
 
 
