@@ -555,7 +555,7 @@ def _scene_run(overrides: list[str], out: Path, collect: bool = False) -> dict:
             "dt_median": float(np.median(dt)), "newton_max": int(np.max(ts["newton"]))}
 
 
-def study_reynolds(quick: bool, collect: bool = False) -> dict:
+def study_reynolds(quick: bool, collect: bool = False, only=None) -> dict:
     """q per cycle of the default scene at Re = 0 and RE_SCIENCE (2 cycles), and the extremes
     RE_EXTREMES (half a cycle). The density of a target Re uses the largest tip speed U0 of the
     inertialess run: rho = Re eta / (U0 L); the measured Re (the run's own largest tip
@@ -569,7 +569,8 @@ def study_reynolds(quick: bool, collect: bool = False) -> dict:
         t0 = time.perf_counter()
         try:
             r = _scene_run(cyc + cycles_over + [f"fluid.density={rho!r}"],
-                           root / f"Re_{re_target:g}", collect)
+                           root / f"Re_{re_target:g}",
+                           collect or (only is not None and re_target not in only))
         except FileNotFoundError as e:  # --collect: not run (yet)
             return {"Re_target": re_target, "density": rho, "status": f"not run: {e}"}
         except Exception as e:  # a failed run is a result of the extremes study
@@ -618,12 +619,18 @@ def main(argv=None):
     ap.add_argument("--collect", action="store_true", help="reynolds: only collect the "
                     "finished runs in output/inertia_reynolds (the others are reported as "
                     "not run)")
+    ap.add_argument("--re", default=None, help="reynolds: comma-separated target Re to run "
+                    "(the others are collected; two invocations with disjoint lists use two "
+                    "cores)")
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
-    if a.collect and a.study != "reynolds":
-        ap.error("--collect is for the reynolds study")
-    out = (STUDIES[a.study](a.quick, collect=True) if a.collect
-           else STUDIES[a.study](a.quick))
+    if (a.collect or a.re) and a.study != "reynolds":
+        ap.error("--collect and --re are for the reynolds study")
+    if a.study == "reynolds":
+        only = None if a.re is None else {float(v) for v in a.re.split(",")}
+        out = STUDIES[a.study](a.quick, collect=a.collect, only=only)
+    else:
+        out = STUDIES[a.study](a.quick)
     out["quick"] = a.quick
     out["ranks"] = MPI.COMM_WORLD.size
     out["seconds"] = time.perf_counter() - t0

@@ -12,11 +12,11 @@ A.4-A.5 linearisation). ``"steady"`` drops the time derivative (the steady Navie
 equations).
 
 Convection stabilisation: continuous interior penalty (CIP; Burman, Fernandez & Hansbo 2006)
-on the interior facets F of the active (fluid and cut) cells,
+on the interior facets F of the active (fluid and cut) cells::
 
-    j(u, v) = gamma rho sum_F h_F^2 (|u . n|_eps [grad u], [grad v])_F,
+    j(u, v) = gamma rho sum_F h_F^2 (|u . n|_eps [grad u], [grad v])_F
 
-with |s|_eps = sqrt(s^2 + eps^2) (differentiable, so Newton stays exact). It is chosen over
+with ``|s|_eps = sqrt(s^2 + eps^2)`` (differentiable, so Newton stays exact). It is chosen over
 SUPG/PSPG because it needs no element residual: on a cut cell the strong residual (second
 derivatives, the pressure gradient) would have to be integrated over the cut part and would
 couple to the GW extra stress, whereas CIP lives on whole facets exactly as the ghost penalty
@@ -81,8 +81,9 @@ def inertia_residual(rho, u, v, dx, history=(), weights=None, dt=None):
 
 
 def convection_cip(rho, u_adv, u, v, dS, gamma: float, eps):
-    """The continuous interior penalty gamma rho h^2 (|u_adv . n|_eps [grad u], [grad v])_F
-    on the facets of ``dS`` (module doc). ``eps`` [m/s] smooths |.| at u_adv . n = 0."""
+    """The continuous interior penalty ``gamma rho h^2 (|u_adv . n|_eps [grad u], [grad v])_F``
+    on the facets of ``dS`` (module doc). ``eps`` [m/s] smooths the absolute value at
+    u_adv . n = 0."""
     msh = dS.ufl_domain()
     n = ufl.FacetNormal(msh)("+")
     h = ufl.avg(ufl.CellDiameter(msh))
