@@ -549,6 +549,8 @@ def _scene_run(overrides: list[str], out: Path, collect: bool = False) -> dict:
             import shutil
             shutil.rmtree(out)
         s = Simulation(scene, out=out, progress=False).run()
+        if s.get("status") != "finished":
+            raise RuntimeError(f"the run in {out} ended as {s.get('status')!r}")
     ts = read_timeseries(out / "timeseries.csv")
     dt = np.asarray(ts["dt"])[1:]
     return {"summary": s, "dt_min": float(dt.min()), "dt_max": float(dt.max()),
