@@ -717,6 +717,33 @@ def r_inertia_galilean(d):
                      ("reference", get(d, "reference"))])
 
 
+def r_inertia_reynolds(d):
+    def rows_of(cases, with_q):
+        out = []
+        for c in cases or []:
+            if not isinstance(c, dict):
+                continue
+            q = c.get("q_per_cycle") or []
+            row = [c.get("Re_target"), c.get("Re"), c.get("density"), c.get("status")]
+            if with_q:
+                row += [" ".join(fmt(v, 4) for v in q) or None, c.get("q_rel_to_stokes")]
+            row += [c.get("steps"), c.get("rejected_steps"), c.get("newton_mean"),
+                    c.get("newton_max"), c.get("dt_min"), c.get("dt_median"),
+                    c.get("wall_time_s")]
+            out.append(row)
+        return out
+    head = ["Re target", "Re measured", "rho [kg/m^3]", "status"]
+    tail = ["steps", "rejected", "Newton mean", "Newton max", "dt min [s]", "dt median [s]",
+            "wall [s]"]
+    text = (f"Default scene, U0 = {fmt(get(d, 'U0'))} m/s (largest tip speed at Re = 0).\n\n"
+            + table(head + ["q per cycle [m^2]", "q / q(Re = 0)"] + tail,
+                    rows_of(get(d, "cases"), True)))
+    ex = rows_of(get(d, "extremes"), False)
+    if ex:
+        text += "\nExtremes (half a cycle):\n\n" + table(head + tail, ex)
+    return text
+
+
 def r_supg_resolve_drag(d):
     rows = [[get(r, "wi"), len(get(r, "resolves", default=[]) or []), get(r, "contraction"),
              get(r, "K_err_at_change", "1e-4"), get(r, "K_err_at_change", "1e-5"),
@@ -847,6 +874,9 @@ STUDIES = [
     Study("inertia_galilean", "Inertia: Galilean check through uncovered cells",
           "A disk translating with the walls of a periodic channel against the body frame's "
           "steady flow.", f"{PY} demos/inertia.py galilean", r_inertia_galilean),
+    Study("inertia_reynolds", "Inertia: the default cilium scene against Re",
+          "Flow per cycle, Newton iterations and the adaptive steps at Re = 0 ... 10, and the "
+          "extremes 0.01 and 100.", f"{PY} demos/inertia.py reynolds", r_inertia_reynolds),
     Study("viscoelastic_refinement", "Viscoelastic: band refinement against uniform meshes",
           "Drag error and wall time of uniform and band-refined meshes; time ratio at equal "
           "error.", f"{PY} demos/viscoelastic.py refinement", r_ve_refinement),
