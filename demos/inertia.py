@@ -45,7 +45,9 @@ Studies (positional ``STUDY``):
   ``U0``,
   ``cases`` ([{Re_target, density, Re (measured), max_tip_speed, q_per_cycle, q_last,
   q_rel_to_stokes, steps, rejected_steps, newton_mean, newton_max, dt_min, dt_median, dt_max,
-  wall_time_s, status}]), ``extremes`` (the same without q). Run folders:
+  wall_time_s, wall_per_step_s, phase_time_s, status}]), ``extremes`` (the same without q),
+  ``active_fluid_dofs`` ({stokes, inertia, band_share}: the extension band's extra dofs at
+  t = 0, the cost of the history). Run folders:
   ``output/inertia_reynolds/Re_*``.
 
 Usage:
@@ -586,7 +588,9 @@ def study_reynolds(quick: bool, collect: bool = False, only=None) -> dict:
              "rejected_steps": sm["rejected_steps"],
              "newton_mean": sm["newton_iterations_mean"], "newton_max": r["newton_max"],
              "dt_min": r["dt_min"], "dt_median": r["dt_median"], "dt_max": r["dt_max"],
-             "wall_time_s": sm["wall_time_s"]}
+             "wall_time_s": sm["wall_time_s"],
+             "wall_per_step_s": sm["wall_time_s"] / max(sm["steps"], 1),
+             "phase_time_s": sm.get("phase_time_s")}
         _log(f"reynolds {re_target:g} (rho {rho:.4g}): Re {c['Re']:.4g}, q {c['q_per_cycle']}, "
              f"Newton {c['newton_mean']:.2f}, {c['wall_time_s']:.0f} s")
         return c
@@ -605,7 +609,27 @@ def study_reynolds(quick: bool, collect: bool = False, only=None) -> dict:
         c["q_last"] = q[-1] if q else None
         c["q_rel_to_stokes"] = (c["q_last"] / q0) if (q and q0) else None
     return {"scene": "scenes/default.toml", "U0": U0, "L": L, "eta": eta, "cases": cases,
-            "extremes": extremes}
+            "extremes": extremes, "active_fluid_dofs": _band_dofs()}
+
+
+def _band_dofs() -> dict:
+    """Active fluid dofs of the default scene at t = 0 without and with inertia (the cost of
+    the history: the extension band's dofs; there is no transport step)."""
+    import tempfile
+    from mpi4py import MPI as _MPI
+    from fsi_cutfem.scenes.runner import Simulation
+    from fsi_cutfem.scenes.schema import load_scene
+    out = {}
+    for key, over in (("stokes", []), ("inertia", ["fluid.density=1.0"])):
+        sc = load_scene(ROOT / "scenes" / "default.toml", over + ["output.plots=false"])
+        with tempfile.TemporaryDirectory() as d:
+            sim = Simulation(sc, out=Path(d) / "x", progress=False)
+            fl = sim.fsi.fluid
+            nown = fl.W.dofmap.index_map.size_local
+            act = int(np.sum(~np.isin(np.arange(nown), fl.inactive)))
+            out[key] = _MPI.COMM_WORLD.allreduce(act, _MPI.SUM)
+    out["band_share"] = out["inertia"] / out["stokes"] - 1.0
+    return out
 
 
 STUDIES = {"manufactured": study_manufactured, "stokes-layer": study_stokes_layer,

@@ -741,6 +741,9 @@ def r_inertia_reynolds(d):
     ex = rows_of(get(d, "extremes"), False)
     if ex:
         text += "\nExtremes (half a cycle):\n\n" + table(head + tail, ex)
+    text += "\n" + kv_table([("active fluid dofs, Stokes", get(d, "active_fluid_dofs", "stokes")),
+                             ("active fluid dofs, inertia (extension band)",
+                              get(d, "active_fluid_dofs", "inertia"))])
     return text
 
 
