@@ -46,8 +46,13 @@ __all__ = [
     "body_force_residual", "inertia_residual", "wet_traction_residual",
     "reference_traction_residual", "electrostatic_body_force", "newmark_update",
     "plane_strain_beam_modulus", "euler_bernoulli_tip_deflection",
-    "euler_bernoulli_first_frequency", "MODELS",
+    "euler_bernoulli_first_frequency", "MODELS", "LAWS", "lame_lambda",
+    "svk_strain_energy", "compressible_first_piola", "compressibility_residual",
 ]
+
+#: the solid laws of :class:`~fsi_cutfem.solid.SolidProblem`: the (nearly) incompressible
+#: Mooney-Rivlin / neo-Hookean of eq. 2.10 with the mixed pressure, and St Venant-Kirchhoff
+LAWS = ("neo_hookean", "svk")
 
 MODELS = ("neo-hookean", "mooney-rivlin")  # G_II = 0 and G_II > 0 of strain_energy
 
@@ -112,6 +117,51 @@ def first_piola(F: ufl.core.expr.Expr, p, G_I, G_II=0.0) -> ufl.core.expr.Expr:
 def cauchy_stress(F: ufl.core.expr.Expr, p, G_I, G_II=0.0) -> ufl.core.expr.Expr:
     """Cauchy stress sigma_s = P F^T / J (Pa), thesis eq. 2.10 (minus sign before G_sII)."""
     return first_piola(F, p, G_I, G_II) * F.T / ufl.det(F)
+
+
+def lame_lambda(G, nu: float) -> float:
+    """Lame's first parameter lambda = 2 G nu / (1 - 2 nu) (Pa) for Poisson's ratio nu < 1/2
+    (plane strain: the 3D material with F33 = 1)."""
+    if not (-1.0 < nu < 0.5):
+        raise ValueError(f"Poisson's ratio must be in (-1, 1/2) for a compressible solid, "
+                         f"got {nu!r}")
+    return 2.0 * G * nu / (1.0 - 2.0 * nu)
+
+
+def svk_strain_energy(F, G, lam) -> ufl.core.expr.Expr:
+    """St Venant-Kirchhoff energy W = lambda/2 (tr E)^2 + G tr(E^2), E = (C - I)/2 (Pa), plane
+    strain (E33 = 0). Its small-strain limit is Hooke's law with (lambda, G); it is not
+    polyconvex (it softens in strong compression), the usual FSI benchmark solid."""
+    E = 0.5 * (F.T * F - ufl.Identity(2))
+    return 0.5 * lam * ufl.tr(E) ** 2 + G * ufl.inner(E, E)
+
+
+def compressible_first_piola(F, p, law: str, G_I, G_II=0.0, lam=None):
+    """First Piola stress of a compressible law in the mixed (d, p) form.
+
+    ``"neo_hookean"`` (Mooney-Rivlin for G_II > 0): dW/dF - p J F^-T with W of eq. 2.10; the
+    pressure is the volumetric stress p = -lambda (J - 1) (:func:`compressibility_residual`),
+    so W + lambda/2 (J - 1)^2 is the compressible neo-Hookean energy, Hooke's law with
+    (lambda, G_I + G_II) at small strain. ``"svk"``: dW_SVK/dF (p is not used: it is zero)."""
+    Fv = F if isinstance(F, _Variable) else ufl.variable(F)
+    if law == "svk":
+        return ufl.diff(svk_strain_energy(Fv, G_I, lam), Fv)
+    if law != "neo_hookean":
+        raise ValueError(f"law must be one of {LAWS}, got {law!r}")
+    return first_piola(Fv, p, G_I, G_II)
+
+
+def compressibility_residual(d, p, q, law: str, lam, G, dx=None) -> ufl.Form:
+    """The pressure equation of a compressible law in the sign of
+    :func:`incompressibility_residual`: -(q, (lambda (J - 1) + p) / (lambda + G)) for
+    ``"neo_hookean"`` (p = -lambda (J - 1); it becomes the incompressible constraint as
+    lambda -> inf and stays well defined at lambda = 0, nu = 0), -(q, p / (lambda + G)) for
+    ``"svk"`` (p = 0: SVK has no pressure)."""
+    dx = dx or ufl.dx
+    if law == "svk":
+        return -q * p / (lam + G) * dx
+    J = ufl.det(deformation_gradient(d))
+    return -q * (lam * (J - 1.0) + p) / (lam + G) * dx
 
 
 def elastic_residual(d, p, w, G_I, G_II=0.0, dx=None) -> ufl.Form:

@@ -118,6 +118,14 @@ class SolidProblem:
         min_increment: smallest load-increment fraction tried before giving up.
         extra_residual: callable ``(problem) -> ufl.Form`` added to the residual (e.g. an
             applied traction); its Jacobian is included.
+        law: ``"neo_hookean"`` (default; Mooney-Rivlin with G_II > 0) or ``"svk"`` (St
+            Venant-Kirchhoff, G_I its shear modulus; needs ``poisson_ratio`` < 1/2); mixed
+            formulation only (:data:`fsi_cutfem.forms.solid.LAWS`).
+        poisson_ratio: nu; 1/2 (default) is the incompressible solid of eq. 2.3. Below 1/2
+            the pressure is the volumetric stress p = -lambda (J - 1), lambda = 2 G nu /
+            (1 - 2 nu), G = G_I + G_II (:func:`fsi_cutfem.forms.solid.
+            compressibility_residual`): a compressible neo-Hookean solid, Hooke's law with
+            (lambda, G) at small strain. The body force stays per reference volume.
     """
 
     def __init__(self, solid, G_I: float, G_II: float = 0.0, *, force=None,
@@ -126,7 +134,8 @@ class SolidProblem:
                  degree: int = 2, kappa: float | None = None, clamped_tag: int = CLAMPED,
                  wet_tag: int = WET, rtol: float = 1e-10, atol: float | None = None,
                  stol: float = 1e-10, max_iterations: int = 12, min_increment: float = 1.0 / 2**14,
-                 extra_residual: Callable | None = None):
+                 extra_residual: Callable | None = None, law: str = "neo_hookean",
+                 poisson_ratio: float = 0.5):
         GI_tags, GII_tags = self._per_tag(solid, G_I, G_II)
         if GI_tags is not None:  # checks, scales and tolerances use the largest moduli
             G_I = max(GI_tags.values())
@@ -158,6 +167,25 @@ class SolidProblem:
         self.G = self.G_I + self.G_II
         self.model = "neo-hookean" if self.G_II == 0.0 else "mooney-rivlin"
         self.formulation = formulation
+        if law not in sf.LAWS:
+            raise ValueError(f"law must be one of {sf.LAWS}, got {law!r}")
+        if isinstance(poisson_ratio, bool) or not (isinstance(poisson_ratio, (int, float))
+                                                   and -1.0 < poisson_ratio <= 0.5):
+            raise ValueError(f"poisson_ratio must be in (-1, 1/2], got {poisson_ratio!r}")
+        if law == "svk" and poisson_ratio == 0.5:
+            raise ValueError("the St Venant-Kirchhoff solid is compressible: give "
+                             "poisson_ratio < 1/2")
+        if (law != "neo_hookean" or poisson_ratio < 0.5) and formulation != "mixed":
+            raise ValueError("a compressible law needs formulation='mixed'")
+        if poisson_ratio < 0.5 and self.moduli_by_tag is not None:
+            raise ValueError("a compressible solid takes one modulus (per-part moduli are "
+                             "for the incompressible law)")
+        self.law, self.poisson_ratio = law, float(poisson_ratio)
+        #: the solid has a volumetric law (else it is incompressible, eq. 2.3)
+        self.compressible = self.poisson_ratio < 0.5
+        if self.compressible:
+            self.model = "svk" if law == "svk" else (
+                "compressible " + ("neo-hookean" if self.G_II == 0.0 else "mooney-rivlin"))
         self.density = float(density)
         self.newmark = (float(beta), float(gamma))
         self.rtol, self.atol, self.max_iterations = rtol, atol, int(max_iterations)
@@ -240,7 +268,16 @@ class SolidProblem:
 
         # --- residual -----------------------------------------------------------------------
         w_ = self.w_test
-        if formulation == "mixed":
+        if formulation == "mixed" and self.compressible:
+            p = self.p_scale * self._phat
+            self.c_lambda = fem.Constant(m, sf.lame_lambda(self.G, self.poisson_ratio))
+            Fv = ufl.variable(sf.deformation_gradient(self.d))
+            P = sf.compressible_first_piola(Fv, p, law, self.c_GI, self._GII_ufl(),
+                                            self.c_lambda)
+            R = ufl.inner(P, ufl.grad(w_)) * self.dx
+            R += self.p_scale * sf.compressibility_residual(self.d, p, q, law, self.c_lambda,
+                                                            self.p_scale, self.dx)
+        elif formulation == "mixed":
             p = self.p_scale * self._phat
             R = sf.elastic_residual(self.d, p, w_, self.c_GI, self._GII_ufl(), self.dx)
             R += self.p_scale * sf.incompressibility_residual(self.d, q, self.dx)
@@ -580,6 +617,10 @@ class SolidProblem:
     def stress_expression(self):
         """UFL Cauchy stress sigma_s (Pa) of eq. 2.10 at the current state."""
         F = ufl.variable(sf.deformation_gradient(self.d))
+        if self.formulation == "mixed" and self.compressible:
+            P = sf.compressible_first_piola(F, self.p_scale * self._phat, self.law, self.c_GI,
+                                            self._GII_ufl(), self.c_lambda)
+            return P * F.T / ufl.det(F)
         if self.formulation == "mixed":
             return sf.cauchy_stress(F, self.p_scale * self._phat, self.c_GI, self._GII_ufl())
         P = ufl.diff(sf.penalty_strain_energy(F, self.c_GI, self.c_kappa), F)
