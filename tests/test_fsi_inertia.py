@@ -154,3 +154,27 @@ def test_inertia_off_leaves_the_default_scene_unchanged(tmp_path):
         a, b = np.asarray(ts[k], float), np.asarray(ref[k], float)
         assert a.shape == b.shape, k
         assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max(), k
+
+
+def test_scene_solid_law_keys(tmp_path):
+    """cilium.model = "svk" with poisson_ratio and cilium.density reach the solid; the
+    refusals name the key; a few steps of the small scene with a dense compressible SVK
+    cilium in a fluid with inertia finish."""
+    def sc(cil=None, **kw):
+        return small_scene(time={"end": 0.003, "dt": 1e-3}, output={"plots": False,
+                                                                    "field_interval": 1.0},
+                           cilium0=cil or {}, **kw)
+    with pytest.raises(SceneError, match="poisson_ratio"):
+        load_scene(sc({"model": "svk"}))
+    with pytest.raises(SceneError, match="poisson_ratio"):
+        load_scene(sc({"poisson_ratio": 0.7}))
+    two = sc()
+    two["cilium"].append(dict(two["cilium"][0], x=0.8, density=5.0))
+    with pytest.raises(SceneError, match="same density"):
+        load_scene(two)
+    scene = load_scene(sc({"model": "svk", "poisson_ratio": 0.3, "density": 1e3},
+                          fluid={"viscosity": 1.0, "density": 1e3}))
+    sim = Simulation(scene, out=tmp_path / "svk", progress=False, comm=MPI.COMM_SELF)
+    assert sim.sp.law == "svk" and sim.sp.compressible and sim.sp.density == 1e3
+    s = sim.run()
+    assert s["status"] == "finished" and np.all(np.isfinite(s["tip_final"]))

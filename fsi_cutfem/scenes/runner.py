@@ -359,11 +359,15 @@ class Simulation:
         G1 = [float(ci["modulus"]) for ci in cil]
         G2 = [float(ci.get("modulus_II", 0.0)) if ci["model"] == "mooney_rivlin" else 0.0
               for ci in cil]
+        solid_kw = {"density": float(cil[0]["density"]), "dt": float(sc["time"]["dt"])}
         if len(cil) == 1:
-            self.sp = SolidProblem(self.solid_mesh, G_I=G1[0], G_II=G2[0], force=act)
+            law = "svk" if cil[0]["model"] == "svk" else "neo_hookean"
+            self.sp = SolidProblem(self.solid_mesh, G_I=G1[0], G_II=G2[0], force=act, law=law,
+                                   poisson_ratio=float(cil[0]["poisson_ratio"]), **solid_kw)
         else:
             self.sp = SolidProblem(self.solid_mesh, G_I={SOLID + i: g for i, g in enumerate(G1)},
-                                   G_II={SOLID + i: g for i, g in enumerate(G2)}, force=act)
+                                   G_II={SOLID + i: g for i, g in enumerate(G2)}, force=act,
+                                   **solid_kw)
         self.periodic = periodic = dom["kind"] == "channel"
         self._refine_mesh(mesh, periodic)
         walls = {BOTTOM: _zero, TOP: _zero}

@@ -315,8 +315,15 @@ SCHEMA: tuple[Table, ...] = (
         Field("tip_radius", "float", "m", "radius of the rounded tip corners",
               default=Derived("thickness/2", _default_tip_radius), range="(0, inf)",
               note="<= thickness/2"),
-        Field("model", "choice", doc="hyperelastic law", default="neo_hookean",
-              choices=("neo_hookean", "mooney_rivlin")),
+        Field("model", "choice", doc="hyperelastic law: neo_hookean, mooney_rivlin (eq. "
+              "2.10) or svk (St Venant-Kirchhoff, compressible)", default="neo_hookean",
+              choices=("neo_hookean", "mooney_rivlin", "svk")),
+        Field("poisson_ratio", "float", "", "Poisson's ratio nu: 0.5 is incompressible (eq. "
+              "2.3); below, the compressible law (fsi_cutfem.solid.SolidProblem)",
+              default=0.5, range="(-1, 0.5]", note="< 0.5 for svk; one cilium only"),
+        Field("density", "float", "kg m^-3", "solid density rho_s (Newmark inertia); 0: "
+              "quasi-static (the thesis' inertialess solid)", default=0.0, range="[0, inf)",
+              note="the same for every cilium"),
         Field("modulus", "float", "Pa", "shear modulus G_sI", range="(0, inf)"),
         Field("modulus_II", "float", "Pa", "second Mooney-Rivlin modulus G_sII", default=0.0,
               range="[0, inf)", note="= 0 for neo_hookean, > 0 for mooney_rivlin"),
@@ -896,6 +903,17 @@ def _cross_cilia(scene: dict, probs: _Problems) -> None:
         if model == "mooney_rivlin" and g2 is not None and not g2 > 0:
             probs.add(f"{k}.modulus_II", f"model 'mooney_rivlin' requires modulus_II > 0 Pa "
                       f"(G_sII; use 'neo_hookean' for 0), got {g2!r}")
+        nu = c.get("poisson_ratio", 0.5)
+        if model == "svk" and isinstance(nu, (int, float)) and nu >= 0.5:
+            probs.add(f"{k}.poisson_ratio", "model 'svk' is compressible: give poisson_ratio "
+                      f"< 0.5, got {nu!r}")
+        if isinstance(nu, (int, float)) and nu < 0.5 and len(cilia) > 1:
+            probs.add(f"{k}.poisson_ratio", "a compressible cilium (poisson_ratio < 0.5) is "
+                      "available for a single cilium only")
+    dens = {c.get("density", 0.0) for c in cilia}
+    if len(dens) > 1:
+        probs.add("cilium.density", f"every cilium must have the same density (one solid "
+                  f"problem), got {sorted(dens, key=str)}")
     # separation of the bases (sorted by x); periodic channel: also across the boundary
     ok = [(c["x"] - c["thickness"] / 2, c["x"] + c["thickness"] / 2, c["thickness"], i)
           for i, c in enumerate(cilia) if "x" in c and "thickness" in c]
