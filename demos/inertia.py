@@ -40,9 +40,9 @@ Studies (positional ``STUDY``):
   ``newton_per_step``, ``lab_seconds``, ``reference``.
 
 * ``reynolds``: the default rotating-force scene (``scenes/default.toml``) at Re = 0, 0.1,
-  1, 10 (2 cycles) and at the extremes 0.01 and 100 (half a cycle): the density for a
-  target Re from the inertialess run's largest tip speed U0 (rho = Re eta / (U0 L)). JSON:
-  ``U0``,
+  1, 10 (2 cycles) and at the extremes 0.01, 100 and 1000 (half a cycle): the density for
+  a target Re from the inertialess run's largest tip speed U0 (rho = Re eta / (U0 L)); the
+  measured Re is lower where inertia slows the tip. JSON: ``U0``,
   ``cases`` ([{Re_target, density, Re (measured), max_tip_speed, q_per_cycle, q_last,
   q_rel_to_stokes, steps, rejected_steps, newton_mean, newton_max, dt_min, dt_median, dt_max,
   wall_time_s, wall_per_step_s, phase_time_s, status}]), ``extremes`` (the same without q),
@@ -521,9 +521,10 @@ def study_galilean(quick: bool) -> dict:
 
 # ---------------------------------------------------------------------------- reynolds
 #: Reynolds numbers of the default rotating-force scene: the science runs (2 cycles, q of the
-#: second) and the extremes (half a cycle: convergence and step sizes only)
+#: second) and the extremes (half a cycle: convergence and step sizes only; the target
+#: 1000 gives a measured Re near 100, as inertia slows the tip)
 RE_SCIENCE = (0.1, 1.0, 10.0)
-RE_EXTREMES = (0.01, 100.0)
+RE_EXTREMES = (0.01, 100.0, 1000.0)
 
 
 def _scene_run(overrides: list[str], out: Path, collect: bool = False) -> dict:
