@@ -521,8 +521,8 @@ def study_galilean(quick: bool) -> dict:
 
 # ---------------------------------------------------------------------------- reynolds
 #: Reynolds numbers of the default rotating-force scene: the science runs (2 cycles, q of the
-#: second) and the extremes (half a cycle: convergence and step sizes only; the target
-#: 1000 gives a measured Re near 100, as inertia slows the tip)
+#: second) and the extremes (half a cycle: convergence and step sizes only; inertia slows the
+#: tip, so the measured Re, in the results, lies below the target: 1000 aims at about 100)
 RE_SCIENCE = (0.1, 1.0, 10.0)
 RE_EXTREMES = (0.01, 100.0, 1000.0)
 
