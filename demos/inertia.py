@@ -540,7 +540,8 @@ def _scene_run(overrides: list[str], out: Path, collect: bool = False) -> dict:
     s = None
     try:
         old = json.loads((out / "summary.json").read_text())
-        same = json.loads((out / "scene.json").read_text()) == json.loads(json.dumps(scene))
+        same = _agree(json.loads((out / "scene.json").read_text()),
+                      json.loads(json.dumps(scene)))
         if old.get("status") == "finished" and same:
             s = old
     except (OSError, ValueError):
@@ -558,6 +559,16 @@ def _scene_run(overrides: list[str], out: Path, collect: bool = False) -> dict:
     dt = np.asarray(ts["dt"])[1:]
     return {"summary": s, "dt_min": float(dt.min()), "dt_max": float(dt.max()),
             "dt_median": float(np.median(dt)), "newton_max": int(np.max(ts["newton"]))}
+
+
+def _agree(a, b) -> bool:
+    """Two scenes agree on every key both have (a scene stored before a key with a default
+    was added to the schema still matches)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return all(_agree(a[k], b[k]) for k in a.keys() & b.keys())
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_agree(x, y) for x, y in zip(a, b))
+    return a == b
 
 
 def study_reynolds(quick: bool, collect: bool = False, only=None) -> dict:
