@@ -430,6 +430,15 @@ def test_jacobian_matches_finite_differences():
     n = sp.w.x.array.size
     sp.w.x.array[:] = 1e-4 * rng.standard_normal(n)          # a generic (rough) state
     sp.v_n.x.array[:] = 1e-2 * rng.standard_normal(sp.v_n.x.array.size)
+    # second order: halving e divides the remainder by 4 (measured 4.0007; a wrong or missing
+    # Jacobian term gives 2; 3.8-4.2 allows for the O(e^3) term and round-off)
+    assert 3.8 < taylor_remainder_ratio(sp, rng) < 4.2
+
+
+def taylor_remainder_ratio(sp, rng) -> float:
+    """||R(w + e v) - R(w) - e J v|| at e = 1e-6 over that at e / 2, for a random direction v
+    that keeps the clamp (4 if the Jacobian is exact); the state is restored."""
+    n = sp.w.x.array.size
     v = rng.standard_normal(n)
     bc = sp.bcs[0].dof_indices()[0]
     v[bc] = 0.0                                              # directions that keep the BCs
@@ -446,9 +455,7 @@ def test_jacobian_matches_finite_differences():
         sp.w.x.array[:] = w0 + e * v
         rem.append(np.linalg.norm(R() - r0 - e * Jv))
     sp.w.x.array[:] = w0
-    # second order: halving e divides the remainder by 4 (measured 4.0007; a wrong or missing
-    # Jacobian term gives 2; 3.8-4.2 allows for the O(e^3) term and round-off)
-    assert 3.8 < rem[0] / rem[1] < 4.2
+    return rem[0] / rem[1]
 
 
 def test_demo_beam_quick_runs(tmp_path_shared, comm):

@@ -8,12 +8,11 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-import dolfinx.fem as fem
 from fsi_cutfem.forms import solid as sf
 from fsi_cutfem.geometry import rounded_cilium
 from fsi_cutfem.solid import SolidProblem
 
-from test_solid import L, T, _cilium
+from test_solid import L, T, _cilium, taylor_remainder_ratio
 
 
 def _tip_ratio(law, nu, h=T / 3, G=1e4):
@@ -68,23 +67,8 @@ def test_compressible_jacobian_matches_finite_differences(law):
     sp = SolidProblem(sm, 1e4, force={"type": "constant", "f": [10.0, -20.0]}, density=10.0,
                       dt=1e-2, law=law, poisson_ratio=0.3)
     rng = np.random.default_rng(2)
-    n = sp.w.x.array.size
-    sp.w.x.array[:] = 1e-3 * rng.standard_normal(n)
-    v = rng.standard_normal(n)
-    bc = sp.bcs[0].dof_indices()[0]
-    v[bc] = 0.0
-    sp.w.x.array[bc] = 0.0
-
-    def R():
-        return fem.assemble_vector(sp.residual).array.copy()
-    J = fem.assemble_matrix(sp.jacobian).to_scipy()
-    w0, r0 = sp.w.x.array.copy(), R()
-    Jv = J @ v
-    rem = []
-    for e in (1e-6, 5e-7):
-        sp.w.x.array[:] = w0 + e * v
-        rem.append(np.linalg.norm(R() - r0 - e * Jv))
-    assert 3.8 < rem[0] / rem[1] < 4.2
+    sp.w.x.array[:] = 1e-3 * rng.standard_normal(sp.w.x.array.size)
+    assert 3.8 < taylor_remainder_ratio(sp, rng) < 4.2
 
 
 def test_compressible_input_checks():
