@@ -40,7 +40,7 @@ Studies (positional ``STUDY``):
   ``newton_per_step``, ``lab_seconds``, ``reference``.
 
 * ``reynolds``: the default rotating-force scene (``scenes/default.toml``) at Re = 0, 0.1,
-  1, 10 (2 cycles) and at the extremes 0.01, 100 and 1000 (half a cycle): the density for
+  1, 10 (2 cycles) and at the extremes 0.01, 100, 1000 and 1e4 (half a cycle): the density for
   a target Re from the inertialess run's largest tip speed U0 (rho = Re eta / (U0 L)); the
   measured Re is lower where inertia slows the tip. JSON: ``U0``,
   ``cases`` ([{Re_target, density, Re (measured), max_tip_speed, q_per_cycle, q_last,
@@ -522,9 +522,9 @@ def study_galilean(quick: bool) -> dict:
 # ---------------------------------------------------------------------------- reynolds
 #: Reynolds numbers of the default rotating-force scene: the science runs (2 cycles, q of the
 #: second) and the extremes (half a cycle: convergence and step sizes only; inertia slows the
-#: tip, so the measured Re, in the results, lies below the target: 1000 aims at about 100)
+#: tip, so the measured Re, in the results, lies below the target)
 RE_SCIENCE = (0.1, 1.0, 10.0)
-RE_EXTREMES = (0.01, 100.0, 1000.0)
+RE_EXTREMES = (0.01, 100.0, 1000.0, 10000.0)
 
 
 def _scene_run(overrides: list[str], out: Path, collect: bool = False) -> dict:
