@@ -878,8 +878,10 @@ STUDIES = [
           "A disk translating with the walls of a periodic channel against the body frame's "
           "steady flow.", f"{PY} demos/inertia.py galilean", r_inertia_galilean),
     Study("inertia_reynolds", "Inertia: the default cilium scene against Re",
-          "Flow per cycle, Newton iterations and the adaptive steps at Re = 0 ... 10, and the "
-          "extremes 0.01 and 100.", f"{PY} demos/inertia.py reynolds", r_inertia_reynolds),
+          "Flow per cycle, Newton iterations and the adaptive steps at target Re = 0 ... 10, "
+          "and the extremes (targets 0.01 ... 1e4; the measured Re is lower where inertia "
+          "slows the tip). Folders run side by side with --re, gathered by --collect.",
+          f"{PY} demos/inertia.py reynolds", r_inertia_reynolds),
     Study("viscoelastic_refinement", "Viscoelastic: band refinement against uniform meshes",
           "Drag error and wall time of uniform and band-refined meshes; time ratio at equal "
           "error.", f"{PY} demos/viscoelastic.py refinement", r_ve_refinement),
