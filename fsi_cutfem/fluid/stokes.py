@@ -709,7 +709,8 @@ class CutStokes:
         # needs its history
         nl = self.W.dofmap.index_map.size_local + self.W.dofmap.index_map.num_ghosts
         self._fluid_dofs = np.ones(nl, bool)
-        self._fluid_dofs[inactive_dofs(self.W, self.ci.cell_class)] = False
+        self._fluid_dofs[self.inactive if not self.ci.extension_layers
+                         else inactive_dofs(self.W, self.ci.cell_class)] = False
         # dofs without fluid take their constrained value 0 now: a dof that the solid covered
         # between two Newton iterations still held its velocity (about the solid's), and its
         # constraint row showed that as a fluid residual of its size (7.5 at one iteration
@@ -767,7 +768,7 @@ class CutStokes:
         gp = (self.ci.ghost_penalty_facets if self.ghost_penalty is not None
               else np.zeros(0, np.int32))
         if self.cip_gamma > 0:  # the convection CIP couples across every interior facet
-            gp = np.union1d(gp, self.ci._int_facets).astype(np.int32)
+            gp = self.ci._int_facets  # (the ghost-penalty facets are among them)
         facet_terms = self.ghost_penalty is not None or self.cip_gamma > 0
         new = np.setdiff1d(gp, self._pattern_facets)
         if self._pattern is not None and self.msh.comm.allreduce(new.size, MPI.SUM) == 0:
