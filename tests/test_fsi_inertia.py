@@ -28,6 +28,15 @@ def test_coupled_jacobian_with_inertia():
     assert fd_jacobian_error(fsi) < 1e-6
 
 
+def test_coupled_inertia_input_checks():
+    with pytest.raises(ValueError, match="fluid_density"):
+        make(fluid_density=-1.0, comm=MPI.COMM_SELF)
+    with pytest.raises(ValueError, match="inertia_scheme"):
+        make(fluid_density=1.0, inertia_scheme="steady", comm=MPI.COMM_SELF)
+    with pytest.raises(ValueError, match="extension_layers"):
+        make(fluid_density=1.0, extension_layers=-1, comm=MPI.COMM_SELF)
+
+
 def test_vanishing_density_approaches_the_inertialess_run():
     """rho = 1e-6 against rho = 0 on the same discretisation (extension band of two layers in
     both): three steps agree in the tip to 1e-6 relative (the inertia term is rho / dt ~ 1e-4

@@ -242,6 +242,11 @@ class MonolithicFSI:
         self._cell_of = np.argsort(np.asarray(solid.mesh.topology.original_cell_index))
         t0 = time.perf_counter()
         b = self._boundary()
+        if isinstance(fluid_density, bool) or not (isinstance(fluid_density, (int, float))
+                                                   and np.isfinite(fluid_density)
+                                                   and fluid_density >= 0):
+            raise ValueError(f"fluid_density must be a number >= 0 [kg m^-3], got "
+                             f"{fluid_density!r}")
         if fluid_density and inertia_scheme == "steady":
             raise ValueError("the coupled problem is time-dependent: inertia_scheme must be "
                              "'bdf2' or 'backward_euler'")
